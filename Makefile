@@ -1,0 +1,51 @@
+# One interface for developers and CI: make demo, make test, make lint, make bench.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(VENV)/bin/pip
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# A CPU build of torch, installed before the package so no CUDA build is pulled in.
+TORCH ?= torch==2.13.0
+
+export OMP_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+
+.PHONY: install demo test test-slow lint format type bench clean
+
+$(PY):
+	python3 -m venv $(VENV)
+
+$(STAMP): $(PY) pyproject.toml
+	$(PIP) install --quiet --upgrade pip
+	$(PIP) install --quiet "$(TORCH)"
+	$(PIP) install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: install
+	$(BIN)/droneoffline teacher check --task all --episodes 5
+
+test: install
+	$(BIN)/pytest -q
+
+test-slow: install
+	$(BIN)/pytest -q -m slow
+
+lint: install
+	$(BIN)/ruff check droneoffline tests
+	$(BIN)/ruff format --check droneoffline tests
+	$(BIN)/mypy
+
+format: install
+	$(BIN)/ruff format droneoffline tests
+	$(BIN)/ruff check --fix droneoffline tests
+
+type: install
+	$(BIN)/mypy
+
+bench: install
+	$(BIN)/droneoffline bench env --task hover
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .mypy_cache

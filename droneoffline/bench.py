@@ -1,0 +1,89 @@
+"""Benchmarks behind ``droneoffline bench``: each returns the figures it timed, as a dict."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+
+from droneoffline import envs
+from droneoffline.envs import physics
+from droneoffline.envs.base import urdf_path
+from droneoffline.teachers import PIDTeacher
+
+
+def bench_env(task: str = "hover", steps: int = 20_000, seed: int = 0) -> dict[str, Any]:
+    """Control and physics steps per second of one env (``gymnasium.make``, wrappers included).
+
+    The actions are those the PID teacher chose in the same seeded episodes, recorded
+    first and replayed, so the timed loop is the env alone on realistic flights, resets
+    included.
+    """
+    env = envs.make(task, disable_env_checker=True)
+    teacher = PIDTeacher()
+    episodes: list[tuple[int, list[np.ndarray]]] = []
+    recorded = 0
+    episode_seed = seed
+    while recorded < steps:
+        obs, _ = env.reset(seed=episode_seed)
+        actions: list[np.ndarray] = []
+        done = False
+        while not done and recorded < steps:
+            action = teacher.act(obs, deterministic=True)
+            actions.append(action)
+            obs, _, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+            recorded += 1
+        episodes.append((episode_seed, actions))
+        episode_seed += 1
+
+    start = time.perf_counter()
+    for episode_seed, actions in episodes:
+        env.reset(seed=episode_seed)
+        for action in actions:
+            env.step(action)
+    elapsed = time.perf_counter() - start
+    env.close()
+    control = steps / elapsed
+    bare = _bare_pybullet_loop(steps)
+    return {
+        "bench": "env",
+        "task": envs.task_name(task),
+        "steps": steps,
+        "seconds": round(elapsed, 4),
+        "control_steps_per_s": round(control, 1),
+        "physics_steps_per_s": round(control * physics.PHYSICS_STEPS_PER_CONTROL, 1),
+        "bare_pybullet_control_steps_per_s": round(bare, 1),
+        "env_over_bare": round(control / bare, 3),
+    }
+
+
+def _bare_pybullet_loop(steps: int) -> float:
+    """Control steps per second of a loop making only the env's PyBullet calls, for comparison."""
+    c = p.connect(p.DIRECT)
+    try:
+        p.setGravity(0, 0, -physics.GRAVITY, physicsClientId=c)
+        p.setTimeStep(1.0 / physics.PHYSICS_HZ, physicsClientId=c)
+        p.loadURDF(pybullet_data.getDataPath() + "/plane.urdf", physicsClientId=c)
+        drone = p.loadURDF(urdf_path(), [0, 0, 1], flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        force, torque, origin, frame = (
+            (0.0, 0.0, physics.MASS * physics.GRAVITY),
+            (0.0, 0.0, 0.0),
+            (0, 0, 0),
+            p.LINK_FRAME,
+        )
+        start = time.perf_counter()
+        for _ in range(steps):
+            for _ in range(physics.PHYSICS_STEPS_PER_CONTROL):
+                p.applyExternalForce(drone, -1, force, origin, frame, c)
+                p.applyExternalTorque(drone, -1, torque, frame, c)
+                p.stepSimulation(c)
+            p.getBasePositionAndOrientation(drone, c)
+            p.getBaseVelocity(drone, c)
+            p.getContactPoints(drone, -1, -1, -1, c)
+        return steps / (time.perf_counter() - start)
+    finally:
+        p.disconnect(physicsClientId=c)

@@ -1,0 +1,44 @@
+"""The ``droneoffline`` command: one Typer app, one sub-app a command group."""
+
+from __future__ import annotations
+
+import logging
+
+import typer
+
+from droneoffline import __version__
+from droneoffline.cli import bench, envs, teacher
+
+app = typer.Typer(
+    name="droneoffline",
+    help="Offline RL for quadcopter control: tasks, teachers, datasets, training, experiments.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(envs.app, name="envs")
+app.add_typer(teacher.app, name="teacher")
+app.add_typer(bench.app, name="bench")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"droneoffline {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Log at INFO level."),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
+    )
+
+
+def main() -> None:
+    """Entry point of the installed ``droneoffline`` script."""
+    app()

@@ -1,0 +1,22 @@
+"""What every command shares: turning user errors into one line and exit code 2."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import typer
+
+from droneoffline.errors import DroneOfflineError
+
+EXIT_USER_ERROR = 2
+
+
+@contextmanager
+def user_errors() -> Iterator[None]:
+    """Report a :class:`DroneOfflineError` as ``error: ...`` on stderr and exit with 2."""
+    try:
+        yield
+    except DroneOfflineError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(EXIT_USER_ERROR) from None

@@ -1,0 +1,20 @@
+"""``droneoffline envs``: the registered tasks."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import typer
+
+from droneoffline import envs
+from droneoffline.envs import physics
+
+app = typer.Typer(help="Environments: the five quadcopter tasks.", no_args_is_help=True)
+
+
+@app.command("list")
+def list_envs() -> None:
+    """List the tasks: CLI name, Gymnasium id, episode length."""
+    typer.echo(f"{'task':<16}{'env id':<34}{'steps':>6}{'seconds':>9}")
+    for name, env_id in envs.ENV_IDS.items():
+        steps = gym.spec(env_id).max_episode_steps or 0
+        typer.echo(f"{name:<16}{env_id:<34}{steps:>6}{steps / physics.CONTROL_HZ:>9.1f}")

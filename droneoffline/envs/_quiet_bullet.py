@@ -1,0 +1,34 @@
+"""Import pybullet without its "pybullet build time" banner on stderr.
+
+The banner is written by C code at import; it would be the first line of every command's
+error output. Imported first by ``droneoffline.envs``, so later ``import pybullet`` is cached.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+
+
+def import_pybullet_quietly() -> None:
+    if "pybullet" in sys.modules:
+        return
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # stderr replaced (pytest capture, notebooks)
+        import pybullet  # noqa: PLC0415
+
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+        import pybullet  # noqa: PLC0415, F401
+
+        ctypes.CDLL(None).fflush(None)
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(devnull)

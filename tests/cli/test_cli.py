@@ -1,0 +1,89 @@
+"""The ``droneoffline`` command, as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from droneoffline.cli import app
+
+runner = CliRunner()
+
+
+def test_help_lists_every_command_group() -> None:
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0
+    for group in ("envs", "teacher", "bench"):
+        assert group in result.output
+
+
+def test_envs_list_shows_ids_and_lengths() -> None:
+    result = runner.invoke(app, ["envs", "list"])
+    assert result.exit_code == 0
+    assert "droneoffline/FlyThruGate-v0" in result.output and "288" in result.output
+
+
+def test_teacher_check_json_has_the_spec_keys() -> None:
+    result = runner.invoke(app, ["teacher", "check", "--task", "takeoff", "--episodes", "2", "--json"])
+    assert result.exit_code == 0, result.output
+    row = json.loads(result.stdout.strip().splitlines()[-1])
+    assert {"task", "episodes", "success_rate", "mean_return"} <= set(row)
+    assert row["task"] == "takeoff" and row["episodes"] == 2 and row["success_rate"] == 1.0
+
+
+def test_teacher_check_table_for_a_random_teacher() -> None:
+    result = runner.invoke(
+        app, ["teacher", "check", "--task", "hover", "--episodes", "2", "--teacher", "random"]
+    )
+    assert result.exit_code == 0
+    assert "hover" in result.stdout and "0%" in result.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["teacher", "check", "--task", "hovr"], "unknown task 'hovr'"),
+        (["teacher", "check", "--teacher", "pid:std=abc"], "std must be a number"),
+        (["teacher", "check", "--teacher", "sack"], "unknown teacher 'sack'"),
+        (["bench", "env", "--task", "nope"], "unknown task 'nope'"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str) -> None:
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2
+    assert message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_installed_command_prints_no_traceback() -> None:
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from droneoffline.cli import main; main()",
+            "teacher",
+            "check",
+            "--task",
+            "x",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "error: unknown task 'x'; valid: takeoff, hover, zigzag, flythrugate, hover_downfall"
+    ]
+
+
+def test_bench_env_prints_the_spec_keys() -> None:
+    result = runner.invoke(app, ["bench", "env", "--task", "hover", "--steps", "500"])
+    assert result.exit_code == 0
+    row = json.loads(result.stdout)
+    assert row["bench"] == "env" and row["task"] == "hover"
+    assert row["physics_steps_per_s"] == pytest.approx(5 * row["control_steps_per_s"], rel=1e-3)
