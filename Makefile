@@ -46,6 +46,7 @@ type: install
 
 bench: install
 	$(BIN)/droneoffline bench env --task hover
+	$(BIN)/droneoffline bench collect --task hover
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .mypy_cache

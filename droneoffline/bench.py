@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -87,3 +88,44 @@ def _bare_pybullet_loop(steps: int) -> float:
         return steps / (time.perf_counter() - start)
     finally:
         p.disconnect(physicsClientId=c)
+
+
+def bench_collect(task: str = "hover", episodes: int = 200, workers: int | None = None) -> dict[str, Any]:
+    """Transitions per second from the PID teacher into a Minari dataset (collection and write).
+
+    Written under a temporary datasets root that is removed afterwards; reference scores
+    are not computed (they are per task, not per dataset).
+    """
+    import tempfile  # noqa: PLC0415
+
+    from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset  # noqa: PLC0415
+    from droneoffline.data.collect import default_workers  # noqa: PLC0415
+    from droneoffline.data.storage import _minari_root  # noqa: PLC0415
+
+    workers = workers or default_workers()
+    name = envs.task_name(task)
+    with tempfile.TemporaryDirectory() as tmp, _minari_root(Path(tmp)):
+        start = time.perf_counter()
+        eps = collect_episodes(name, "pid:std=0.1", episodes, seed=0, workers=workers)
+        collected = time.perf_counter()
+        write_dataset(
+            parse_dataset_id(f"{name}-bench-v0"),
+            eps,
+            teacher_spec="pid:std=0.1",
+            description="bench",
+            ref_min_score=0.0,
+            ref_max_score=1.0,
+        )
+        done = time.perf_counter()
+    transitions = sum(len(e) for e in eps)
+    return {
+        "bench": "collect",
+        "task": name,
+        "workers": workers,
+        "episodes": episodes,
+        "transitions": transitions,
+        "seconds": round(done - start, 3),
+        "transitions_per_s": round(transitions / (done - start), 1),
+        "collect_transitions_per_s": round(transitions / (collected - start), 1),
+        "write_transitions_per_s": round(transitions / (done - collected), 1),
+    }

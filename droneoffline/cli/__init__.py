@@ -7,7 +7,8 @@ import logging
 import typer
 
 from droneoffline import __version__
-from droneoffline.cli import bench, envs, teacher
+from droneoffline.cli import bench, datasets, envs, teacher
+from droneoffline.cli.collect import collect
 
 app = typer.Typer(
     name="droneoffline",
@@ -18,6 +19,8 @@ app = typer.Typer(
 )
 app.add_typer(envs.app, name="envs")
 app.add_typer(teacher.app, name="teacher")
+app.command("collect")(collect)
+app.add_typer(datasets.app, name="datasets")
 app.add_typer(bench.app, name="bench")
 
 

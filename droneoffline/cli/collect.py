@@ -1,0 +1,81 @@
+"""``droneoffline collect``: teacher demonstrations into a new Minari dataset."""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated
+
+import numpy as np
+import typer
+from tqdm import tqdm
+
+from droneoffline import envs
+from droneoffline.cli._common import user_errors
+from droneoffline.data import collect_episodes, parse_dataset_id, reference_scores, write_dataset
+from droneoffline.data.collect import default_workers
+from droneoffline.data.ids import DatasetId
+from droneoffline.data.reference import EXPERT_TEACHER
+from droneoffline.data.storage import DatasetExistsError, ensure_new
+
+#: Action noise (Gaussian std) of each kind when --noise is not given. Medium is the
+#: teacher with large noise (about a third to a half of the expert's return on most tasks).
+KIND_NOISE = {"expert": 0.1, "medium": 1.0}
+
+
+def collect(
+    task: Annotated[str, typer.Option(help="Task name or env id.")],
+    episodes: Annotated[int, typer.Option(min=1, help="Number of episodes.")] = 10,
+    teacher: Annotated[
+        str | None, typer.Option(help="Teacher spec (default: the task's PID, or random for --kind random).")
+    ] = None,
+    kind: Annotated[str, typer.Option(help="Dataset kind: random, medium, expert or your own.")] = "expert",
+    noise: Annotated[
+        float | None,
+        typer.Option(
+            min=0.0, help="Std of the Gaussian action noise (default: by kind, expert 0.1, medium 1.0)."
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the first episode; episode i uses SEED+i.")] = 0,
+    workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = default_workers(),
+    dataset_id: Annotated[
+        str | None, typer.Option(help="Dataset id or alias (default: droneoffline/<task>/<kind>-v0).")
+    ] = None,
+) -> None:
+    """Roll out a teacher and write the episodes as a Minari dataset (HDF5)."""
+    with user_errors():
+        name = envs.task_name(task)
+        did = parse_dataset_id(dataset_id) if dataset_id else DatasetId(name, kind, 0)
+        if did.task != name:
+            raise DatasetExistsError(f"dataset id {did.alias!r} is for task {did.task!r}, not {name!r}")
+        ensure_new(did)
+        spec = teacher or ("random" if kind == "random" else EXPERT_TEACHER)
+        action_noise = noise if noise is not None else (None if spec == "random" else KIND_NOISE.get(kind))
+        start = time.perf_counter()
+        with tqdm(total=episodes, desc=f"collect {did.alias}", unit="ep", disable=None) as bar:
+            eps = collect_episodes(
+                name, spec, episodes, seed=seed, noise=action_noise, workers=workers, on_episodes=bar.update
+            )
+        refs = reference_scores(name, workers=workers)
+        returns = np.array([e.episode_return for e in eps])
+        path = write_dataset(
+            did,
+            eps,
+            teacher_spec=spec,
+            description=(
+                f"{episodes} episodes of {spec} on {envs.env_id(name)}"
+                + (f" with Gaussian action noise std {action_noise:g}" if action_noise is not None else "")
+                + f", seeds {seed}..{seed + episodes - 1}."
+            ),
+            ref_min_score=refs.ref_min_score,
+            ref_max_score=refs.ref_max_score,
+            extra_metadata={"kind": did.kind, "noise": action_noise, "seed": seed, "episodes": episodes},
+        )
+        elapsed = time.perf_counter() - start
+    steps = int(sum(len(e) for e in eps))
+    typer.echo(f"{did.full}  ({did.alias})")
+    typer.echo(
+        f"  episodes {len(eps)}  steps {steps}  mean return {returns.mean():.2f} +- {returns.std():.2f}"
+        f"  success {np.mean([e.infos['success'][-1] for e in eps]):.0%}"
+    )
+    typer.echo(f"  reference scores: min {refs.ref_min_score:.2f}  max {refs.ref_max_score:.2f}")
+    typer.echo(f"  written to {path} in {elapsed:.1f} s")

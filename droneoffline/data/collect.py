@@ -1,0 +1,145 @@
+"""Roll teachers out into whole-episode arrays, in parallel worker processes."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+
+import numpy as np
+
+from droneoffline import envs
+from droneoffline.errors import DroneOfflineError
+from droneoffline.teachers import make_teacher
+
+
+class CollectionError(DroneOfflineError):
+    """Collection failed (a worker died); nothing was written."""
+
+
+@dataclass
+class Episode:
+    """One episode as arrays: T+1 observations and infos, T actions, rewards and flags."""
+
+    seed: int
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminations: np.ndarray
+    truncations: np.ndarray
+    infos: dict[str, np.ndarray]
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def episode_return(self) -> float:
+        return float(self.rewards.sum())
+
+
+def rollout(env: object, teacher_spec: str, seed: int, noise: float | None) -> Episode:
+    """One teacher episode from ``env.reset(seed=seed)``.
+
+    ``noise`` is the std of the Gaussian the teacher's actions are drawn from (None: the
+    teacher's own std; 0: its mean). The action noise is seeded from the episode seed, so an
+    episode is reproducible alone, whichever worker runs it.
+    """
+    import gymnasium as gym  # noqa: PLC0415  (keeps worker start-up light)
+
+    assert isinstance(env, gym.Env)
+    teacher = make_teacher(teacher_spec)
+    rng = np.random.default_rng([seed, 0x5EED])
+    obs, info = env.reset(seed=seed)
+    observations, actions, rewards, terms, truncs = [obs], [], [], [], []
+    infos: list[dict] = [info]
+    while True:
+        if noise is None:
+            action = teacher.act(obs, deterministic=False, rng=rng)
+        else:
+            mean, _ = teacher.distribution(obs[None])
+            action = np.clip(mean[0] + noise * rng.standard_normal(4), -1, 1).astype(np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
+        observations.append(obs)
+        actions.append(action)
+        rewards.append(reward)
+        terms.append(terminated)
+        truncs.append(truncated)
+        infos.append(info)
+        if terminated or truncated:
+            break
+    return Episode(
+        seed=seed,
+        observations=np.asarray(observations, dtype=np.float32),
+        actions=np.asarray(actions, dtype=np.float32),
+        rewards=np.asarray(rewards, dtype=np.float64),
+        terminations=np.asarray(terms, dtype=bool),
+        truncations=np.asarray(truncs, dtype=bool),
+        infos={
+            "distance": np.array([i["distance"] for i in infos], dtype=np.float64),
+            "success": np.array([i["success"] for i in infos], dtype=bool),
+            "crashed": np.array([i["crashed"] for i in infos], dtype=bool),
+            "target": np.array([i["target"] for i in infos], dtype=np.float64),
+        },
+    )
+
+
+def _worker(task: str, teacher_spec: str, seeds: list[int], noise: float | None) -> list[Episode]:
+    env = envs.make(task, disable_env_checker=True)
+    try:
+        return [rollout(env, teacher_spec, s, noise) for s in seeds]
+    finally:
+        env.close()
+
+
+def default_workers() -> int:
+    return max(1, min(os.cpu_count() or 1, 8))
+
+
+def collect_episodes(
+    task: str,
+    teacher_spec: str,
+    episodes: int,
+    seed: int = 0,
+    *,
+    noise: float | None = None,
+    workers: int | None = None,
+    on_episodes: Callable[[int], None] | None = None,
+) -> list[Episode]:
+    """``episodes`` teacher episodes with seeds ``seed .. seed + episodes - 1``, in seed order.
+
+    The result does not depend on ``workers``: each episode is seeded alone.
+    """
+    make_teacher(teacher_spec)  # a bad spec fails here, before any process starts
+    task = envs.task_name(task)
+    seeds = list(range(seed, seed + episodes))
+    workers = max(1, min(workers or default_workers(), episodes))
+    if workers == 1:
+        out = []
+        env = envs.make(task, disable_env_checker=True)
+        try:
+            for s in seeds:
+                out.append(rollout(env, teacher_spec, s, noise))
+                if on_episodes:
+                    on_episodes(1)
+        finally:
+            env.close()
+        return out
+    chunk = max(1, min(25, episodes // (4 * workers) or 1))
+    batches = [seeds[i : i + chunk] for i in range(0, len(seeds), chunk)]
+    results: dict[int, list[Episode]] = {}
+    context = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+    executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    try:
+        futures = {executor.submit(_worker, task, teacher_spec, b, noise): i for i, b in enumerate(batches)}
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            if on_episodes:
+                on_episodes(len(results[futures[future]]))
+    except BrokenProcessPool:
+        raise CollectionError("a collection worker died; no dataset was written") from None
+    finally:
+        executor.shutdown(wait=False, cancel_futures=True)
+    return [ep for i in range(len(batches)) for ep in results[i]]

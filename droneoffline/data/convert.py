@@ -1,0 +1,77 @@
+"""Minari datasets to d3rlpy replay buffers, with observations aligned to their actions."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from droneoffline.errors import DroneOfflineError
+
+
+class DatasetContentError(DroneOfflineError):
+    """A dataset whose arrays are inconsistent or not finite."""
+
+
+def to_arrays(dataset: Any) -> dict[str, np.ndarray]:
+    """Concatenated transitions of every episode: observations, actions, rewards, terminals, timeouts.
+
+    Minari stores T+1 observations for T actions; the last observation of each episode is
+    dropped so that observation t is the one action t was taken in (d3rlpy 2.8.1's own
+    ``get_minari`` keeps it, which shifts every later episode by one). A terminated last
+    step is terminal; any other last step is a timeout, so d3rlpy never bootstraps across
+    two episodes.
+    """
+    obs, acts, rews, terms, touts = [], [], [], [], []
+    for ep in dataset.iterate_episodes():
+        n = len(ep.actions)
+        o = np.asarray(ep.observations)
+        if o.shape[0] != n + 1:
+            raise DatasetContentError(
+                f"episode {ep.id} has {o.shape[0]} observations for {n} actions (expected {n + 1})"
+            )
+        if not np.isfinite(o).all():
+            bad = int(np.argwhere(~np.isfinite(o))[0, 0])
+            raise DatasetContentError(f"episode {ep.id} has a non-finite observation at step {bad}")
+        terminal = np.zeros(n, dtype=np.float32)
+        timeout = np.zeros(n, dtype=np.float32)
+        if bool(np.asarray(ep.terminations)[-1]):
+            terminal[-1] = 1.0
+        else:
+            timeout[-1] = 1.0
+        obs.append(o[:n])
+        acts.append(np.asarray(ep.actions))
+        rews.append(np.asarray(ep.rewards, dtype=np.float32))
+        terms.append(terminal)
+        touts.append(timeout)
+    if not obs:
+        raise DatasetContentError("the dataset has no episodes")
+    return {
+        "observations": np.concatenate(obs).astype(np.float32),
+        "actions": np.concatenate(acts).astype(np.float32),
+        "rewards": np.concatenate(rews)[:, None],
+        "terminals": np.concatenate(terms),
+        "timeouts": np.concatenate(touts),
+    }
+
+
+def to_replay_buffer(dataset: Any, observation_slice: slice | None = None) -> Any:
+    """A d3rlpy ``ReplayBuffer`` (an ``MDPDataset``) holding every transition of a Minari dataset.
+
+    ``observation_slice`` keeps part of each observation, e.g. ``slice(0, 20)`` for a
+    student that sees only the 20 state values.
+    """
+    import d3rlpy  # noqa: PLC0415  (torch is slow to import)
+
+    arrays = to_arrays(dataset)
+    observations = arrays["observations"]
+    if observation_slice is not None:
+        observations = np.ascontiguousarray(observations[:, observation_slice])
+    return d3rlpy.dataset.MDPDataset(
+        observations=observations,
+        actions=arrays["actions"],
+        rewards=arrays["rewards"],
+        terminals=arrays["terminals"],
+        timeouts=arrays["timeouts"],
+        action_space=d3rlpy.ActionSpace.CONTINUOUS,
+    )

@@ -1,0 +1,254 @@
+"""Minari datasets on disk: atomic writes, listing, loading with clear errors."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import subprocess
+import uuid
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from droneoffline import __version__, envs
+from droneoffline.data.collect import Episode
+from droneoffline.data.ids import DatasetId, DatasetIdError, closest, parse_dataset_id
+from droneoffline.errors import DroneOfflineError
+
+AUTHOR = "droneoffline"
+TMP_PREFIX = ".droneoffline-tmp-"
+
+
+class DatasetExistsError(DroneOfflineError):
+    """The id is taken: datasets are never overwritten, a new version is made instead."""
+
+
+class DatasetFileError(DroneOfflineError):
+    """A dataset whose files are missing, truncated or corrupt."""
+
+
+def datasets_root() -> Path:
+    """``$MINARI_DATASETS_PATH``, or Minari's default ``~/.minari/datasets``."""
+    root = os.environ.get("MINARI_DATASETS_PATH")
+    return Path(root) if root else Path.home() / ".minari" / "datasets"
+
+
+def dataset_path(did: DatasetId) -> Path:
+    return datasets_root() / did.full
+
+
+def exists(did: DatasetId) -> bool:
+    return (dataset_path(did) / "data" / "metadata.json").exists()
+
+
+def list_local() -> list[DatasetId]:
+    """Every droneoffline dataset under the datasets root, sorted."""
+    base = datasets_root() / "droneoffline"
+    found = []
+    if base.is_dir():
+        for meta in base.glob("*/*/data/metadata.json"):
+            with contextlib.suppress(DatasetIdError):
+                found.append(parse_dataset_id(f"droneoffline/{meta.parts[-4]}/{meta.parts[-3]}"))
+    return sorted(found)
+
+
+def next_version(did: DatasetId) -> DatasetId:
+    """The first free version of the same task and kind."""
+    taken = [d.version for d in list_local() if (d.task, d.kind) == (did.task, did.kind)]
+    return did.with_version(max(taken, default=-1) + 1)
+
+
+def resolve(text: str) -> DatasetId:
+    """Parse an id or alias that must exist locally; name the closest ones if it does not."""
+    did = parse_dataset_id(text)
+    if not exists(did):
+        local = list_local()
+        near = closest(text, local)
+        hint = f"; closest: {', '.join(near)}" if near else ""
+        have = (
+            f" ({len(local)} local datasets; see `droneoffline datasets list`)"
+            if local
+            else (" (no local datasets; make one with `droneoffline collect`)")
+        )
+        raise DatasetIdError(f"no dataset {did.alias!r} under {datasets_root()}{hint}{have}")
+    return did
+
+
+def ensure_new(did: DatasetId) -> None:
+    """Raise :class:`DatasetExistsError` if the id is taken."""
+    if exists(did) or dataset_path(did).exists():
+        raise DatasetExistsError(
+            f"dataset {did.alias!r} exists already and is never overwritten; "
+            f"the next free version is {next_version(did).alias!r}"
+        )
+
+
+def _code_permalink() -> str:
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).resolve().parent,
+            timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        sha = ""
+    return f"droneoffline {__version__}" + (f" @ {sha}" if sha else "")
+
+
+def _buffers(episodes: list[Episode]) -> list[Any]:
+    from minari.data_collector import EpisodeBuffer  # noqa: PLC0415  (minari is slow to import)
+
+    return [
+        EpisodeBuffer(
+            id=i,
+            seed=ep.seed,
+            observations=ep.observations,
+            actions=ep.actions,
+            rewards=ep.rewards,
+            terminations=ep.terminations,
+            truncations=ep.truncations,
+            infos=ep.infos,
+        )
+        for i, ep in enumerate(episodes)
+    ]
+
+
+@contextlib.contextmanager
+def _minari_root(root: Path) -> Iterator[None]:
+    # Minari reads the datasets root from the environment on every call.
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def write_dataset(
+    did: DatasetId,
+    episodes: list[Episode],
+    *,
+    teacher_spec: str,
+    description: str,
+    ref_min_score: float,
+    ref_max_score: float,
+    extra_metadata: dict[str, Any] | None = None,
+) -> Path:
+    """Write episodes as a Minari dataset, atomically: all of it appears under the id, or nothing.
+
+    The dataset is written under a temporary root beside the real one and renamed into
+    place, so an interrupted write leaves no dataset under the id (and the temporary folder
+    is removed).
+    """
+    import minari  # noqa: PLC0415
+
+    ensure_new(did)
+    if not episodes:
+        raise DroneOfflineError("no episodes to write")
+    _check_episodes(did, episodes)
+    root = datasets_root()
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = root / f"{TMP_PREFIX}{uuid.uuid4().hex}"
+    try:
+        with _minari_root(tmp), warnings.catch_warnings():
+            # Minari warns about the optional author_email; the id's namespace is the contact.
+            warnings.filterwarnings("ignore", message=".*author_email.*", category=UserWarning)
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id=did.full,
+                buffer=_buffers(episodes),
+                env=envs.env_id(did.task),
+                eval_env=envs.env_id(did.task),
+                algorithm_name=teacher_spec,
+                author={AUTHOR},
+                code_permalink=_code_permalink(),
+                ref_min_score=ref_min_score,
+                ref_max_score=ref_max_score,
+                description=description,
+                requirements=[f"droneoffline=={__version__}"],
+            )
+            dataset.storage.update_metadata(
+                {"droneoffline": {"teacher": teacher_spec, **(extra_metadata or {})}}
+            )
+        target = dataset_path(did)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        _ensure_namespaces(did, tmp)
+        os.rename(tmp / did.full, target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return target
+
+
+def _check_episodes(did: DatasetId, episodes: list[Episode]) -> None:
+    import gymnasium as gym  # noqa: PLC0415
+
+    spec = gym.spec(envs.env_id(did.task))
+    env = gym.make(spec, disable_env_checker=True)
+    obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
+    env.close()
+    for i, ep in enumerate(episodes):
+        n = len(ep.actions)
+        if ep.actions.shape[1:] != act_shape or ep.observations.shape[1:] != obs_shape:
+            raise DroneOfflineError(
+                f"episode {i} does not match {spec.id}: observations {ep.observations.shape[1:]} "
+                f"(want {obs_shape}), actions {ep.actions.shape[1:]} (want {act_shape})"
+            )
+        if len(ep.observations) != n + 1:
+            raise DroneOfflineError(f"episode {i} has {len(ep.observations)} observations for {n} actions")
+        if not (np.isfinite(ep.observations).all() and np.isfinite(ep.rewards).all()):
+            raise DroneOfflineError(f"episode {i} has a non-finite observation or reward")
+
+
+def _ensure_namespaces(did: DatasetId, tmp: Path) -> None:
+    # Minari keeps a namespace_metadata.json in each namespace folder; copy those it made.
+    root = datasets_root()
+    for ns in ("droneoffline", f"droneoffline/{did.task}"):
+        src, dst = tmp / ns / "namespace_metadata.json", root / ns / "namespace_metadata.json"
+        if src.exists() and not dst.exists():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+
+
+def load(did_or_text: DatasetId | str) -> Any:
+    """``minari.load_dataset`` for a local dataset, with errors that name the file."""
+    import minari  # noqa: PLC0415
+
+    did = resolve(did_or_text) if isinstance(did_or_text, str) else did_or_text
+    path = dataset_path(did) / "data"
+    try:
+        with _minari_root(datasets_root()):
+            dataset = minari.load_dataset(did.full)
+        # Minari opens the HDF5 file lazily; open it now so a truncated file fails here.
+        with h5py.File(path / "main_data.hdf5", "r") as f:
+            if len(f.keys()) != dataset.total_episodes:
+                raise ValueError(
+                    f"{len(f.keys())} episodes in the file, {dataset.total_episodes} in the metadata"
+                )
+    except (OSError, KeyError, ValueError, json.JSONDecodeError) as err:
+        raise DatasetFileError(
+            f"dataset {did.alias!r} at {path} is unreadable ({type(err).__name__}: {err})"
+        ) from None
+    return dataset
+
+
+def metadata(did: DatasetId) -> dict[str, Any]:
+    path = dataset_path(did) / "data" / "metadata.json"
+    try:
+        return dict(json.loads(path.read_text()))
+    except (OSError, json.JSONDecodeError) as err:
+        raise DatasetFileError(f"metadata of {did.alias!r} at {path} is unreadable: {err}") from None
+
+
+def episode_returns(dataset: Any) -> np.ndarray:
+    return np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])

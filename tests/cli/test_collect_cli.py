@@ -1,0 +1,58 @@
+"""``droneoffline collect`` and ``droneoffline datasets``, as a user runs them."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from droneoffline.cli import app
+
+runner = CliRunner()
+
+
+def test_collect_then_list_and_show() -> None:
+    result = runner.invoke(app, ["collect", "--task", "zigzag", "--episodes", "4", "--workers", "2"])
+    assert result.exit_code == 0, result.output
+    assert "droneoffline/zigzag/expert-v0" in result.stdout and "steps 1536" in result.stdout
+    listing = runner.invoke(app, ["datasets", "list"])
+    assert "zigzag-expert-v0" in listing.stdout
+    shown = runner.invoke(app, ["datasets", "show", "zigzag-expert-v0", "--json"])
+    summary = json.loads(shown.stdout)
+    assert summary["episodes"] == 4 and summary["steps"] == 1536
+    assert summary["normalized_score"] > 90  # the expert teacher, scored against itself
+    again = runner.invoke(app, ["collect", "--task", "zigzag", "--episodes", "4"])
+    assert again.exit_code == 2 and "next free version is 'zigzag-expert-v1'" in again.stderr
+
+
+def test_random_kind_scores_near_zero() -> None:
+    result = runner.invoke(app, ["collect", "--task", "hover", "--kind", "random", "--episodes", "10"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(runner.invoke(app, ["datasets", "show", "hover-random-v0", "--json"]).stdout)
+    assert summary["teacher"] == "random" and abs(summary["normalized_score"]) < 10
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["collect", "--task", "hovr"], "unknown task 'hovr'"),
+        (["collect", "--task", "hover", "--teacher", "pid:std=x"], "std must be a number"),
+        (["collect", "--task", "hover", "--dataset-id", "zigzag-expert-v0"], "is for task 'zigzag'"),
+        (["datasets", "show", "hover-expert-v0"], "no dataset 'hover-expert-v0'"),
+        (["datasets", "show", "nonsense"], "malformed dataset id"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str) -> None:
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_bench_collect_prints_the_spec_keys_and_leaves_nothing_behind(datasets_dir) -> None:
+    result = runner.invoke(app, ["bench", "collect", "--episodes", "4", "--workers", "2"])
+    assert result.exit_code == 0, result.output
+    row = json.loads(result.stdout)
+    assert row["bench"] == "collect" and row["workers"] == 2 and row["transitions"] == 960
+    assert row["transitions_per_s"] > 0
+    assert not datasets_dir.exists() or not any(datasets_dir.iterdir())
