@@ -13,9 +13,9 @@ from droneoffline import envs
 from droneoffline.cli._common import user_errors
 from droneoffline.data import collect_episodes, parse_dataset_id, reference_scores, write_dataset
 from droneoffline.data.collect import default_workers
-from droneoffline.data.ids import DatasetId
+from droneoffline.data.ids import DatasetId, DatasetIdError
 from droneoffline.data.reference import EXPERT_TEACHER
-from droneoffline.data.storage import DatasetExistsError, ensure_new
+from droneoffline.data.storage import ensure_new
 
 #: Action noise (Gaussian std) of each kind when --noise is not given. Medium is the
 #: teacher with large noise (about a third to a half of the expert's return on most tasks).
@@ -46,7 +46,7 @@ def collect(
         name = envs.task_name(task)
         did = parse_dataset_id(dataset_id) if dataset_id else DatasetId(name, kind, 0)
         if did.task != name:
-            raise DatasetExistsError(f"dataset id {did.alias!r} is for task {did.task!r}, not {name!r}")
+            raise DatasetIdError(f"dataset id {did.alias!r} is for task {did.task!r}, not {name!r}")
         ensure_new(did)
         spec = teacher or ("random" if kind == "random" else EXPERT_TEACHER)
         action_noise = noise if noise is not None else (None if spec == "random" else KIND_NOISE.get(kind))
