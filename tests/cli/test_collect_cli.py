@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from droneoffline import teachers
 from droneoffline.cli import app
 
 runner = CliRunner()
@@ -56,3 +61,52 @@ def test_bench_collect_prints_the_spec_keys_and_leaves_nothing_behind(datasets_d
     assert row["bench"] == "collect" and row["workers"] == 2 and row["transitions"] == 960
     assert row["transitions_per_s"] > 0
     assert not datasets_dir.exists() or not any(datasets_dir.iterdir())
+
+
+class _DiesInWorkers:
+    """A teacher that kills the (forked) worker process it runs in, like an OOM kill would."""
+
+    spec = "dies"
+
+    def __init__(self) -> None:
+        self.parent = os.getpid()
+
+    def distribution(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if os.getpid() != self.parent:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return np.zeros((np.atleast_2d(obs).shape[0], 4)), np.zeros((np.atleast_2d(obs).shape[0], 4))
+
+    def act(
+        self, obs: np.ndarray, deterministic: bool = False, rng: np.random.Generator | None = None
+    ) -> np.ndarray:
+        return self.distribution(obs)[0][0]
+
+
+def test_a_killed_worker_leaves_no_dataset_and_no_temp_files(
+    datasets_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    parent_teacher = _DiesInWorkers()
+    monkeypatch.setattr(teachers, "_FACTORIES", dict(teachers._FACTORIES))  # unregistered afterwards
+    teachers.register_teacher("dies", lambda spec, args: parent_teacher)
+    result = runner.invoke(
+        app,
+        [
+            "collect",
+            "--task",
+            "hover",
+            "--teacher",
+            "dies",
+            "--episodes",
+            "8",
+            "--workers",
+            "2",
+            "--noise",
+            "0",
+        ],
+    )
+    assert result.exit_code == 2, result.output
+    assert "a collection worker died; no dataset was written" in result.stderr
+    assert not (datasets_dir / "droneoffline" / "hover").exists()
+    assert not datasets_dir.exists() or not any(
+        p.name.startswith(".droneoffline-tmp-") for p in datasets_dir.iterdir()
+    )
