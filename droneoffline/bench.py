@@ -100,11 +100,11 @@ def bench_collect(task: str = "hover", episodes: int = 200, workers: int | None 
 
     from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset  # noqa: PLC0415
     from droneoffline.data.collect import default_workers  # noqa: PLC0415
-    from droneoffline.data.storage import _minari_root  # noqa: PLC0415
+    from droneoffline.data.storage import minari_root  # noqa: PLC0415
 
     workers = workers or default_workers()
     name = envs.task_name(task)
-    with tempfile.TemporaryDirectory() as tmp, _minari_root(Path(tmp)):
+    with tempfile.TemporaryDirectory() as tmp, minari_root(Path(tmp)):
         start = time.perf_counter()
         eps = collect_episodes(name, "pid:std=0.1", episodes, seed=0, workers=workers)
         collected = time.perf_counter()

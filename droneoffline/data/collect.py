@@ -9,11 +9,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 
+import gymnasium as gym
 import numpy as np
 
 from droneoffline import envs
 from droneoffline.errors import DroneOfflineError
-from droneoffline.teachers import make_teacher
+from droneoffline.teachers import Teacher, make_teacher
 
 
 class CollectionError(DroneOfflineError):
@@ -40,17 +41,13 @@ class Episode:
         return float(self.rewards.sum())
 
 
-def rollout(env: object, teacher_spec: str, seed: int, noise: float | None) -> Episode:
+def rollout(env: gym.Env, teacher: Teacher, seed: int, noise: float | None) -> Episode:
     """One teacher episode from ``env.reset(seed=seed)``.
 
     ``noise`` is the std of the Gaussian the teacher's actions are drawn from (None: the
     teacher's own std; 0: its mean). The action noise is seeded from the episode seed, so an
     episode is reproducible alone, whichever worker runs it.
     """
-    import gymnasium as gym  # noqa: PLC0415  (keeps worker start-up light)
-
-    assert isinstance(env, gym.Env)
-    teacher = make_teacher(teacher_spec)
     rng = np.random.default_rng([seed, 0x5EED])
     obs, info = env.reset(seed=seed)
     observations, actions, rewards, terms, truncs = [obs], [], [], [], []
@@ -88,8 +85,9 @@ def rollout(env: object, teacher_spec: str, seed: int, noise: float | None) -> E
 
 def _worker(task: str, teacher_spec: str, seeds: list[int], noise: float | None) -> list[Episode]:
     env = envs.make(task, disable_env_checker=True)
+    teacher = make_teacher(teacher_spec)
     try:
-        return [rollout(env, teacher_spec, s, noise) for s in seeds]
+        return [rollout(env, teacher, s, noise) for s in seeds]
     finally:
         env.close()
 
@@ -116,20 +114,15 @@ def collect_episodes(
     task = envs.task_name(task)
     seeds = list(range(seed, seed + episodes))
     workers = max(1, min(workers or default_workers(), episodes))
-    if workers == 1:
-        out = []
-        env = envs.make(task, disable_env_checker=True)
-        try:
-            for s in seeds:
-                out.append(rollout(env, teacher_spec, s, noise))
-                if on_episodes:
-                    on_episodes(1)
-        finally:
-            env.close()
-        return out
     chunk = max(1, min(25, episodes // (4 * workers) or 1))
     batches = [seeds[i : i + chunk] for i in range(0, len(seeds), chunk)]
     results: dict[int, list[Episode]] = {}
+    if workers == 1:
+        for i, batch in enumerate(batches):
+            results[i] = _worker(task, teacher_spec, batch, noise)
+            if on_episodes:
+                on_episodes(len(batch))
+        return [ep for i in range(len(batches)) for ep in results[i]]
     context = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
     try:

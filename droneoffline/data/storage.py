@@ -123,7 +123,8 @@ def _buffers(episodes: list[Episode]) -> list[Any]:
 
 
 @contextlib.contextmanager
-def _minari_root(root: Path) -> Iterator[None]:
+def minari_root(root: Path) -> Iterator[None]:
+    """Point Minari (and :func:`datasets_root`) at ``root`` for the duration of the block."""
     # Minari reads the datasets root from the environment on every call.
     old = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(root)
@@ -162,7 +163,7 @@ def write_dataset(
     root.mkdir(parents=True, exist_ok=True)
     tmp = root / f"{TMP_PREFIX}{uuid.uuid4().hex}"
     try:
-        with _minari_root(tmp), warnings.catch_warnings():
+        with minari_root(tmp), warnings.catch_warnings():
             # Minari warns about the optional author_email; the id's namespace is the contact.
             warnings.filterwarnings("ignore", message=".*author_email.*", category=UserWarning)
             dataset = minari.create_dataset_from_buffers(
@@ -227,8 +228,7 @@ def load(did_or_text: DatasetId | str) -> Any:
     did = resolve(did_or_text) if isinstance(did_or_text, str) else did_or_text
     path = dataset_path(did) / "data"
     try:
-        with _minari_root(datasets_root()):
-            dataset = minari.load_dataset(did.full)
+        dataset = minari.load_dataset(did.full)
         # Minari opens the HDF5 file lazily; open it now so a truncated file fails here.
         with h5py.File(path / "main_data.hdf5", "r") as f:
             if len(f.keys()) != dataset.total_episodes:
