@@ -7,9 +7,12 @@ from contextlib import contextmanager
 
 import typer
 
+from droneoffline.data.collect import default_workers
 from droneoffline.errors import DroneOfflineError
 
 EXIT_USER_ERROR = 2
+#: Worker processes of collecting commands when --workers is not given: every core (at most 8).
+DEFAULT_WORKERS = default_workers()
 
 
 @contextmanager

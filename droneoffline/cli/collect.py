@@ -10,9 +10,8 @@ import typer
 from tqdm import tqdm
 
 from droneoffline import envs
-from droneoffline.cli._common import user_errors
+from droneoffline.cli._common import DEFAULT_WORKERS, user_errors
 from droneoffline.data import collect_episodes, parse_dataset_id, reference_scores, write_dataset
-from droneoffline.data.collect import default_workers
 from droneoffline.data.ids import DatasetId, DatasetIdError
 from droneoffline.data.reference import EXPERT_TEACHER
 from droneoffline.data.storage import ensure_new
@@ -36,7 +35,7 @@ def collect(
         ),
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the first episode; episode i uses SEED+i.")] = 0,
-    workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = default_workers(),
+    workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = DEFAULT_WORKERS,
     dataset_id: Annotated[
         str | None, typer.Option(help="Dataset id or alias (default: droneoffline/<task>/<kind>-v0).")
     ] = None,

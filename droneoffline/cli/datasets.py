@@ -1,19 +1,30 @@
-"""``droneoffline datasets``: list and inspect local datasets."""
+"""``droneoffline datasets``: the benchmark suite and local datasets: build, verify, inspect, share."""
 
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
+from tqdm import tqdm
 
-from droneoffline.cli._common import user_errors
-from droneoffline.data import datasets_root, list_local, load, normalized_score, resolve
-from droneoffline.data.reference import ReferenceScores
-from droneoffline.data.storage import episode_returns, metadata
+from droneoffline.cli._common import DEFAULT_WORKERS, user_errors
+from droneoffline.data import datasets_root, list_local, parse_dataset_id, resolve, share, suite
+from droneoffline.data.recipes import default_recipes_dir, load_recipes
+from droneoffline.data.storage import exists, metadata
+from droneoffline.errors import DroneOfflineError
 
-app = typer.Typer(help="Datasets: list and show local Minari datasets.", no_args_is_help=True)
+app = typer.Typer(
+    help="Datasets: build the benchmark suite, list, show, combine, aggregate, pack, share.",
+    no_args_is_help=True,
+)
+
+RecipesOption = Annotated[
+    Path | None, typer.Option(help="Recipes folder (default: ./datasets of the checkout).")
+]
+WorkersOption = Annotated[int, typer.Option(min=1, help="Worker processes.")]
 
 
 @app.command("list")
@@ -35,31 +46,199 @@ def show(
     dataset_id: Annotated[str, typer.Argument(help="Dataset id or alias, e.g. hover-expert-v0.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
-    """Episodes, steps, returns, normalised score and metadata of one dataset."""
+    """Episodes, steps, returns, success rate, normalised score and teacher of one dataset."""
     with user_errors():
-        did = resolve(dataset_id)
-        dataset = load(did)
-        meta = metadata(did)
-    returns = episode_returns(dataset)
-    refs = ReferenceScores(float(meta["ref_min_score"]), float(meta["ref_max_score"]))
-    summary = {
-        "id": did.full,
-        "alias": did.alias,
-        "env_id": dataset.spec.env_spec.id if dataset.spec.env_spec else None,
-        "episodes": int(dataset.total_episodes),
-        "steps": int(dataset.total_steps),
-        "mean_return": float(returns.mean()),
-        "std_return": float(returns.std()),
-        "min_return": float(returns.min()),
-        "max_return": float(returns.max()),
-        "normalized_score": float(np.mean(normalized_score(returns, refs))),
-        "ref_min_score": refs.ref_min_score,
-        "ref_max_score": refs.ref_max_score,
-        "teacher": meta.get("algorithm_name"),
-        "description": meta.get("description"),
-    }
+        summary = suite.summary(resolve(dataset_id))
     if as_json:
         typer.echo(json.dumps(summary))
         return
     for key, value in summary.items():
         typer.echo(f"{key:<18}{value:.2f}" if isinstance(value, float) else f"{key:<18}{value}")
+
+
+@app.command("build")
+def build(
+    dataset_ids: Annotated[list[str] | None, typer.Argument(help="Dataset ids or aliases to build.")] = None,
+    all_: Annotated[bool, typer.Option("--all", help="Build every recipe.")] = False,
+    recipes: RecipesOption = None,
+    workers: WorkersOption = DEFAULT_WORKERS,
+    record: Annotated[
+        bool,
+        typer.Option(help="Record the new content hashes in <recipes>/checksums, replacing those there."),
+    ] = False,
+) -> None:
+    """Make datasets from their recipes (sources of combined ones first), write their cards, check hashes.
+
+    A dataset that exists already is skipped. A new hash is recorded where none was; one
+    that differs from the recorded hash is an error (the dataset is kept, for inspection).
+    """
+    with user_errors():
+        folder = recipes or default_recipes_dir()
+        book = load_recipes(folder)
+        if all_ == bool(dataset_ids):
+            raise DroneOfflineError("name the datasets to build, or --all (not both)")
+        targets = sorted(book) if all_ else [parse_dataset_id(d) for d in dataset_ids or []]
+        order = suite.build_order(targets, book)
+        checksums = suite.read_checksums(folder)
+    mismatched = []
+    for did in order:
+        recipe = book[did]
+        if exists(did):
+            typer.echo(f"{did.alias:<32} exists, skipped")
+        else:
+            with (
+                user_errors(),
+                tqdm(
+                    total=recipe.episodes or None,
+                    desc=f"build {did.alias}",
+                    unit="ep",
+                    leave=False,
+                    disable=None,
+                ) as bar,
+            ):
+                suite.build(recipe, workers=workers, on_episodes=bar.update)
+        digest = suite.content_hash(did)
+        recorded = checksums.get(did.alias)
+        if recorded is None or record:
+            checksums[did.alias] = digest
+            state = "recorded"
+        elif recorded == digest:
+            state = "matches checksums"
+        else:
+            state = f"DIFFERS from checksums ({recorded[:12]}...)"
+            mismatched.append(did.alias)
+        (folder / f"{did.alias}.md").write_text(suite.card(did, recipe, digest))
+        steps = metadata(did).get("total_steps")
+        typer.echo(f"{did.alias:<32} {steps:>8} steps  sha256 {digest[:12]}...  {state}")
+    suite.write_checksums(folder, checksums)
+    if mismatched:
+        typer.echo(f"error: content differs from the recorded checksums: {', '.join(mismatched)}", err=True)
+        raise typer.Exit(1)
+
+
+@app.command("verify")
+def verify(
+    dataset_ids: Annotated[
+        list[str] | None, typer.Argument(help="Dataset ids or aliases (default: all built).")
+    ] = None,
+    recipes: RecipesOption = None,
+) -> None:
+    """Check local datasets against the content hashes in <recipes>/checksums."""
+    with user_errors():
+        folder = recipes or default_recipes_dir()
+        checksums = suite.read_checksums(folder)
+        targets = (
+            [resolve(d) for d in dataset_ids]
+            if dataset_ids
+            else [d for d in list_local() if d.alias in checksums]
+        )
+    if not targets:
+        typer.echo(f"nothing to verify: no local dataset has a checksum in {folder / suite.CHECKSUMS_FILE}")
+        raise typer.Exit(1)
+    failed = 0
+    for did in targets:
+        try:
+            digest = suite.verify(did, checksums)
+            typer.echo(f"{did.alias:<32} OK  {digest[:12]}...")
+        except suite.ChecksumError as err:
+            typer.echo(f"{did.alias:<32} FAILED  {err}")
+            failed += 1
+    if failed:
+        typer.echo(f"error: {failed} of {len(targets)} datasets failed verification", err=True)
+        raise typer.Exit(1)
+
+
+@app.command("card")
+def card(
+    dataset_id: Annotated[str, typer.Argument(help="Dataset id or alias.")],
+    out: Annotated[Path | None, typer.Option(help="Write the card here instead of printing it.")] = None,
+) -> None:
+    """A markdown card generated from the dataset: episodes, steps, returns, reference scores."""
+    with user_errors():
+        text = suite.card(resolve(dataset_id))
+    if out:
+        out.write_text(text)
+        typer.echo(f"wrote {out}")
+    else:
+        typer.echo(text)
+
+
+@app.command("combine")
+def combine(
+    dataset_ids: Annotated[list[str], typer.Argument(help="Two or more datasets of one task.")],
+    out: Annotated[str, typer.Option(help="Id or alias of the new dataset.")],
+) -> None:
+    """A new dataset with the episodes of the given ones, reference scores kept."""
+    with user_errors():
+        path = share.combine([resolve(d) for d in dataset_ids], parse_dataset_id(out))
+    typer.echo(f"{parse_dataset_id(out).full}: written to {path}")
+
+
+@app.command("aggregate")
+def aggregate(
+    dataset_id: Annotated[str, typer.Argument(help="Dataset id or alias.")],
+    episodes: Annotated[int, typer.Option(min=1, help="Teacher episodes to add.")],
+    out: Annotated[
+        str | None, typer.Option(help="Id of the new version (default: the next free one).")
+    ] = None,
+    workers: WorkersOption = DEFAULT_WORKERS,
+) -> None:
+    """A new version with more episodes of the teacher the dataset records (DAgger-style growth)."""
+    with user_errors():
+        did = resolve(dataset_id)
+        with tqdm(total=episodes, desc=f"aggregate {did.alias}", unit="ep", leave=False, disable=None) as bar:
+            target, path = share.aggregate(
+                did,
+                episodes,
+                workers=workers,
+                out=parse_dataset_id(out) if out else None,
+                on_episodes=bar.update,
+            )
+    meta = metadata(target)
+    typer.echo(
+        f"{target.full}: {meta['total_episodes']} episodes, {meta['total_steps']} steps, written to {path}"
+    )
+
+
+@app.command("pack")
+def pack(
+    dataset_id: Annotated[str, typer.Argument(help="Dataset id or alias.")],
+    out: Annotated[Path | None, typer.Option(help="Archive path (default: ./<alias>.tar.gz).")] = None,
+) -> None:
+    """One .tar.gz with the dataset's files, a manifest and their checksums."""
+    with user_errors():
+        path = share.pack(resolve(dataset_id), out)
+    typer.echo(f"packed {path} ({path.stat().st_size / 1e6:.1f} MB)")
+
+
+@app.command("unpack")
+def unpack(archive: Annotated[Path, typer.Argument(help="A .tar.gz made by `datasets pack`.")]) -> None:
+    """Check an archive against its manifest and install the dataset (never overwrites)."""
+    with user_errors():
+        did = share.unpack(archive)
+    typer.echo(f"installed {did.full} under {datasets_root()}")
+
+
+RemoteOption = Annotated[str, typer.Option(help="Minari remote, hf://ORG (Hugging Face) or gcp://BUCKET.")]
+
+
+@app.command("publish")
+def publish(
+    dataset_id: Annotated[str, typer.Argument(help="Dataset id or alias.")], remote: RemoteOption
+) -> None:
+    """Upload a dataset with Minari's remote support; the token comes from HF_TOKEN or MINARI_TOKEN."""
+    with user_errors():
+        did = resolve(dataset_id)
+        share.publish(did, remote, os.environ.get("HF_TOKEN") or os.environ.get("MINARI_TOKEN"))
+    typer.echo(f"published {did.full} to {remote}")
+
+
+@app.command("download")
+def download(
+    dataset_id: Annotated[str, typer.Argument(help="Dataset id or alias.")], remote: RemoteOption
+) -> None:
+    """Download a dataset with Minari's remote support into $MINARI_DATASETS_PATH."""
+    with user_errors():
+        did = parse_dataset_id(dataset_id)
+        path = share.download(did, remote)
+    typer.echo(f"downloaded {did.full} to {path}")

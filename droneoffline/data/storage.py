@@ -123,18 +123,42 @@ def _buffers(episodes: list[Episode]) -> list[Any]:
 
 
 @contextlib.contextmanager
-def minari_root(root: Path) -> Iterator[None]:
-    """Point Minari (and :func:`datasets_root`) at ``root`` for the duration of the block."""
-    # Minari reads the datasets root from the environment on every call.
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(root)
+def scoped_env(name: str, value: str) -> Iterator[None]:
+    """Set an environment variable for the duration of the block (Minari reads its settings there)."""
+    old = os.environ.get(name)
+    os.environ[name] = value
     try:
         yield
     finally:
         if old is None:
-            os.environ.pop("MINARI_DATASETS_PATH", None)
+            os.environ.pop(name, None)
         else:
-            os.environ["MINARI_DATASETS_PATH"] = old
+            os.environ[name] = old
+
+
+def minari_root(root: Path) -> contextlib.AbstractContextManager[None]:
+    """Point Minari (and :func:`datasets_root`) at ``root`` for the duration of the block."""
+    return scoped_env("MINARI_DATASETS_PATH", str(root))
+
+
+@contextlib.contextmanager
+def staging(did: DatasetId) -> Iterator[Path]:
+    """A temporary datasets root beside the real one; on success its ``did`` is renamed into place.
+
+    Whatever the block leaves at ``<staging>/<did.full>`` becomes the dataset, all at once;
+    if the block fails or is interrupted, the staging folder is removed and nothing appears.
+    """
+    root = datasets_root()
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = root / f"{TMP_PREFIX}{uuid.uuid4().hex}"
+    try:
+        yield tmp
+        target = dataset_path(did)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.rename(tmp / did.full, target)
+        ensure_namespaces(did)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def write_dataset(
@@ -159,36 +183,24 @@ def write_dataset(
     if not episodes:
         raise DroneOfflineError("no episodes to write")
     _check_episodes(did, episodes)
-    root = datasets_root()
-    root.mkdir(parents=True, exist_ok=True)
-    tmp = root / f"{TMP_PREFIX}{uuid.uuid4().hex}"
-    try:
-        with minari_root(tmp), warnings.catch_warnings():
-            # Minari warns about the optional author_email; the id's namespace is the contact.
-            warnings.filterwarnings("ignore", message=".*author_email.*", category=UserWarning)
-            dataset = minari.create_dataset_from_buffers(
-                dataset_id=did.full,
-                buffer=_buffers(episodes),
-                env=envs.env_id(did.task),
-                eval_env=envs.env_id(did.task),
-                algorithm_name=teacher_spec,
-                author={AUTHOR},
-                code_permalink=_code_permalink(),
-                ref_min_score=ref_min_score,
-                ref_max_score=ref_max_score,
-                description=description,
-                requirements=[f"droneoffline=={__version__}"],
-            )
-            dataset.storage.update_metadata(
-                {"droneoffline": {"teacher": teacher_spec, **(extra_metadata or {})}}
-            )
-        target = dataset_path(did)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        _ensure_namespaces(did, tmp)
-        os.rename(tmp / did.full, target)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return target
+    with staging(did) as tmp, minari_root(tmp), warnings.catch_warnings():
+        # Minari warns about the optional author_email; the id's namespace is the contact.
+        warnings.filterwarnings("ignore", message=".*author_email.*", category=UserWarning)
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id=did.full,
+            buffer=_buffers(episodes),
+            env=envs.env_id(did.task),
+            eval_env=envs.env_id(did.task),
+            algorithm_name=teacher_spec,
+            author={AUTHOR},
+            code_permalink=_code_permalink(),
+            ref_min_score=ref_min_score,
+            ref_max_score=ref_max_score,
+            description=description,
+            requirements=[f"droneoffline=={__version__}"],
+        )
+        dataset.storage.update_metadata({"droneoffline": {"teacher": teacher_spec, **(extra_metadata or {})}})
+    return dataset_path(did)
 
 
 def _check_episodes(did: DatasetId, episodes: list[Episode]) -> None:
@@ -211,14 +223,15 @@ def _check_episodes(did: DatasetId, episodes: list[Episode]) -> None:
             raise DroneOfflineError(f"episode {i} has a non-finite observation or reward")
 
 
-def _ensure_namespaces(did: DatasetId, tmp: Path) -> None:
-    # Minari keeps a namespace_metadata.json in each namespace folder; copy those it made.
+def ensure_namespaces(did: DatasetId) -> None:
+    """Give the dataset's Minari namespaces their ``namespace_metadata.json`` where it is missing."""
+    from minari.namespace import create_namespace  # noqa: PLC0415
+
     root = datasets_root()
     for ns in ("droneoffline", f"droneoffline/{did.task}"):
-        src, dst = tmp / ns / "namespace_metadata.json", root / ns / "namespace_metadata.json"
-        if src.exists() and not dst.exists():
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, dst)
+        if not (root / ns / "namespace_metadata.json").exists():
+            with minari_root(root), contextlib.suppress(ValueError):  # made meanwhile
+                create_namespace(ns)
 
 
 def load(did_or_text: DatasetId | str) -> Any:

@@ -1,0 +1,143 @@
+"""Dataset recipes: the TOML files under ``datasets/`` that say how each benchmark dataset is made.
+
+A collected recipe names the teacher, its action noise, the number of episodes and the
+first seed; a combined recipe names the datasets it joins::
+
+    task = "hover"                 # hover-expert-v0.toml
+    kind = "expert"
+    teacher = "pid:std=0.1"
+    noise = 0.1
+    episodes = 420
+    seed = 0
+    description = "..."
+
+    task = "hover"                 # hover-medium-expert-v0.toml
+    kind = "medium-expert"
+    combine = ["hover-medium-v0", "hover-expert-v0"]
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from droneoffline import envs
+from droneoffline.data.ids import DatasetId, parse_dataset_id
+from droneoffline.errors import DroneOfflineError
+from droneoffline.teachers import TeacherSpecError, make_teacher
+
+_COLLECTED = {"task", "kind", "teacher", "noise", "episodes", "seed", "description"}
+_COMBINED = {"task", "kind", "combine", "description"}
+
+
+class RecipeError(DroneOfflineError):
+    """A recipe file that is missing, unreadable, or has a missing or wrong field."""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """One dataset's recipe; ``combine`` is empty for collected datasets."""
+
+    path: Path
+    dataset_id: DatasetId
+    description: str
+    teacher: str = ""
+    noise: float | None = None
+    episodes: int = 0
+    seed: int = 0
+    combine: tuple[DatasetId, ...] = field(default=())
+
+    @property
+    def is_combined(self) -> bool:
+        return bool(self.combine)
+
+
+def default_recipes_dir() -> Path:
+    """``./datasets`` if it holds recipes, else the ``datasets/`` folder of this checkout."""
+    here = Path.cwd() / "datasets"
+    if any(here.glob("*.toml")):
+        return here
+    return Path(__file__).resolve().parents[2] / "datasets"
+
+
+def _field(path: Path, raw: dict[str, Any], key: str, kind: type | tuple[type, ...]) -> Any:
+    if key not in raw:
+        raise RecipeError(f"recipe {path}: missing field {key!r}")
+    value = raw[key]
+    if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
+        names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+        raise RecipeError(f"recipe {path}: field {key!r} must be {names}, got {value!r}")
+    return value
+
+
+def load_recipe(path: Path) -> Recipe:
+    """Read and check one recipe; its file name must be the dataset's alias plus ``.toml``."""
+    try:
+        raw = tomllib.loads(path.read_text())
+    except OSError as err:
+        raise RecipeError(f"recipe {path}: cannot read it ({err.strerror})") from None
+    except tomllib.TOMLDecodeError as err:
+        raise RecipeError(f"recipe {path}: not valid TOML ({err})") from None
+    task = _field(path, raw, "task", str)
+    if task not in envs.TASKS:
+        raise RecipeError(f"recipe {path}: unknown task {task!r}; valid: {', '.join(envs.TASKS)}")
+    kind = _field(path, raw, "kind", str)
+    try:
+        did: DatasetId | None = parse_dataset_id(path.stem)
+    except DroneOfflineError:
+        did = None
+    if did is None or (did.task, did.kind) != (task, kind):
+        raise RecipeError(f"recipe {path}: the file must be named {task}-{kind}-v<N>.toml for task and kind")
+    allowed = _COMBINED if "combine" in raw else _COLLECTED
+    unknown = sorted(set(raw) - allowed)
+    if unknown:
+        raise RecipeError(f"recipe {path}: unknown field {unknown[0]!r}; valid: {', '.join(sorted(allowed))}")
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise RecipeError(f"recipe {path}: field 'description' must be str, got {description!r}")
+    if "combine" in raw:
+        sources = _field(path, raw, "combine", list)
+        if len(sources) < 2 or not all(isinstance(s, str) for s in sources):
+            raise RecipeError(f"recipe {path}: field 'combine' must list at least two dataset ids")
+        ids = tuple(parse_dataset_id(s) for s in sources)
+        if any(s.task != task for s in ids):
+            raise RecipeError(f"recipe {path}: every dataset in 'combine' must be of task {task!r}")
+        return Recipe(path, did, description, combine=ids)
+    return _collected(path, raw, did, description)
+
+
+def _collected(path: Path, raw: dict[str, Any], did: DatasetId, description: str) -> Recipe:
+    teacher = _field(path, raw, "teacher", str)
+    try:
+        make_teacher(teacher)
+    except TeacherSpecError as err:
+        raise RecipeError(f"recipe {path}: {err}") from None
+    noise = raw.get("noise")
+    if noise is not None and (not isinstance(noise, int | float) or isinstance(noise, bool) or noise < 0):
+        raise RecipeError(f"recipe {path}: field 'noise' must be a number >= 0, got {noise!r}")
+    episodes = _field(path, raw, "episodes", int)
+    if episodes < 1:
+        raise RecipeError(f"recipe {path}: field 'episodes' must be >= 1, got {episodes}")
+    seed = _field(path, raw, "seed", int)
+    return Recipe(
+        path,
+        did,
+        description,
+        teacher=teacher,
+        noise=None if noise is None else float(noise),
+        episodes=episodes,
+        seed=seed,
+    )
+
+
+def load_recipes(directory: Path) -> dict[DatasetId, Recipe]:
+    """Every recipe in a folder, by dataset id."""
+    if not directory.is_dir():
+        raise RecipeError(f"no recipes folder at {directory}; pass --recipes DIR")
+    recipes = {}
+    for path in sorted(directory.glob("*.toml")):
+        recipe = load_recipe(path)
+        recipes[recipe.dataset_id] = recipe
+    return recipes

@@ -1,0 +1,254 @@
+"""Grow and share datasets: combine, aggregate, pack/unpack archives, publish/download via Minari remotes."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import os
+import re
+import tarfile
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from droneoffline import __version__
+from droneoffline.data.collect import collect_episodes
+from droneoffline.data.ids import DatasetId, parse_dataset_id
+from droneoffline.data.storage import (
+    TMP_PREFIX,
+    dataset_path,
+    datasets_root,
+    ensure_new,
+    metadata,
+    minari_root,
+    next_version,
+    scoped_env,
+    staging,
+    write_dataset,
+)
+from droneoffline.data.suite import content_hash, episodes_of
+from droneoffline.errors import DroneOfflineError
+
+MANIFEST = "manifest.json"
+_REMOTE = re.compile(r"(hf|gcp)://[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+class ArchiveError(DroneOfflineError):
+    """A dataset archive that is unreadable, incomplete or whose checksums do not match."""
+
+
+class RemoteError(DroneOfflineError):
+    """A remote that is malformed, unreachable, or needs a token or package that is missing."""
+
+
+def combine(sources: list[DatasetId], out: DatasetId) -> Path:
+    """A new dataset with the episodes of ``sources`` in order, reference scores kept.
+
+    Minari's ``combine_datasets`` drops the reference scores; writing the combined episodes
+    afresh keeps them and the atomic, never-overwrite write of every other dataset.
+    """
+    if len(sources) < 2:
+        raise DroneOfflineError("combine needs at least two datasets")
+    tasks = {s.task for s in sources} | {out.task}
+    if len(tasks) != 1:
+        raise DroneOfflineError(f"combine joins datasets of one task; got {', '.join(sorted(tasks))}")
+    ensure_new(out)
+    metas = [metadata(s) for s in sources]
+    refs = {(m["ref_min_score"], m["ref_max_score"]) for m in metas}
+    if len(refs) != 1:
+        raise DroneOfflineError(
+            "the datasets have different reference scores; they were not made by one suite"
+        )
+    ref_min, ref_max = refs.pop()
+    episodes = [ep for s in sources for ep in episodes_of(s)]
+    return write_dataset(
+        out,
+        episodes,
+        teacher_spec=str(metas[-1].get("algorithm_name", "")),
+        description=f"{out.alias}: the episodes of {', '.join(s.alias for s in sources)}",
+        ref_min_score=ref_min,
+        ref_max_score=ref_max,
+        extra_metadata={"kind": out.kind, "combined": [s.alias for s in sources]},
+    )
+
+
+def aggregate(
+    did: DatasetId,
+    episodes: int,
+    workers: int | None = None,
+    out: DatasetId | None = None,
+    on_episodes: Callable[[int], None] | None = None,
+) -> tuple[DatasetId, Path]:
+    """A new version of ``did`` with ``episodes`` more episodes of the teacher it records.
+
+    The new episodes continue the seeds after the largest one in the dataset, with the
+    dataset's own action noise, so aggregating is reproducible too.
+    """
+    meta = metadata(did)
+    extra = dict(meta.get("droneoffline") or {})
+    teacher = str(extra.get("teacher") or meta.get("algorithm_name") or "")
+    if not teacher:
+        raise DroneOfflineError(f"{did.alias} records no teacher to aggregate with")
+    old = episodes_of(did)
+    first_seed = max(e.seed for e in old) + 1
+    target = out or next_version(did)
+    ensure_new(target)
+    new = collect_episodes(
+        did.task,
+        teacher,
+        episodes,
+        first_seed,
+        noise=extra.get("noise"),
+        workers=workers,
+        on_episodes=on_episodes,
+    )
+    extra.update(
+        {"aggregated_from": did.alias, "aggregated_episodes": episodes, "aggregated_seed": first_seed}
+    )
+    path = write_dataset(
+        target,
+        old + new,
+        teacher_spec=str(meta.get("algorithm_name", teacher)),
+        description=f"{meta.get('description', '')} Aggregated: {episodes} more episodes of {teacher} "
+        f"from seed {first_seed}.".strip(),
+        ref_min_score=float(meta["ref_min_score"]),
+        ref_max_score=float(meta["ref_max_score"]),
+        extra_metadata=extra,
+    )
+    return target, path
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def pack(did: DatasetId, out: Path | None = None) -> Path:
+    """One ``.tar.gz`` with the dataset's files and a manifest of their sha256 and its content hash."""
+    src = dataset_path(did)
+    files = sorted(p for p in src.rglob("*") if p.is_file())
+    manifest = {
+        "dataset_id": did.full,
+        "alias": did.alias,
+        "droneoffline_version": __version__,
+        "content_hash": content_hash(did),
+        "files": {str(p.relative_to(src)): {"sha256": _sha256(p), "bytes": p.stat().st_size} for p in files},
+    }
+    out = out or Path(f"{did.alias}.tar.gz")
+    tmp = out.with_name(out.name + ".part")
+    try:
+        with tarfile.open(tmp, "w:gz") as tar:
+            data = json.dumps(manifest, indent=2).encode()
+            info = tarfile.TarInfo(f"{did.alias}/{MANIFEST}")
+            info.size = len(data)
+            tar.addfile(info, fileobj=_bytes_io(data))
+            for p in files:
+                tar.add(p, arcname=f"{did.alias}/{p.relative_to(src)}")
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out
+
+
+def _bytes_io(data: bytes) -> Any:
+    import io  # noqa: PLC0415
+
+    return io.BytesIO(data)
+
+
+def unpack(archive: Path) -> DatasetId:
+    """Install a packed dataset after checking every file against the manifest; atomic."""
+    if not archive.is_file():
+        raise ArchiveError(f"no archive at {archive}")
+    root = datasets_root()
+    root.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=root, prefix=TMP_PREFIX) as extracted:
+        try:
+            with tarfile.open(archive, "r:gz") as tar:
+                tar.extractall(extracted, filter="data")
+        except (tarfile.TarError, OSError, EOFError) as err:
+            raise ArchiveError(f"{archive} is not a readable dataset archive ({err})") from None
+        manifests = list(Path(extracted).glob(f"*/{MANIFEST}"))
+        if len(manifests) != 1:
+            raise ArchiveError(f"{archive} has no manifest ({MANIFEST})")
+        base = manifests[0].parent
+        manifest = json.loads(manifests[0].read_text())
+        did = parse_dataset_id(manifest["dataset_id"])
+        for rel, entry in manifest["files"].items():
+            path = base / rel
+            if not path.is_file():
+                raise ArchiveError(f"{archive}: {rel} is listed in the manifest but missing")
+            if _sha256(path) != entry["sha256"]:
+                raise ArchiveError(f"{archive}: checksum of {rel} does not match the manifest")
+        ensure_new(did)
+        (base / MANIFEST).unlink()
+        with staging(did) as stage:
+            (stage / did.full).parent.mkdir(parents=True)
+            os.rename(base, stage / did.full)
+    if content_hash(did) != manifest["content_hash"]:
+        # the files matched their checksums, so this is a packing bug, not a corrupt download
+        raise ArchiveError(f"{archive}: content hash of the installed {did.alias} differs from the manifest")
+    return did
+
+
+def check_remote(remote: str) -> str:
+    if not _REMOTE.fullmatch(remote):
+        raise RemoteError(f"malformed remote {remote!r}; expected hf://ORG or gcp://BUCKET")
+    return remote
+
+
+#: The package Minari needs for each kind of remote.
+_REMOTE_PACKAGES = {"hf": "huggingface_hub", "gcp": "google.cloud.storage"}
+
+
+def _remote_client(remote: str) -> None:
+    kind = remote.split("://", maxsplit=1)[0]
+    package = _REMOTE_PACKAGES[kind]
+    try:
+        found = importlib.util.find_spec(package) is not None
+    except ModuleNotFoundError:  # a parent package (google) is missing
+        found = False
+    if not found:
+        extra = "pip install 'droneoffline[hub]'" if kind == "hf" else "pip install 'minari[gcs]==0.5.4'"
+        raise RemoteError(f"the {kind} remote needs {package}: {extra}")
+
+
+def publish(did: DatasetId, remote: str, token: str | None) -> None:
+    """Upload a local dataset with Minari's ``upload_dataset`` (token from the environment)."""
+    check_remote(remote)
+    if not dataset_path(did).exists():
+        raise DroneOfflineError(f"no local dataset {did.alias!r} to publish")
+    if not token:
+        raise RemoteError(f"publishing to {remote} needs a token: set HF_TOKEN (or MINARI_TOKEN)")
+    _remote_client(remote)
+    import minari  # noqa: PLC0415
+
+    with scoped_env("MINARI_REMOTE", remote):
+        try:
+            minari.upload_dataset(did.full, token)
+        except Exception as err:  # network and service errors of any kind
+            raise RemoteError(
+                f"upload of {did.alias} to {remote} failed: {type(err).__name__}: {err}"
+            ) from None
+
+
+def download(did: DatasetId, remote: str) -> Path:
+    """Download a dataset with Minari's ``download_dataset`` into a temporary root, then move it in."""
+    check_remote(remote)
+    ensure_new(did)
+    _remote_client(remote)
+    import minari  # noqa: PLC0415
+
+    with staging(did) as tmp, minari_root(tmp):
+        try:
+            minari.download_dataset(f"{remote}/{did.full}")
+        except Exception as err:  # network and service errors of any kind
+            raise RemoteError(
+                f"download of {did.alias} from {remote} failed: {type(err).__name__}: {err}"
+            ) from None
+    return dataset_path(did)

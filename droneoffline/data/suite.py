@@ -1,0 +1,267 @@
+"""The benchmark suite: build datasets from recipes, content hashes, verification, cards."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from droneoffline import envs
+from droneoffline.data.collect import Episode, collect_episodes
+from droneoffline.data.ids import DatasetId
+from droneoffline.data.recipes import Recipe, RecipeError
+from droneoffline.data.reference import ReferenceScores, normalized_score, reference_scores
+from droneoffline.data.storage import dataset_path, exists, load, metadata, write_dataset
+from droneoffline.errors import DroneOfflineError
+
+CHECKSUMS_FILE = "checksums"
+#: Metadata that is part of a dataset's content; the code permalink (it names the commit)
+#: and Minari's own bookkeeping are not.
+_HASHED_METADATA = (
+    "dataset_id",
+    "total_episodes",
+    "total_steps",
+    "algorithm_name",
+    "ref_min_score",
+    "ref_max_score",
+    "env_spec",
+    "description",
+    "droneoffline",
+)
+
+
+class ChecksumError(DroneOfflineError):
+    """A dataset whose content hash is not the one recorded."""
+
+
+def episodes_of(did: DatasetId) -> list[Episode]:
+    """The episodes of a local dataset as arrays, in order."""
+    path = dataset_path(did) / "data" / "main_data.hdf5"
+    out = []
+    with h5py.File(path, "r") as f:
+        for name in sorted(f.keys(), key=lambda k: int(k.split("_")[1])):
+            g = f[name]
+            out.append(
+                Episode(
+                    seed=int(g.attrs.get("seed", -1)),
+                    observations=g["observations"][()],
+                    actions=g["actions"][()],
+                    rewards=g["rewards"][()],
+                    terminations=g["terminations"][()],
+                    truncations=g["truncations"][()],
+                    infos={k: g["infos"][k][()] for k in sorted(g["infos"].keys())},
+                )
+            )
+    return out
+
+
+def content_hash(did: DatasetId) -> str:
+    """sha256 of every array of every episode (name, dtype, shape, bytes) and of the content metadata.
+
+    File bytes are not hashed: HDF5 files differ in layout details between two writes of
+    the same data. Two builds of a recipe with the same platform and package versions give
+    the same hash.
+    """
+    h = hashlib.sha256()
+    path = dataset_path(did) / "data" / "main_data.hdf5"
+    with h5py.File(path, "r") as f:
+        for name in sorted(f.keys(), key=lambda k: int(k.split("_")[1])):
+            h.update(name.encode())
+
+            def visit(key: str, obj: Any) -> None:
+                if isinstance(obj, h5py.Dataset):
+                    data = np.ascontiguousarray(obj[()])
+                    h.update(f"{key}|{data.dtype.str}|{data.shape}".encode())
+                    h.update(data.tobytes())
+
+            f[name].visititems(visit)
+            h.update(json.dumps({k: int(v) for k, v in sorted(f[name].attrs.items())}).encode())
+    meta = metadata(did)
+    h.update(json.dumps({k: meta.get(k) for k in _HASHED_METADATA}, sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
+def read_checksums(directory: Path) -> dict[str, str]:
+    """alias -> content hash, from ``<recipes>/checksums`` (``<sha256>  <alias>`` lines)."""
+    path = directory / CHECKSUMS_FILE
+    if not path.exists():
+        return {}
+    out = {}
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        parts = line.split()
+        if len(parts) != 2 or len(parts[0]) != 64:
+            raise RecipeError(f"{path}:{n}: expected '<sha256>  <alias>', got {line!r}")
+        out[parts[1]] = parts[0]
+    return out
+
+
+def write_checksums(directory: Path, checksums: dict[str, str]) -> None:
+    lines = ["# content hashes of the datasets built from these recipes (droneoffline datasets verify)"]
+    lines += [f"{checksums[alias]}  {alias}" for alias in sorted(checksums)]
+    (directory / CHECKSUMS_FILE).write_text("\n".join(lines) + "\n")
+
+
+def build_order(targets: list[DatasetId], recipes: dict[DatasetId, Recipe]) -> list[DatasetId]:
+    """The targets and the datasets they combine, sources first."""
+    order: list[DatasetId] = []
+
+    def visit(did: DatasetId, chain: tuple[DatasetId, ...]) -> None:
+        if did in order:
+            return
+        if did in chain:
+            raise RecipeError(f"recipe {recipes[did].path}: combines itself through {chain[-1].alias}")
+        if did not in recipes:
+            raise RecipeError(
+                f"no recipe for {did.alias} (needed by {chain[-1].alias})"
+                if chain
+                else f"no recipe for {did.alias}"
+            )
+        for source in recipes[did].combine:
+            visit(source, (*chain, did))
+        order.append(did)
+
+    for did in targets:
+        visit(did, ())
+    return order
+
+
+def build(
+    recipe: Recipe, workers: int | None = None, on_episodes: Callable[[int], None] | None = None
+) -> Path:
+    """Make one dataset from its recipe (combined recipes need their sources built)."""
+    did = recipe.dataset_id
+    refs = reference_scores(did.task, workers=workers)
+    if recipe.is_combined:
+        missing = [s.alias for s in recipe.combine if not exists(s)]
+        if missing:
+            raise RecipeError(f"recipe {recipe.path}: build {', '.join(missing)} first")
+        episodes = [ep for s in recipe.combine for ep in episodes_of(s)]
+        teacher = str(metadata(recipe.combine[-1]).get("algorithm_name", ""))
+        extra: dict[str, Any] = {"kind": did.kind, "combined": [s.alias for s in recipe.combine]}
+    else:
+        episodes = collect_episodes(
+            did.task,
+            recipe.teacher,
+            recipe.episodes,
+            recipe.seed,
+            noise=recipe.noise,
+            workers=workers,
+            on_episodes=on_episodes,
+        )
+        teacher = recipe.teacher
+        extra = {"kind": did.kind, "noise": recipe.noise, "seed": recipe.seed, "episodes": recipe.episodes}
+    extra["recipe"] = recipe.path.name
+    description = recipe.description or f"{did.alias} built from {recipe.path.name}"
+    return write_dataset(
+        did,
+        episodes,
+        teacher_spec=teacher,
+        description=description,
+        ref_min_score=refs.ref_min_score,
+        ref_max_score=refs.ref_max_score,
+        extra_metadata=extra,
+    )
+
+
+def verify(did: DatasetId, checksums: dict[str, str]) -> str:
+    """The dataset's hash; raises :class:`ChecksumError` if it differs from the recorded one."""
+    if did.alias not in checksums:
+        raise ChecksumError(f"no checksum recorded for {did.alias}")
+    actual = content_hash(did)
+    if actual != checksums[did.alias]:
+        raise ChecksumError(
+            f"{did.alias}: content hash {actual[:12]}... differs from the recorded "
+            f"{checksums[did.alias][:12]}..."
+        )
+    return actual
+
+
+def summary(did: DatasetId) -> dict[str, Any]:
+    """Episodes, steps, return statistics, success rate and normalised score of a local dataset."""
+    dataset = load(did)
+    meta = metadata(did)
+    episodes = episodes_of(did)
+    returns = np.array([e.episode_return for e in episodes])
+    lengths = np.array([len(e) for e in episodes])
+    refs = ReferenceScores(float(meta["ref_min_score"]), float(meta["ref_max_score"]))
+    return {
+        "id": did.full,
+        "alias": did.alias,
+        "env_id": dataset.spec.env_spec.id if dataset.spec.env_spec else envs.env_id(did.task),
+        "episodes": len(episodes),
+        "steps": int(lengths.sum()),
+        "mean_return": float(returns.mean()),
+        "std_return": float(returns.std()),
+        "min_return": float(returns.min()),
+        "max_return": float(returns.max()),
+        "mean_length": float(lengths.mean()),
+        "success_rate": float(np.mean([bool(e.infos["success"][-1]) for e in episodes])),
+        "crash_rate": float(np.mean([bool(e.terminations[-1]) for e in episodes])),
+        "normalized_score": float(np.mean(normalized_score(returns, refs))),
+        "ref_min_score": refs.ref_min_score,
+        "ref_max_score": refs.ref_max_score,
+        "teacher": meta.get("algorithm_name"),
+        "description": meta.get("description"),
+    }
+
+
+def card(did: DatasetId, recipe: Recipe | None = None, checksum: str | None = None) -> str:
+    """A markdown dataset card, generated from the dataset itself."""
+    s = summary(did)
+    meta = metadata(did)
+    extra = meta.get("droneoffline", {})
+    rows = [
+        ("Dataset id", f"`{s['id']}` (alias `{s['alias']}`)"),
+        ("Environment", f"`{s['env_id']}`"),
+        ("Teacher", f"`{s['teacher']}`"),
+        ("Action noise (std)", "-" if extra.get("noise") is None else f"{extra['noise']:g}"),
+        ("Episodes", f"{s['episodes']:,}"),
+        ("Steps (transitions)", f"{s['steps']:,}"),
+        ("Mean episode length", f"{s['mean_length']:.1f}"),
+        (
+            "Return",
+            f"{s['mean_return']:.2f} +- {s['std_return']:.2f} (min {s['min_return']:.2f}, "
+            f"max {s['max_return']:.2f})",
+        ),
+        ("Normalised score", f"{s['normalized_score']:.1f}"),
+        ("Success rate", f"{s['success_rate']:.1%}"),
+        ("Crash rate", f"{s['crash_rate']:.1%}"),
+        (
+            "Reference scores",
+            f"min {s['ref_min_score']:.3f} (random), max {s['ref_max_score']:.3f} (expert teacher)",
+        ),
+    ]
+    if extra.get("combined"):
+        rows.append(("Combines", ", ".join(f"`{a}`" for a in extra["combined"])))
+    if checksum:
+        rows.append(("Content hash (sha256)", f"`{checksum}`"))
+    lines = [f"# {s['alias']}", "", str(s["description"]), ""]
+    if recipe is not None:
+        lines += [f"Made from the recipe `{recipe.path.name}`.", ""]
+    lines += ["| | |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in rows]
+    lines += [
+        "",
+        "Rebuild and check:",
+        "",
+        "```",
+        f"droneoffline datasets build {s['alias']}",
+        f"droneoffline datasets verify {s['alias']}",
+        "```",
+        "",
+        "Load:",
+        "",
+        "```python",
+        "import minari",
+        f'dataset = minari.load_dataset("{s["id"]}")',
+        "```",
+        "",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,265 @@
+"""Recipes, bit-identical builds, checksums, cards, combine, aggregate, pack and unpack."""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import json
+import tarfile
+from pathlib import Path
+
+import gymnasium as gym
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from droneoffline import envs
+from droneoffline.cli import app
+from droneoffline.data import parse_dataset_id, share, suite
+from droneoffline.data.recipes import RecipeError, default_recipes_dir, load_recipe, load_recipes
+from droneoffline.data.storage import DatasetExistsError, metadata
+
+runner = CliRunner()
+REPO_RECIPES = Path(__file__).resolve().parents[2] / "datasets"
+
+
+def _recipes(folder: Path, episodes: int = 3) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    for kind, noise, seed in (("expert", 0.1, 5), ("medium", 1.0, 50)):
+        (folder / f"hover-{kind}-v0.toml").write_text(
+            f'task = "hover"\nkind = "{kind}"\nteacher = "pid:std=0.1"\nnoise = {noise}\n'
+            f"episodes = {episodes}\nseed = {seed}\n"
+        )
+    (folder / "hover-medium-expert-v0.toml").write_text(
+        'task = "hover"\nkind = "medium-expert"\ncombine = ["hover-medium-v0", "hover-expert-v0"]\n'
+    )
+    return folder
+
+
+def test_the_committed_suite_has_every_task_and_kind_and_enough_expert_data() -> None:
+    book = load_recipes(REPO_RECIPES)
+    assert {(d.task, d.kind) for d in book} == {
+        (t, k) for t in envs.TASKS for k in ("random", "medium", "expert", "medium-expert")
+    }
+    for did, recipe in book.items():
+        if did.kind == "expert":
+            steps = gym.spec(envs.env_id(did.task)).max_episode_steps
+            assert recipe.episodes * steps >= 100_000, did
+    assert default_recipes_dir().resolve() == REPO_RECIPES.resolve() or (Path.cwd() / "datasets").is_dir()
+
+
+def test_a_build_is_bit_identical_and_verify_catches_a_changed_value(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folder = _recipes(tmp_path / "recipes")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "first"))
+    result = runner.invoke(app, ["datasets", "build", "hover-medium-expert-v0", "--recipes", str(folder)])
+    assert result.exit_code == 0, result.output
+    assert result.stdout.count("recorded") == 3
+    first = suite.read_checksums(folder)
+    assert set(first) == {"hover-expert-v0", "hover-medium-v0", "hover-medium-expert-v0"}
+    card = (folder / "hover-medium-v0.md").read_text()
+    assert "| Episodes | 3 |" in card and "Reference scores" in card and first["hover-medium-v0"] in card
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "second"))  # a new machine, same recipes
+    again = runner.invoke(app, ["datasets", "build", "--all", "--recipes", str(folder)])
+    assert again.exit_code == 0, again.output
+    assert again.stdout.count("matches checksums") == 3
+    assert runner.invoke(app, ["datasets", "verify", "--recipes", str(folder)]).exit_code == 0
+
+    h5 = tmp_path / "second/droneoffline/hover/expert-v0/data/main_data.hdf5"
+    with h5py.File(h5, "r+") as f:
+        f["episode_1/rewards"][3] += 1e-6
+    result = runner.invoke(app, ["datasets", "verify", "--recipes", str(folder)])
+    assert result.exit_code == 1
+    assert "hover-expert-v0" in result.stdout and "FAILED" in result.stdout
+    assert result.stdout.count(" OK ") == 2
+
+
+def test_a_combined_recipe_joins_its_sources_in_order(tmp_path: Path) -> None:
+    folder = _recipes(tmp_path / "recipes", episodes=2)
+    assert (
+        runner.invoke(
+            app, ["datasets", "build", "hover-medium-expert-v0", "--recipes", str(folder)]
+        ).exit_code
+        == 0
+    )
+    medium, expert, both = (
+        suite.episodes_of(parse_dataset_id(f"hover-{k}-v0")) for k in ("medium", "expert", "medium-expert")
+    )
+    assert [e.seed for e in both] == [e.seed for e in medium + expert] == [50, 51, 5, 6]
+    np.testing.assert_array_equal(both[2].actions, expert[0].actions)
+    meta = metadata(parse_dataset_id("hover-medium-expert-v0"))
+    assert meta["ref_max_score"] == metadata(parse_dataset_id("hover-expert-v0"))["ref_max_score"]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('kind = "expert"\nteacher = "pid"\nepisodes = 3\nseed = 0\n', "missing field 'task'"),
+        (
+            'task = "hover"\nkind = "expert"\nteacher = "pid"\nepisodes = "many"\nseed = 0\n',
+            "field 'episodes' must be int",
+        ),
+        (
+            'task = "hover"\nkind = "expert"\nteacher = "pid"\nepisodes = 3\nseed = 0\ncolour = 1\n',
+            "unknown field 'colour'",
+        ),
+        (
+            'task = "hover"\nkind = "expert"\nteacher = "pdi"\nepisodes = 3\nseed = 0\n',
+            "unknown teacher 'pdi'",
+        ),
+        (
+            'task = "hover"\nkind = "expert"\nteacher = "pid"\nepisodes = 0\nseed = 0\n',
+            "'episodes' must be >= 1",
+        ),
+        (
+            'task = "hover"\nkind = "medium"\nteacher = "pid"\nepisodes = 3\nseed = 0\n',
+            "must be named hover-medium-v<N>",
+        ),
+        ('task = "hover"\nkind = "expert\n', "not valid TOML"),
+    ],
+)
+def test_bad_recipes_name_the_file_and_the_field(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "hover-expert-v0.toml"
+    path.write_text(text)
+    with pytest.raises(RecipeError, match=message) as info:
+        load_recipe(path)
+    assert str(path) in str(info.value)
+    result = runner.invoke(app, ["datasets", "build", "--all", "--recipes", str(tmp_path)])
+    assert result.exit_code == 2 and message.split("'", maxsplit=1)[0] in result.stderr
+
+
+def test_aggregate_adds_exactly_the_episodes_asked_for_as_a_new_version(tmp_path: Path) -> None:
+    folder = _recipes(tmp_path / "recipes", episodes=3)
+    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "--recipes", str(folder)])
+    result = runner.invoke(app, ["datasets", "aggregate", "hover-expert-v0", "--episodes", "2"])
+    assert result.exit_code == 0, result.output
+    old, new = (
+        suite.episodes_of(parse_dataset_id("hover-expert-v0")),
+        suite.episodes_of(parse_dataset_id("hover-expert-v1")),
+    )
+    assert len(old) == 3 and len(new) == 5
+    assert [e.seed for e in new] == [5, 6, 7, 8, 9]
+    np.testing.assert_array_equal(new[0].observations, old[0].observations)
+    meta = metadata(parse_dataset_id("hover-expert-v1"))
+    assert (
+        meta["droneoffline"]["aggregated_from"] == "hover-expert-v0" and meta["droneoffline"]["noise"] == 0.1
+    )
+
+
+def test_combine_keeps_reference_scores_and_refuses_mixed_tasks(tmp_path: Path) -> None:
+    folder = _recipes(tmp_path / "recipes", episodes=2)
+    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "hover-medium-v0", "--recipes", str(folder)])
+    result = runner.invoke(
+        app, ["datasets", "combine", "hover-expert-v0", "hover-medium-v0", "--out", "hover-mix-v0"]
+    )
+    assert result.exit_code == 0, result.output
+    meta = metadata(parse_dataset_id("hover-mix-v0"))
+    assert meta["total_episodes"] == 4 and meta["ref_min_score"] is not None
+    bad = runner.invoke(
+        app, ["datasets", "combine", "hover-expert-v0", "hover-medium-v0", "--out", "zigzag-mix-v0"]
+    )
+    assert bad.exit_code == 2 and "one task" in bad.stderr
+
+
+def test_pack_and_unpack_move_a_dataset_between_machines(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folder = _recipes(tmp_path / "recipes", episodes=2)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "a"))
+    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "--recipes", str(folder)])
+    digest = suite.content_hash(parse_dataset_id("hover-expert-v0"))
+    archive = tmp_path / "hover.tar.gz"
+    assert runner.invoke(app, ["datasets", "pack", "hover-expert-v0", "--out", str(archive)]).exit_code == 0
+    with tarfile.open(archive) as tar:
+        manifest = json.load(tar.extractfile("hover-expert-v0/manifest.json"))  # type: ignore[arg-type]
+    assert manifest["content_hash"] == digest and "data/main_data.hdf5" in manifest["files"]
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "b"))
+    result = runner.invoke(app, ["datasets", "unpack", str(archive)])
+    assert result.exit_code == 0, result.output
+    assert suite.content_hash(parse_dataset_id("hover-expert-v0")) == digest
+    again = runner.invoke(app, ["datasets", "unpack", str(archive)])
+    assert again.exit_code == 2 and "never overwritten" in again.stderr
+
+
+def test_an_archive_whose_checksums_do_not_match_installs_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folder = _recipes(tmp_path / "recipes", episodes=2)
+    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "--recipes", str(folder)])
+    good = share.pack(parse_dataset_id("hover-expert-v0"), tmp_path / "good.tar.gz")
+    bad = tmp_path / "bad.tar.gz"
+    with tarfile.open(good) as src, tarfile.open(bad, "w:gz") as dst:
+        for member in src.getmembers():
+            data = src.extractfile(member).read()  # type: ignore[union-attr]
+            if member.name.endswith("metadata.json"):
+                data = data.replace(b"pid:std=0.1", b"pid:std=0.9")
+                member.size = len(data)
+            dst.addfile(member, io.BytesIO(data))
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "c"))
+    result = runner.invoke(app, ["datasets", "unpack", str(bad)])
+    assert result.exit_code == 2 and "checksum of data/metadata.json does not match" in result.stderr
+    root = tmp_path / "c"
+    assert not (root / "droneoffline/hover/expert-v0").exists()
+    assert not any(p.name.startswith(".droneoffline-tmp-") for p in root.iterdir())
+    truncated = tmp_path / "cut.tar.gz"
+    truncated.write_bytes(good.read_bytes()[:500])
+    cut = runner.invoke(app, ["datasets", "unpack", str(truncated)])
+    assert cut.exit_code == 2 and "not a readable dataset archive" in cut.stderr
+
+
+def test_publish_and_download_check_everything_short_of_the_network(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folder = _recipes(tmp_path / "recipes", episodes=1)
+    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "--recipes", str(folder)])
+    monkeypatch.delenv("HF_TOKEN", raising=False)
+    monkeypatch.delenv("MINARI_TOKEN", raising=False)
+    cases = [
+        (
+            ["datasets", "publish", "hover-expert-v0", "--remote", "s3://bucket"],
+            "malformed remote 's3://bucket'",
+        ),
+        (
+            ["datasets", "publish", "hover-expert-v0", "--remote", "hf://my-org"],
+            "needs a token: set HF_TOKEN",
+        ),
+        (
+            ["datasets", "publish", "hover-expert-v9", "--remote", "hf://my-org"],
+            "no dataset 'hover-expert-v9'",
+        ),
+        (["datasets", "download", "hover-expert-v0", "--remote", "hf://my-org"], "never overwritten"),
+        (["datasets", "download", "hover-expert-v1", "--remote", "hf:/my-org"], "malformed remote"),
+    ]
+    for args, message in cases:
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        assert message in result.stderr, (args, result.stderr)
+
+
+def test_build_needs_ids_or_all_and_names_missing_recipes(tmp_path: Path) -> None:
+    folder = _recipes(tmp_path / "recipes")
+    neither = runner.invoke(app, ["datasets", "build", "--recipes", str(folder)])
+    assert neither.exit_code == 2 and "or --all" in neither.stderr
+    missing = runner.invoke(app, ["datasets", "build", "zigzag-expert-v0", "--recipes", str(folder)])
+    assert missing.exit_code == 2 and "no recipe for zigzag-expert-v0" in missing.stderr
+    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "hover-medium-v0", "--recipes", str(folder)])
+    with pytest.raises(DatasetExistsError):  # combine never writes over an existing id either
+        share.combine([parse_dataset_id("hover-medium-v0")] * 2, parse_dataset_id("hover-expert-v0"))
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("huggingface_hub") is not None, reason="the hub client is installed"
+)
+def test_publish_without_the_hub_client_says_how_to_install_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folder = _recipes(tmp_path / "recipes", episodes=1)
+    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "--recipes", str(folder)])
+    monkeypatch.setenv("HF_TOKEN", "hf_not_a_real_token")
+    result = runner.invoke(app, ["datasets", "publish", "hover-expert-v0", "--remote", "hf://my-org"])
+    assert result.exit_code == 2
+    assert "pip install 'droneoffline[hub]'" in result.stderr
