@@ -15,11 +15,20 @@ EXIT_USER_ERROR = 2
 DEFAULT_WORKERS = default_workers()
 
 
+EXIT_INTERRUPTED = 130
+
+
 @contextmanager
-def user_errors() -> Iterator[None]:
-    """Report a :class:`DroneOfflineError` as ``error: ...`` on stderr and exit with 2."""
+def user_errors(interrupted: str = "interrupted") -> Iterator[None]:
+    """Report a :class:`DroneOfflineError` as ``error: ...`` on stderr and exit with 2.
+
+    Ctrl-C prints ``interrupted`` (what the command leaves behind) and exits with 130.
+    """
     try:
         yield
     except DroneOfflineError as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(EXIT_USER_ERROR) from None
+    except KeyboardInterrupt:
+        typer.echo(interrupted, err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None

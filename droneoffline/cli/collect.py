@@ -41,7 +41,7 @@ def collect(
     ] = None,
 ) -> None:
     """Roll out a teacher and write the episodes as a Minari dataset (HDF5)."""
-    with user_errors():
+    with user_errors(interrupted="interrupted: no dataset was written"):
         name = envs.task_name(task)
         did = parse_dataset_id(dataset_id) if dataset_id else DatasetId(name, kind, 0)
         if did.task != name:

@@ -87,7 +87,7 @@ def build(
             typer.echo(f"{did.alias:<32} exists, skipped")
         else:
             with (
-                user_errors(),
+                user_errors(f"interrupted: {did.alias} was not written"),
                 tqdm(
                     total=recipe.episodes or None,
                     desc=f"build {did.alias}",
@@ -184,7 +184,7 @@ def aggregate(
     workers: WorkersOption = DEFAULT_WORKERS,
 ) -> None:
     """A new version with more episodes of the teacher the dataset records (DAgger-style growth)."""
-    with user_errors():
+    with user_errors("interrupted: no new version was written"):
         did = resolve(dataset_id)
         with tqdm(total=episodes, desc=f"aggregate {did.alias}", unit="ep", leave=False, disable=None) as bar:
             target, path = share.aggregate(

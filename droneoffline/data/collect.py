@@ -133,6 +133,12 @@ def collect_episodes(
                 on_episodes(len(results[futures[future]]))
     except BrokenProcessPool:
         raise CollectionError("a collection worker died; no dataset was written") from None
+    except BaseException:
+        # Ctrl-C or an error: stop the workers now instead of letting them finish their batches
+        # (the interpreter would wait for them at exit). ProcessPoolExecutor has no public way.
+        for process in list(getattr(executor, "_processes", {}).values()):
+            process.terminate()
+        raise
     finally:
         executor.shutdown(wait=False, cancel_futures=True)
     return [ep for i in range(len(batches)) for ep in results[i]]

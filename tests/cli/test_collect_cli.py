@@ -5,6 +5,9 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -107,6 +110,40 @@ def test_a_killed_worker_leaves_no_dataset_and_no_temp_files(
     assert result.exit_code == 2, result.output
     assert "a collection worker died; no dataset was written" in result.stderr
     assert not (datasets_dir / "droneoffline" / "hover").exists()
+    assert not datasets_dir.exists() or not any(
+        p.name.startswith(".droneoffline-tmp-") for p in datasets_dir.iterdir()
+    )
+
+
+def test_ctrl_c_during_collect_leaves_no_dataset_and_no_temp_files(datasets_dir: Path) -> None:
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "from droneoffline.cli import main; main()",
+            "collect",
+            "--task",
+            "hover",
+            "--episodes",
+            "2000",
+            "--workers",
+            "2",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "MINARI_DATASETS_PATH": str(datasets_dir)},
+        # Ctrl-C as from a terminal: a background job of a non-interactive shell ignores SIGINT
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509
+    )
+    time.sleep(3.0)  # started and collecting: the 2000 episodes take half a minute
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "interrupted: no dataset was written"
+    assert "Traceback" not in err
+    assert not (datasets_dir / "droneoffline" / "hover" / "expert-v0").exists()
     assert not datasets_dir.exists() or not any(
         p.name.startswith(".droneoffline-tmp-") for p in datasets_dir.iterdir()
     )
