@@ -170,7 +170,7 @@ def combine(
 ) -> None:
     """A new dataset with the episodes of the given ones, reference scores kept."""
     with user_errors():
-        path = share.combine([resolve(d) for d in dataset_ids], parse_dataset_id(out))
+        path = suite.combine([resolve(d) for d in dataset_ids], parse_dataset_id(out))
     typer.echo(f"{parse_dataset_id(out).full}: written to {path}")
 
 

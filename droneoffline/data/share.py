@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import io
 import json
 import os
 import re
@@ -11,7 +12,6 @@ import tarfile
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from droneoffline import __version__
 from droneoffline.data.collect import collect_episodes
@@ -41,37 +41,6 @@ class ArchiveError(DroneOfflineError):
 
 class RemoteError(DroneOfflineError):
     """A remote that is malformed, unreachable, or needs a token or package that is missing."""
-
-
-def combine(sources: list[DatasetId], out: DatasetId) -> Path:
-    """A new dataset with the episodes of ``sources`` in order, reference scores kept.
-
-    Minari's ``combine_datasets`` drops the reference scores; writing the combined episodes
-    afresh keeps them and the atomic, never-overwrite write of every other dataset.
-    """
-    if len(sources) < 2:
-        raise DroneOfflineError("combine needs at least two datasets")
-    tasks = {s.task for s in sources} | {out.task}
-    if len(tasks) != 1:
-        raise DroneOfflineError(f"combine joins datasets of one task; got {', '.join(sorted(tasks))}")
-    ensure_new(out)
-    metas = [metadata(s) for s in sources]
-    refs = {(m["ref_min_score"], m["ref_max_score"]) for m in metas}
-    if len(refs) != 1:
-        raise DroneOfflineError(
-            "the datasets have different reference scores; they were not made by one suite"
-        )
-    ref_min, ref_max = refs.pop()
-    episodes = [ep for s in sources for ep in episodes_of(s)]
-    return write_dataset(
-        out,
-        episodes,
-        teacher_spec=str(metas[-1].get("algorithm_name", "")),
-        description=f"{out.alias}: the episodes of {', '.join(s.alias for s in sources)}",
-        ref_min_score=ref_min,
-        ref_max_score=ref_max,
-        extra_metadata={"kind": out.kind, "combined": [s.alias for s in sources]},
-    )
 
 
 def aggregate(
@@ -146,19 +115,13 @@ def pack(did: DatasetId, out: Path | None = None) -> Path:
             data = json.dumps(manifest, indent=2).encode()
             info = tarfile.TarInfo(f"{did.alias}/{MANIFEST}")
             info.size = len(data)
-            tar.addfile(info, fileobj=_bytes_io(data))
+            tar.addfile(info, fileobj=io.BytesIO(data))
             for p in files:
                 tar.add(p, arcname=f"{did.alias}/{p.relative_to(src)}")
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)
     return out
-
-
-def _bytes_io(data: bytes) -> Any:
-    import io  # noqa: PLC0415
-
-    return io.BytesIO(data)
 
 
 def unpack(archive: Path) -> DatasetId:

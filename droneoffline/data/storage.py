@@ -261,7 +261,3 @@ def metadata(did: DatasetId) -> dict[str, Any]:
         return dict(json.loads(path.read_text()))
     except (OSError, json.JSONDecodeError) as err:
         raise DatasetFileError(f"metadata of {did.alias!r} at {path} is unreadable: {err}") from None
-
-
-def episode_returns(dataset: Any) -> np.ndarray:
-    return np.array([float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()])

@@ -16,7 +16,7 @@ from droneoffline.data.collect import Episode, collect_episodes
 from droneoffline.data.ids import DatasetId
 from droneoffline.data.recipes import Recipe, RecipeError
 from droneoffline.data.reference import ReferenceScores, normalized_score, reference_scores
-from droneoffline.data.storage import dataset_path, exists, load, metadata, write_dataset
+from droneoffline.data.storage import dataset_path, ensure_new, exists, load, metadata, write_dataset
 from droneoffline.errors import DroneOfflineError
 
 CHECKSUMS_FILE = "checksums"
@@ -39,12 +39,17 @@ class ChecksumError(DroneOfflineError):
     """A dataset whose content hash is not the one recorded."""
 
 
+def _episode_groups(f: h5py.File) -> list[str]:
+    """Minari's episode groups (``episode_<i>``) in episode order, not name order."""
+    return sorted(f.keys(), key=lambda k: int(k.split("_")[1]))
+
+
 def episodes_of(did: DatasetId) -> list[Episode]:
     """The episodes of a local dataset as arrays, in order."""
     path = dataset_path(did) / "data" / "main_data.hdf5"
     out = []
     with h5py.File(path, "r") as f:
-        for name in sorted(f.keys(), key=lambda k: int(k.split("_")[1])):
+        for name in _episode_groups(f):
             g = f[name]
             out.append(
                 Episode(
@@ -70,7 +75,7 @@ def content_hash(did: DatasetId) -> str:
     h = hashlib.sha256()
     path = dataset_path(did) / "data" / "main_data.hdf5"
     with h5py.File(path, "r") as f:
-        for name in sorted(f.keys(), key=lambda k: int(k.split("_")[1])):
+        for name in _episode_groups(f):
             h.update(name.encode())
 
             def visit(key: str, obj: Any) -> None:
@@ -132,37 +137,71 @@ def build_order(targets: list[DatasetId], recipes: dict[DatasetId, Recipe]) -> l
     return order
 
 
+def combine(
+    sources: list[DatasetId], out: DatasetId, description: str = "", extra: dict[str, Any] | None = None
+) -> Path:
+    """A new dataset with the episodes of ``sources`` in order, reference scores kept.
+
+    Minari's ``combine_datasets`` drops the reference scores; writing the combined episodes
+    afresh keeps them and the atomic, never-overwrite write of every other dataset.
+    """
+    if len(sources) < 2:
+        raise DroneOfflineError("combine needs at least two datasets")
+    tasks = {s.task for s in sources} | {out.task}
+    if len(tasks) != 1:
+        raise DroneOfflineError(f"combine joins datasets of one task; got {', '.join(sorted(tasks))}")
+    ensure_new(out)
+    metas = [metadata(s) for s in sources]
+    refs = {(m["ref_min_score"], m["ref_max_score"]) for m in metas}
+    if len(refs) != 1:
+        raise DroneOfflineError(
+            "the datasets have different reference scores; they were not made by one suite"
+        )
+    ref_min, ref_max = refs.pop()
+    episodes = [ep for s in sources for ep in episodes_of(s)]
+    return write_dataset(
+        out,
+        episodes,
+        teacher_spec=str(metas[-1].get("algorithm_name", "")),
+        description=description or f"{out.alias}: the episodes of {', '.join(s.alias for s in sources)}",
+        ref_min_score=ref_min,
+        ref_max_score=ref_max,
+        extra_metadata={"kind": out.kind, "combined": [s.alias for s in sources], **(extra or {})},
+    )
+
+
 def build(
     recipe: Recipe, workers: int | None = None, on_episodes: Callable[[int], None] | None = None
 ) -> Path:
     """Make one dataset from its recipe (combined recipes need their sources built)."""
     did = recipe.dataset_id
-    refs = reference_scores(did.task, workers=workers)
+    description = recipe.description or f"{did.alias} built from {recipe.path.name}"
     if recipe.is_combined:
         missing = [s.alias for s in recipe.combine if not exists(s)]
         if missing:
             raise RecipeError(f"recipe {recipe.path}: build {', '.join(missing)} first")
-        episodes = [ep for s in recipe.combine for ep in episodes_of(s)]
-        teacher = str(metadata(recipe.combine[-1]).get("algorithm_name", ""))
-        extra: dict[str, Any] = {"kind": did.kind, "combined": [s.alias for s in recipe.combine]}
-    else:
-        episodes = collect_episodes(
-            did.task,
-            recipe.teacher,
-            recipe.episodes,
-            recipe.seed,
-            noise=recipe.noise,
-            workers=workers,
-            on_episodes=on_episodes,
-        )
-        teacher = recipe.teacher
-        extra = {"kind": did.kind, "noise": recipe.noise, "seed": recipe.seed, "episodes": recipe.episodes}
-    extra["recipe"] = recipe.path.name
-    description = recipe.description or f"{did.alias} built from {recipe.path.name}"
+        return combine(list(recipe.combine), did, description, extra={"recipe": recipe.path.name})
+    refs = reference_scores(did.task, workers=workers)
+    episodes = collect_episodes(
+        did.task,
+        recipe.teacher,
+        recipe.episodes,
+        recipe.seed,
+        noise=recipe.noise,
+        workers=workers,
+        on_episodes=on_episodes,
+    )
+    extra = {
+        "kind": did.kind,
+        "noise": recipe.noise,
+        "seed": recipe.seed,
+        "episodes": recipe.episodes,
+        "recipe": recipe.path.name,
+    }
     return write_dataset(
         did,
         episodes,
-        teacher_spec=teacher,
+        teacher_spec=recipe.teacher,
         description=description,
         ref_min_score=refs.ref_min_score,
         ref_max_score=refs.ref_max_score,
