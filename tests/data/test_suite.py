@@ -37,6 +37,14 @@ def _recipes(folder: Path, episodes: int = 3) -> Path:
     return folder
 
 
+def _build(tmp_path: Path, episodes: int, *aliases: str) -> Path:
+    """Small recipes under tmp_path, and the given datasets built from them."""
+    folder = _recipes(tmp_path / "recipes", episodes=episodes)
+    result = runner.invoke(app, ["datasets", "build", *aliases, "--recipes", str(folder)])
+    assert result.exit_code == 0, result.output
+    return folder
+
+
 def test_the_committed_suite_has_every_task_and_kind_and_enough_expert_data() -> None:
     book = load_recipes(REPO_RECIPES)
     assert {(d.task, d.kind) for d in book} == {
@@ -132,8 +140,7 @@ def test_bad_recipes_name_the_file_and_the_field(tmp_path: Path, text: str, mess
 
 
 def test_aggregate_adds_exactly_the_episodes_asked_for_as_a_new_version(tmp_path: Path) -> None:
-    folder = _recipes(tmp_path / "recipes", episodes=3)
-    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "--recipes", str(folder)])
+    _build(tmp_path, 3, "hover-expert-v0")
     result = runner.invoke(app, ["datasets", "aggregate", "hover-expert-v0", "--episodes", "2"])
     assert result.exit_code == 0, result.output
     old, new = (
@@ -150,8 +157,7 @@ def test_aggregate_adds_exactly_the_episodes_asked_for_as_a_new_version(tmp_path
 
 
 def test_combine_keeps_reference_scores_and_refuses_mixed_tasks(tmp_path: Path) -> None:
-    folder = _recipes(tmp_path / "recipes", episodes=2)
-    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "hover-medium-v0", "--recipes", str(folder)])
+    _build(tmp_path, 2, "hover-expert-v0", "hover-medium-v0")
     result = runner.invoke(
         app, ["datasets", "combine", "hover-expert-v0", "hover-medium-v0", "--out", "hover-mix-v0"]
     )
@@ -188,8 +194,7 @@ def test_pack_and_unpack_move_a_dataset_between_machines(
 def test_an_archive_whose_checksums_do_not_match_installs_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    folder = _recipes(tmp_path / "recipes", episodes=2)
-    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "--recipes", str(folder)])
+    _build(tmp_path, 2, "hover-expert-v0")
     good = share.pack(parse_dataset_id("hover-expert-v0"), tmp_path / "good.tar.gz")
     bad = tmp_path / "bad.tar.gz"
     with tarfile.open(good) as src, tarfile.open(bad, "w:gz") as dst:
@@ -214,8 +219,7 @@ def test_an_archive_whose_checksums_do_not_match_installs_nothing(
 def test_publish_and_download_check_everything_short_of_the_network(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    folder = _recipes(tmp_path / "recipes", episodes=1)
-    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "--recipes", str(folder)])
+    _build(tmp_path, 1, "hover-expert-v0")
     monkeypatch.delenv("HF_TOKEN", raising=False)
     monkeypatch.delenv("MINARI_TOKEN", raising=False)
     cases = [
@@ -257,8 +261,7 @@ def test_build_needs_ids_or_all_and_names_missing_recipes(tmp_path: Path) -> Non
 def test_publish_without_the_hub_client_says_how_to_install_it(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    folder = _recipes(tmp_path / "recipes", episodes=1)
-    runner.invoke(app, ["datasets", "build", "hover-expert-v0", "--recipes", str(folder)])
+    _build(tmp_path, 1, "hover-expert-v0")
     monkeypatch.setenv("HF_TOKEN", "hf_not_a_real_token")
     result = runner.invoke(app, ["datasets", "publish", "hover-expert-v0", "--remote", "hf://my-org"])
     assert result.exit_code == 2
