@@ -23,8 +23,17 @@ $(STAMP): $(PY) pyproject.toml
 
 install: $(STAMP)
 
+DEMO := .demo
+DEMO_ENV := MINARI_DATASETS_PATH=$(DEMO)/datasets
+
+# The main job end to end on a small default: teachers, a dataset, ADV-CQL, its evaluation.
 demo: install
+	rm -rf $(DEMO)
 	$(BIN)/droneoffline teacher check --task all --episodes 5
+	$(DEMO_ENV) $(BIN)/droneoffline collect --task hover --episodes 20
+	$(DEMO_ENV) $(BIN)/droneoffline train --algo adv-cql --dataset hover-expert-v0 --steps 300 \
+		--eval-every 100 --out $(DEMO)/runs/hover-adv-cql
+	$(DEMO_ENV) $(BIN)/droneoffline evaluate $(DEMO)/runs/hover-adv-cql --episodes 10
 
 test: install
 	$(BIN)/pytest -q
@@ -49,4 +58,4 @@ bench: install
 	$(BIN)/droneoffline bench collect --task hover
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .mypy_cache
+	rm -rf $(VENV) $(DEMO) build *.egg-info .pytest_cache .ruff_cache .mypy_cache

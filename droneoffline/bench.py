@@ -129,3 +129,96 @@ def bench_collect(task: str = "hover", episodes: int = 200, workers: int | None 
         "collect_transitions_per_s": round(transitions / (collected - start), 1),
         "write_transitions_per_s": round(transitions / (done - collected), 1),
     }
+
+
+def _bench_buffer(episodes: int = 20) -> Any:
+    import d3rlpy  # noqa: PLC0415
+
+    from droneoffline.data import collect_episodes  # noqa: PLC0415
+
+    eps = collect_episodes("hover", "pid:std=0.1", episodes, seed=0, workers=1)
+    return d3rlpy.dataset.MDPDataset(
+        observations=np.concatenate([e.observations[:-1] for e in eps]),
+        actions=np.concatenate([e.actions for e in eps]),
+        rewards=np.concatenate([e.rewards for e in eps]).astype(np.float32)[:, None],
+        terminals=np.concatenate([np.r_[np.zeros(len(e) - 1), float(e.terminations[-1])] for e in eps]),
+        timeouts=np.concatenate([np.r_[np.zeros(len(e) - 1), float(not e.terminations[-1])] for e in eps]),
+        action_space=d3rlpy.ActionSpace.CONTINUOUS,
+    )
+
+
+def _updates_per_s(algo: Any, buffer: Any, updates: int) -> float:
+    batch_size = algo.config.batch_size
+    batches = [buffer.sample_transition_batch(batch_size) for _ in range(updates + 1)]
+    algo.update(batches[0])  # the first update allocates
+    start = time.perf_counter()
+    for batch in batches[1:]:
+        algo.update(batch)
+    return updates / (time.perf_counter() - start)
+
+
+def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0) -> list[dict[str, Any]]:
+    """Updates per second of BC, CQL, ADV-CQL and SAC on each preset's networks, one torch thread.
+
+    ADV-CQL's update includes the live PID teacher query and the posterior step. Stock
+    d3rlpy CQL is ``CQLConfig()`` with only the networks and the batch size of the preset
+    (its own defaults otherwise: 10 sampled actions, learned temperature). Batches are
+    sampled before timing, so the figures are the updates alone.
+    """
+    import d3rlpy  # noqa: PLC0415
+    import torch  # noqa: PLC0415
+    from d3rlpy.models.encoders import VectorEncoderFactory  # noqa: PLC0415
+
+    from droneoffline.algos import algo_config, get_preset  # noqa: PLC0415
+    from droneoffline.algos.presets import sac_config  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    buffer = _bench_buffer()
+    rows: list[dict[str, Any]] = []
+    counts = {
+        "cpu": {"bc": 300, "cql": 40, "adv-cql": 40, "sac": 60, "stock-cql": 40},
+        "paper": {"bc": 30, "cql": 4, "adv-cql": 4, "sac": 6, "stock-cql": 4},
+    }
+    for name in presets:
+        preset = get_preset(name)
+        speeds: dict[str, float] = {}
+        for algo_name in ("bc", "cql", "adv-cql", "sac", "stock-cql"):
+            d3rlpy.seed(0)
+            if algo_name == "sac":
+                algo = sac_config(preset).create()
+            elif algo_name == "stock-cql":
+                encoder = VectorEncoderFactory(hidden_units=list(preset.hidden_units))
+                algo = d3rlpy.algos.CQLConfig(
+                    batch_size=preset.batch_size,
+                    actor_encoder_factory=encoder,
+                    critic_encoder_factory=encoder,
+                ).create()
+            else:
+                algo = algo_config(algo_name, preset).create()
+            algo.build_with_dataset(buffer)
+            if algo_name == "adv-cql":
+                algo.attach_teacher(PIDTeacher())
+            n = max(2, int(counts[name][algo_name] * scale))
+            speeds[algo_name] = _updates_per_s(algo, buffer, n)
+            if algo_name != "stock-cql":
+                rows.append(
+                    {
+                        "bench": "train",
+                        "algo": algo_name,
+                        "preset": name,
+                        "batch_size": algo.config.batch_size,
+                        "hidden_units": list(preset.hidden_units),
+                        "updates": n,
+                        "updates_per_s": round(speeds[algo_name], 2),
+                    }
+                )
+        rows.append(
+            {
+                "bench": "train",
+                "preset": name,
+                "adv_cql_over_cql": round(speeds["cql"] / speeds["adv-cql"], 3),
+                "cql_over_stock_d3rlpy": round(speeds["stock-cql"] / speeds["cql"], 3),
+                "stock_d3rlpy_cql_updates_per_s": round(speeds["stock-cql"], 2),
+            }
+        )
+    return rows

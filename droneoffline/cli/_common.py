@@ -32,3 +32,12 @@ def user_errors(interrupted: str = "interrupted") -> Iterator[None]:
     except KeyboardInterrupt:
         typer.echo(interrupted, err=True)
         raise typer.Exit(EXIT_INTERRUPTED) from None
+
+
+def quiet_d3rlpy() -> None:
+    """d3rlpy logs INFO lines (signatures, action size) to stdout through structlog; keep warnings."""
+    import logging  # noqa: PLC0415
+
+    import structlog  # noqa: PLC0415
+
+    structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from droneoffline.bench import bench_collect, bench_env
-from droneoffline.cli._common import user_errors
+from droneoffline.bench import bench_collect, bench_env, bench_train
+from droneoffline.cli._common import quiet_d3rlpy, user_errors
 
 app = typer.Typer(
     help="Benchmarks: print what they timed on this machine, as JSON lines.", no_args_is_help=True
@@ -36,3 +36,23 @@ def collect(
     with user_errors():
         result = bench_collect(task, episodes=episodes, workers=workers)
     typer.echo(json.dumps(result))
+
+
+@app.command("train")
+def train(
+    preset: Annotated[
+        list[str] | None, typer.Option(help="Preset(s) to time (default: cpu and paper).")
+    ] = None,
+    scale: Annotated[float, typer.Option(min=0.01, help="Multiply the number of timed updates.")] = 1.0,
+) -> None:
+    """Updates per second of BC, CQL, ADV-CQL and SAC, one torch thread; ADV-CQL and CQL time ratios."""
+    from droneoffline.algos import get_preset  # noqa: PLC0415
+
+    quiet_d3rlpy()
+    with user_errors():
+        names = tuple(preset or ("cpu", "paper"))
+        for name in names:
+            get_preset(name)
+        rows = bench_train(names, scale=scale)
+    for row in rows:
+        typer.echo(json.dumps(row))

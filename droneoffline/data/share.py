@@ -191,7 +191,7 @@ def publish(did: DatasetId, remote: str, token: str | None) -> None:
     _remote_client(remote)
     import minari  # noqa: PLC0415
 
-    with scoped_env("MINARI_REMOTE", remote):
+    with scoped_env("MINARI_REMOTE", remote), minari_root(datasets_root()):
         try:
             minari.upload_dataset(did.full, token)
         except Exception as err:  # network and service errors of any kind

@@ -34,9 +34,9 @@ class DatasetFileError(DroneOfflineError):
 
 
 def datasets_root() -> Path:
-    """``$MINARI_DATASETS_PATH``, or Minari's default ``~/.minari/datasets``."""
+    """``$MINARI_DATASETS_PATH``, or Minari's default ``~/.minari/datasets``, as an absolute path."""
     root = os.environ.get("MINARI_DATASETS_PATH")
-    return Path(root) if root else Path.home() / ".minari" / "datasets"
+    return (Path(root) if root else Path.home() / ".minari" / "datasets").absolute()
 
 
 def dataset_path(did: DatasetId) -> Path:
@@ -241,7 +241,9 @@ def load(did_or_text: DatasetId | str) -> Any:
     did = resolve(did_or_text) if isinstance(did_or_text, str) else did_or_text
     path = dataset_path(did) / "data"
     try:
-        dataset = minari.load_dataset(did.full)
+        # Minari joins a relative MINARI_DATASETS_PATH with itself; hand it the absolute one
+        with minari_root(datasets_root()):
+            dataset = minari.load_dataset(did.full)
         # Minari opens the HDF5 file lazily; open it now so a truncated file fails here.
         with h5py.File(path / "main_data.hdf5", "r") as f:
             if len(f.keys()) != dataset.total_episodes:

@@ -1,0 +1,148 @@
+"""Presets (paper, cpu) and the one function that builds any algorithm of the toolkit from one."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import d3rlpy
+from d3rlpy.models.encoders import VectorEncoderFactory
+
+from droneoffline.algos.adv_cql import ADVCQLConfig
+from droneoffline.errors import DroneOfflineError
+
+ALGOS: tuple[str, ...] = ("bc", "cql", "exp-cql", "adv-cql")
+PRESETS: tuple[str, ...] = ("cpu", "paper")
+
+
+class UnknownAlgoError(DroneOfflineError):
+    """An algorithm or preset name that is not one of the toolkit's."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """Network sizes, batch sizes, learning rates, steps and evaluation of a family of runs.
+
+    ``paper`` is the paper's appendix: 2 x 1024 networks, batch 1024, CQL learning rate 1e-4,
+    SAC learning rate 3e-5 with a fixed temperature of 0.001, BC batch 1024 and learning
+    rate 1e-3, 2e5 steps (5e5 for the gate), 5 evaluation episodes every 1000 steps.
+    ``cpu`` keeps the method and shrinks the cost for a 2-core machine without a GPU:
+    2 x 256 networks, batch 256, 4 sampled actions in CQL's log-sum-exp instead of 10
+    (that sum is most of CQL's update time) and fewer steps.
+    """
+
+    name: str
+    hidden_units: tuple[int, ...]
+    batch_size: int
+    cql_actor_lr: float
+    cql_critic_lr: float
+    n_action_samples: int
+    temperature: float
+    sac_lr: float
+    bc_batch_size: int
+    bc_lr: float
+    steps: int
+    gate_steps: int
+    eval_every: int
+    eval_episodes: int
+    aggregate_every: int
+    aggregate_episodes: int
+
+    def steps_for(self, task: str) -> int:
+        return self.gate_steps if task == "flythrugate" else self.steps
+
+
+PAPER = Preset(
+    name="paper",
+    hidden_units=(1024, 1024),
+    batch_size=1024,
+    cql_actor_lr=1e-4,
+    cql_critic_lr=1e-4,
+    n_action_samples=10,
+    temperature=0.001,
+    sac_lr=3e-5,
+    bc_batch_size=1024,
+    bc_lr=1e-3,
+    steps=200_000,
+    gate_steps=500_000,
+    eval_every=1000,
+    eval_episodes=5,
+    aggregate_every=10_000,
+    aggregate_episodes=10,
+)
+CPU = Preset(
+    name="cpu",
+    hidden_units=(256, 256),
+    batch_size=256,
+    cql_actor_lr=1e-4,
+    cql_critic_lr=3e-4,
+    n_action_samples=4,
+    temperature=0.001,
+    sac_lr=3e-4,
+    bc_batch_size=256,
+    bc_lr=1e-3,
+    steps=10_000,
+    gate_steps=20_000,
+    eval_every=1000,
+    eval_episodes=5,
+    aggregate_every=2000,
+    aggregate_episodes=5,
+)
+_PRESETS = {"cpu": CPU, "paper": PAPER}
+
+
+def get_preset(name: str) -> Preset:
+    if name not in _PRESETS:
+        raise UnknownAlgoError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)}")
+    return _PRESETS[name]
+
+
+def check_algo(name: str) -> str:
+    if name not in ALGOS:
+        raise UnknownAlgoError(f"unknown algo {name!r}; valid: {', '.join(ALGOS)}")
+    return name
+
+
+def algo_config(algo: str, preset: Preset, **overrides: Any) -> d3rlpy.base.LearnableConfig:
+    """The d3rlpy config of ``algo`` under ``preset``; ``overrides`` set config fields (ADV-CQL's)."""
+    check_algo(algo)
+    encoder = VectorEncoderFactory(hidden_units=list(preset.hidden_units))
+    if algo == "bc":
+        return d3rlpy.algos.BCConfig(
+            batch_size=preset.bc_batch_size,
+            learning_rate=preset.bc_lr,
+            encoder_factory=encoder,
+            policy_type="deterministic",
+        )
+    common: dict[str, Any] = dict(
+        batch_size=preset.batch_size,
+        actor_learning_rate=preset.cql_actor_lr,
+        critic_learning_rate=preset.cql_critic_lr,
+        actor_encoder_factory=encoder,
+        critic_encoder_factory=encoder,
+        n_action_samples=preset.n_action_samples,
+        initial_temperature=preset.temperature,
+        temp_learning_rate=0.0,
+    )
+    if algo in ("cql", "exp-cql"):
+        return d3rlpy.algos.CQLConfig(**common)
+    advice: dict[str, Any] = dict(
+        posterior_hidden_units=list(preset.hidden_units),
+        aggregate_every=preset.aggregate_every,
+        aggregate_episodes=preset.aggregate_episodes,
+    )
+    return ADVCQLConfig(**common, **{**advice, **overrides})
+
+
+def sac_config(preset: Preset) -> d3rlpy.algos.SACConfig:
+    """Online SAC for the teacher (``droneoffline teach``)."""
+    encoder = VectorEncoderFactory(hidden_units=list(preset.hidden_units))
+    return d3rlpy.algos.SACConfig(
+        batch_size=preset.batch_size,
+        actor_learning_rate=preset.sac_lr,
+        critic_learning_rate=preset.sac_lr,
+        actor_encoder_factory=encoder,
+        critic_encoder_factory=encoder,
+        initial_temperature=preset.temperature,
+        temp_learning_rate=0.0,
+    )

@@ -1,0 +1,1 @@
+"""PyTorch parts of droneoffline's algorithms."""

@@ -1,0 +1,124 @@
+"""``droneoffline train`` and ``droneoffline evaluate``: offline agents on datasets."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from tqdm import tqdm
+
+from droneoffline.cli._common import quiet_d3rlpy, user_errors
+
+
+def _default_device() -> str:
+    import torch  # noqa: PLC0415
+
+    return "cuda:0" if torch.cuda.is_available() else "cpu"
+
+
+def train(
+    algo: Annotated[str, typer.Option(help="bc, cql, exp-cql (CQL on the task's expert data) or adv-cql.")],
+    dataset: Annotated[str, typer.Option(help="Dataset id or alias, e.g. hover-expert-v0.")] = "",
+    steps: Annotated[int | None, typer.Option(min=1, help="Updates (default: the preset's).")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of networks, batches and advice.")] = 0,
+    preset: Annotated[
+        str, typer.Option(help="cpu (2 x 256, batch 256) or paper (2 x 1024, batch 1024).")
+    ] = "cpu",
+    teacher: Annotated[
+        str | None, typer.Option(help="ADV-CQL's teacher spec (default: the dataset's).")
+    ] = None,
+    advice_weight: Annotated[float | None, typer.Option(help="Weight of the intrinsic reward (0.1).")] = None,
+    aggregate_every: Annotated[int | None, typer.Option(min=0, help="Updates between aggregations.")] = None,
+    aggregate_episodes: Annotated[
+        int | None, typer.Option(min=0, help="Teacher episodes per aggregation.")
+    ] = None,
+    eval_every: Annotated[int | None, typer.Option(min=0, help="Updates between evaluations.")] = None,
+    eval_episodes: Annotated[int | None, typer.Option(min=1, help="Episodes per evaluation.")] = None,
+    device: Annotated[str | None, typer.Option(help="cpu or cuda:N (default: cuda:0 if present).")] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Run directory (default: runs/<task>/<algo>/<seed>-<time>).")
+    ] = None,
+    resume: Annotated[
+        Path | None, typer.Option(help="Continue this run directory from its checkpoint.")
+    ] = None,
+) -> None:
+    """Train an offline agent on a dataset; metrics.csv, config.json and model.d3 go to the run directory."""
+    from droneoffline import train as training  # noqa: PLC0415
+
+    quiet_d3rlpy()
+    with user_errors("interrupted"):
+        if resume is not None:
+            cfg, _ = training.load_run(resume)  # checks the directory
+            run_dir = resume
+        else:
+            if not dataset:
+                raise training.TrainingError("--dataset is required (or --resume RUN)")
+            cfg = training.RunConfig.resolve(
+                algo,
+                dataset,
+                preset=preset,
+                steps=steps,
+                seed=seed,
+                teacher=teacher,
+                advice_weight=advice_weight,
+                aggregate_every=aggregate_every,
+                aggregate_episodes=aggregate_episodes,
+                eval_every=eval_every,
+                eval_episodes=eval_episodes,
+                device=device or _default_device(),
+            )
+            run_dir = out or training.default_run_dir(cfg)
+        typer.echo(f"run {run_dir}: {cfg.algo} on {cfg.dataset}, {cfg.steps} steps, preset {cfg.preset}")
+        with tqdm(total=cfg.steps, desc=f"{cfg.algo} {cfg.task}", unit="step", disable=None) as bar:
+            shown = {"step": 0}
+
+            def progress(step: int, last: dict[str, float]) -> None:
+                bar.update(step - shown["step"])
+                shown["step"] = step
+                if step % 50 == 0:
+                    keys = ("critic_loss", "actor_loss", "loss", "r_int", "normalized_score")
+                    bar.set_postfix({k: f"{last[k]:.3g}" for k in keys if k in last})
+
+            try:
+                result = training.train(cfg, run_dir, resume=resume is not None, on_step=progress)
+            except KeyboardInterrupt:
+                typer.echo(
+                    f"interrupted; the last checkpoint is in {run_dir}; continue with "
+                    f"`droneoffline train --algo {cfg.algo} --resume {run_dir}`",
+                    err=True,
+                )
+                raise typer.Exit(130) from None
+    score = result.get("normalized_score")
+    typer.echo(
+        f"done: {run_dir}"
+        + (
+            f"  normalised score {score:.1f}  success {result['success_rate']:.0%}"
+            if score is not None
+            else ""
+        )
+    )
+
+
+def evaluate(
+    run: Annotated[Path, typer.Argument(help="A run directory made by `droneoffline train`.")],
+    episodes: Annotated[int, typer.Option(min=1, help="Seeded evaluation episodes.")] = 10,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """Mean and std of return, normalised score, success and crash rates of a trained run."""
+    from droneoffline.evaluate import evaluate_run  # noqa: PLC0415
+
+    quiet_d3rlpy()
+    with user_errors():
+        result = evaluate_run(run, episodes)
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    typer.echo(f"{'run':<10}{result['run']}\n{'algo':<10}{result['algo']} on {result['dataset']}")
+    typer.echo(f"{'episodes':>9}{'return':>18}{'normalised':>12}{'success':>9}{'crash':>8}")
+    ret = f"{result['mean_return']:.1f} +- {result['std_return']:.1f}"
+    typer.echo(
+        f"{result['episodes']:>9}{ret:>18}{result['normalized_score']:>12.1f}"
+        f"{result['success_rate']:>9.0%}{result['crash_rate']:>8.0%}"
+    )

@@ -1,0 +1,166 @@
+"""Training runs: metrics, checkpoints, Ctrl-C and resume, NaN, bad input, the CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import h5py
+import minari
+import numpy as np
+import pytest
+from conftest import make_dataset
+from minari.data_collector import EpisodeBuffer
+from typer.testing import CliRunner
+
+from droneoffline.cli import app
+from droneoffline.data.storage import datasets_root, minari_root
+from droneoffline.train import RunConfig, TrainingError, load_run, train
+
+runner = CliRunner()
+
+
+def _rows(run: Path) -> list[dict[str, str]]:
+    with (run / "metrics.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_run_writes_config_metrics_and_a_loadable_model(hover_expert: str, tmp_path: Path) -> None:
+    cfg = RunConfig.resolve("bc", hover_expert, steps=20, eval_every=10, eval_episodes=1)
+    result = train(cfg, tmp_path / "run")
+    rows = _rows(tmp_path / "run")
+    assert [r["step"] for r in rows] == ["10", "20"]
+    assert {"eval_return", "normalized_score", "success_rate", "loss"} <= {
+        k for k, v in rows[-1].items() if v
+    }
+    assert json.loads((tmp_path / "run/config.json").read_text())["algo"] == "bc"
+    loaded_cfg, algo = load_run(tmp_path / "run")
+    assert loaded_cfg == cfg and algo.predict(np.zeros((1, 24), np.float32)).shape == (1, 4)
+    assert result["normalized_score"] == pytest.approx(float(rows[-1]["normalized_score"]))
+
+
+def test_ctrl_c_keeps_a_checkpoint_and_resume_reaches_the_same_final_step(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    cfg = RunConfig.resolve(
+        "adv-cql",
+        hover_expert,
+        steps=30,
+        eval_every=10,
+        eval_episodes=1,
+        aggregate_every=12,
+        aggregate_episodes=1,
+    )
+    run = tmp_path / "run"
+
+    def interrupt(step: int, _last: dict[str, float]) -> None:
+        if step == 15:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, run, on_step=interrupt)
+    state = json.loads((run / "state.json").read_text())
+    assert state == {"step": 15, "aggregated_episodes": 1}
+    load_run(run)  # the checkpoint is loadable
+    seen = []
+    train(cfg, run, resume=True, on_step=lambda step, _: seen.append(step))
+    assert seen[0] == 16 and seen[-1] == 30
+    assert [r["step"] for r in _rows(run)] == ["10", "20", "30"]
+    assert json.loads((run / "state.json").read_text()) == {"step": 30, "aggregated_episodes": 2}
+    assert int(_rows(run)[-1]["transitions"]) > int(_rows(run)[0]["transitions"])  # aggregation grew the data
+
+
+def test_a_loss_that_is_not_finite_stops_with_the_step_and_the_loss_named(tmp_path: Path) -> None:
+    alias = make_dataset("hover-huge-v0")
+    # rewards of 1e38 fit in float32, but their squared TD error does not
+    with h5py.File(datasets_root() / "droneoffline/hover/huge-v0/data/main_data.hdf5", "r+") as f:
+        for name in f:
+            f[name]["rewards"][...] = 1e38
+    cfg = RunConfig.resolve("cql", alias, steps=5, eval_every=0)
+    with pytest.raises(TrainingError, match=r"critic_loss is (inf|nan) at step 1"):
+        train(cfg, tmp_path / "run")
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")  # a foreign dataset, made without metadata
+def test_a_dataset_whose_spaces_do_not_match_the_env_is_refused(tmp_path: Path) -> None:
+    root = datasets_root()
+    obs = np.zeros((11, 20), np.float32)
+    buffer = EpisodeBuffer(
+        id=0,
+        observations=obs,
+        actions=np.zeros((10, 4), np.float32),
+        rewards=np.zeros(10),
+        terminations=np.zeros(10, bool),
+        truncations=np.r_[np.zeros(9, bool), True],
+    )
+    with minari_root(root):
+        ds = minari.create_dataset_from_buffers(
+            "droneoffline/hover/odd-v0",
+            [buffer],
+            observation_space=gym.spaces.Box(-1, 1, (20,)),
+            action_space=gym.spaces.Box(-1, 1, (4,)),
+            ref_min_score=0.0,
+            ref_max_score=1.0,
+            algorithm_name="pid",
+        )
+        ds.storage.update_metadata({"ref_min_score": 0.0, "ref_max_score": 1.0})
+    assert ds.total_steps == 10
+    cfg = RunConfig.resolve("bc", "hover-odd-v0", steps=5)
+    with pytest.raises(TrainingError, match=r"observations \(20,\).*Hover-v0 has observations \(24,\)"):
+        train(cfg, tmp_path / "run")
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ["train", "--algo", "sac", "--dataset", "hover-expert-v0"],
+            "unknown algo 'sac'; valid: bc, cql, exp-cql, adv-cql",
+        ),
+        (["train", "--algo", "cql", "--dataset", "hover-expret-v0"], "no dataset 'hover-expret-v0'"),
+        (
+            ["train", "--algo", "adv-cql", "--dataset", "hover-expert-v0", "--teacher", "pid:std=abc"],
+            "std must be a number",
+        ),
+        (
+            ["train", "--algo", "cql", "--dataset", "hover-expert-v0", "--preset", "gpu"],
+            "unknown preset 'gpu'",
+        ),
+        (["train", "--algo", "cql", "--resume", "nowhere"], "not a run directory"),
+        (["evaluate", "nowhere"], "not a run directory"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(hover_expert: str, args: list[str], message: str) -> None:
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_train_and_evaluate_from_the_cli(hover_expert: str, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    result = runner.invoke(
+        app,
+        [
+            "train",
+            "--algo",
+            "exp-cql",
+            "--dataset",
+            hover_expert,
+            "--steps",
+            "10",
+            "--eval-every",
+            "5",
+            "--eval-episodes",
+            "1",
+            "--out",
+            str(run),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert "exp-cql on hover-expert-v0" in result.stdout and (run / "model.d3").exists()
+    shown = runner.invoke(app, ["evaluate", str(run), "--episodes", "2", "--json"])
+    row = json.loads(shown.stdout)
+    assert {"mean_return", "std_return", "normalized_score", "success_rate", "crash_rate"} <= set(row)
+    assert row["episodes"] == 2
