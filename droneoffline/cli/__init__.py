@@ -9,7 +9,7 @@ import typer
 from droneoffline import __version__
 from droneoffline.cli import bench, datasets, envs, teacher
 from droneoffline.cli.collect import collect
-from droneoffline.cli.train import evaluate, train
+from droneoffline.cli.train import evaluate, teach, train
 
 app = typer.Typer(
     name="droneoffline",
@@ -22,6 +22,7 @@ app.add_typer(envs.app, name="envs")
 app.add_typer(teacher.app, name="teacher")
 app.command("collect")(collect)
 app.add_typer(datasets.app, name="datasets")
+app.command("teach")(teach)
 app.command("train")(train)
 app.command("evaluate")(evaluate)
 app.add_typer(bench.app, name="bench")

@@ -122,3 +122,46 @@ def evaluate(
         f"{result['episodes']:>9}{ret:>18}{result['normalized_score']:>12.1f}"
         f"{result['success_rate']:>9.0%}{result['crash_rate']:>8.0%}"
     )
+
+
+def teach(
+    task: Annotated[str, typer.Option(help="Task name or env id.")],
+    steps: Annotated[int, typer.Option(min=100, help="Environment steps (one SAC update each).")] = 50_000,
+    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    preset: Annotated[str, typer.Option(help="Network sizes and learning rates: cpu or paper.")] = "cpu",
+    eval_every: Annotated[int, typer.Option(min=1, help="Steps between evaluations.")] = 5000,
+    eval_episodes: Annotated[int, typer.Option(min=1, help="Episodes per evaluation.")] = 5,
+    out: Annotated[Path | None, typer.Option(help="Folder (default: teachers/<task>-sac-<seed>).")] = None,
+    device: Annotated[str | None, typer.Option(help="cpu or cuda:N.")] = None,
+) -> None:
+    """Train a SAC teacher online; use it with --teacher sac:PATH in collect and train."""
+    from droneoffline import envs  # noqa: PLC0415
+    from droneoffline.algos import get_preset  # noqa: PLC0415
+    from droneoffline.teach import teach as run_teach  # noqa: PLC0415
+
+    quiet_d3rlpy()
+    with user_errors("interrupted: the last evaluated teacher is kept"):
+        name = envs.task_name(task)
+        get_preset(preset)
+        folder = out or Path("teachers") / f"{name}-sac-{seed}"
+        with tqdm(total=steps, desc=f"teach {name}", unit="step", disable=None) as bar:
+
+            def report(step: int, row: dict[str, float]) -> None:
+                tqdm.write(
+                    f"step {step:>8}  return {row['mean_return']:8.2f}  normalised "
+                    f"{row['normalized_score']:6.1f}  success {row['success_rate']:.0%}"
+                )
+
+            path = run_teach(
+                name,
+                steps,
+                folder,
+                seed=seed,
+                preset=preset,
+                eval_every=eval_every,
+                eval_episodes=eval_episodes,
+                device=device or _default_device(),
+                on_eval=report,
+                on_step=lambda _step: bar.update(1),
+            )
+    typer.echo(f"teacher saved: {path}  (use --teacher sac:{path})")

@@ -56,7 +56,22 @@ def _make_random(spec: str, args: str) -> Teacher:
     return RandomTeacher()
 
 
-_FACTORIES: dict[str, Callable[[str, str], Teacher]] = {"pid": _make_pid, "random": _make_random}
+def _make_sac(spec: str, args: str) -> Teacher:
+    if not args:
+        raise TeacherSpecError(f"malformed teacher spec {spec!r}: expected sac:PATH to a checkpoint")
+    from droneoffline.teachers.sac import SACTeacher  # noqa: PLC0415  (imports torch)
+
+    try:
+        return SACTeacher(args)
+    except (OSError, ValueError, KeyError, RuntimeError) as err:
+        raise TeacherSpecError(f"teacher spec {spec!r} does not load: {err}") from None
+
+
+_FACTORIES: dict[str, Callable[[str, str], Teacher]] = {
+    "pid": _make_pid,
+    "random": _make_random,
+    "sac": _make_sac,
+}
 TEACHERS: tuple[str, ...] = tuple(_FACTORIES)
 
 
