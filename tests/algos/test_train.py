@@ -130,6 +130,7 @@ def test_a_dataset_whose_spaces_do_not_match_the_env_is_refused(tmp_path: Path) 
         ),
         (["train", "--algo", "cql", "--resume", "nowhere"], "not a run directory"),
         (["evaluate", "nowhere"], "not a run directory"),
+        (["teach", "--task", "hovr"], "unknown task 'hovr'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(hover_expert: str, args: list[str], message: str) -> None:
