@@ -1,0 +1,56 @@
+"""It must learn (issue: the training layer): real training on the cpu preset, ``make test-slow``.
+
+The same runs, by hand (datasets from `droneoffline datasets build hover-expert-v0 hover-medium-v0`):
+
+    droneoffline train --algo bc      --dataset hover-expert-v0 --seed 0
+    droneoffline train --algo adv-cql --dataset hover-expert-v0 --seed 0
+    droneoffline train --algo bc      --dataset hover-medium-v0 --seed 0
+    droneoffline train --algo cql     --dataset hover-medium-v0 --seed 0
+    droneoffline train --algo adv-cql --dataset hover-medium-v0 --seed 0
+    droneoffline evaluate RUN --episodes 20
+
+Each run takes under 20 minutes on the 2-core development machine (cpu preset, 10,000 updates).
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from droneoffline.cli import app
+from droneoffline.evaluate import evaluate_run
+from droneoffline.train import RunConfig, train
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def hover_datasets(tmp_path: Path) -> None:
+    recipes = tmp_path / "recipes"
+    shutil.copytree(REPO / "datasets", recipes)
+    result = CliRunner().invoke(app, ["datasets", "build", "hover-expert-v0", "hover-medium-v0",
+                                      "--recipes", str(recipes)])
+    assert result.exit_code == 0, result.output
+
+
+def _score(algo: str, dataset: str, tmp_path: Path) -> float:
+    run = tmp_path / f"{algo}-{dataset}"
+    train(RunConfig.resolve(algo, dataset, seed=0), run)
+    return float(evaluate_run(run, episodes=20)["normalized_score"])
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("hover_datasets")
+def test_bc_and_adv_cql_reach_70_on_hover_expert(tmp_path: Path) -> None:
+    scores = {algo: _score(algo, "hover-expert-v0", tmp_path) for algo in ("bc", "adv-cql")}
+    assert min(scores.values()) >= 70, scores
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("hover_datasets")
+def test_cql_and_adv_cql_beat_bc_on_hover_medium(tmp_path: Path) -> None:
+    scores = {algo: _score(algo, "hover-medium-v0", tmp_path) for algo in ("bc", "cql", "adv-cql")}
+    assert scores["cql"] > scores["bc"] and scores["adv-cql"] > scores["bc"], scores
