@@ -31,8 +31,9 @@ REPO = Path(__file__).resolve().parents[1]
 def hover_datasets(tmp_path: Path) -> None:
     recipes = tmp_path / "recipes"
     shutil.copytree(REPO / "datasets", recipes)
-    result = CliRunner().invoke(app, ["datasets", "build", "hover-expert-v0", "hover-medium-v0",
-                                      "--recipes", str(recipes)])
+    result = CliRunner().invoke(
+        app, ["datasets", "build", "hover-expert-v0", "hover-medium-v0", "--recipes", str(recipes)]
+    )
     assert result.exit_code == 0, result.output
 
 
