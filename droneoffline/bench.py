@@ -147,14 +147,28 @@ def _bench_buffer(episodes: int = 20) -> Any:
     )
 
 
-def _updates_per_s(algo: Any, buffer: Any, updates: int) -> float:
-    batch_size = algo.config.batch_size
-    batches = [buffer.sample_transition_batch(batch_size) for _ in range(updates + 1)]
-    algo.update(batches[0])  # the first update allocates
-    start = time.perf_counter()
-    for batch in batches[1:]:
-        algo.update(batch)
-    return updates / (time.perf_counter() - start)
+def _round_robin_updates_per_s(
+    algos: dict[str, Any], buffer: Any, counts: dict[str, int], rounds: int = 4
+) -> dict[str, float]:
+    """Updates per second of each algorithm, timed in turns so that drifts of a noisy machine
+    (frequency, other load) fall on all of them alike and their ratios stay fair."""
+    batches = {
+        name: [buffer.sample_transition_batch(a.config.batch_size) for _ in range(counts[name])]
+        for name, a in algos.items()
+    }
+    for name, algo in algos.items():
+        algo.update(batches[name][0])  # the first update allocates
+    elapsed = dict.fromkeys(algos, 0.0)
+    done = dict.fromkeys(algos, 0)
+    for r in range(rounds):
+        for name, algo in algos.items():
+            share = batches[name][r::rounds]
+            start = time.perf_counter()
+            for batch in share:
+                algo.update(batch)
+            elapsed[name] += time.perf_counter() - start
+            done[name] += len(share)
+    return {name: done[name] / elapsed[name] for name in algos}
 
 
 def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0) -> list[dict[str, Any]]:
@@ -163,7 +177,8 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
     ADV-CQL's update includes the live PID teacher query and the posterior step. Stock
     d3rlpy CQL is ``CQLConfig()`` with only the networks and the batch size of the preset
     (its own defaults otherwise: 10 sampled actions, learned temperature). Batches are
-    sampled before timing, so the figures are the updates alone.
+    sampled before timing, so the figures are the updates alone, and the algorithms are
+    timed in turns (four rounds) so that their ratios come from the same conditions.
     """
     import d3rlpy  # noqa: PLC0415
     import torch  # noqa: PLC0415
@@ -181,7 +196,7 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
     }
     for name in presets:
         preset = get_preset(name)
-        speeds: dict[str, float] = {}
+        algos: dict[str, Any] = {}
         for algo_name in ("bc", "cql", "adv-cql", "sac", "stock-cql"):
             d3rlpy.seed(0)
             if algo_name == "sac":
@@ -198,20 +213,21 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
             algo.build_with_dataset(buffer)
             if algo_name == "adv-cql":
                 algo.attach_teacher(PIDTeacher())
-            n = max(2, int(counts[name][algo_name] * scale))
-            speeds[algo_name] = _updates_per_s(algo, buffer, n)
-            if algo_name != "stock-cql":
-                rows.append(
-                    {
-                        "bench": "train",
-                        "algo": algo_name,
-                        "preset": name,
-                        "batch_size": algo.config.batch_size,
-                        "hidden_units": list(preset.hidden_units),
-                        "updates": n,
-                        "updates_per_s": round(speeds[algo_name], 2),
-                    }
-                )
+            algos[algo_name] = algo
+        n = {k: max(4, int(v * scale)) for k, v in counts[name].items()}
+        speeds = _round_robin_updates_per_s(algos, buffer, n)
+        for algo_name in ("bc", "cql", "adv-cql", "sac"):
+            rows.append(
+                {
+                    "bench": "train",
+                    "algo": algo_name,
+                    "preset": name,
+                    "batch_size": algos[algo_name].config.batch_size,
+                    "hidden_units": list(preset.hidden_units),
+                    "updates": n[algo_name],
+                    "updates_per_s": round(speeds[algo_name], 2),
+                }
+            )
         rows.append(
             {
                 "bench": "train",

@@ -8,6 +8,7 @@ from collections.abc import Callable
 import torch
 from d3rlpy.algos.qlearning.cql import CQL, CQLConfig
 from d3rlpy.base import DeviceArg, register_learnable
+from d3rlpy.dataset import TransitionMiniBatch
 from d3rlpy.types import Shape
 
 from droneoffline.algos.torch.adv_cql_impl import ADVCQLImpl, ADVCQLModules, BatchTeacher, GaussianPosterior
@@ -128,7 +129,7 @@ class ADVCQL(CQL):
         if self._impl is not None:
             self._impl.attach_teacher(self._teacher)
 
-    def update(self, batch):  # type: ignore[no-untyped-def]
+    def update(self, batch: TransitionMiniBatch) -> dict[str, float]:
         if self._impl is not None and self._impl.teacher is None and self._config.advice_weight != 0:
             raise RuntimeError("ADV-CQL needs a teacher: call attach_teacher(teacher) before training")
         metrics = super().update(batch)
