@@ -9,6 +9,7 @@ import typer
 from droneoffline import __version__
 from droneoffline.cli import bench, datasets, envs, teacher
 from droneoffline.cli.collect import collect
+from droneoffline.cli.lineworld import lineworld
 from droneoffline.cli.train import evaluate, teach, train
 
 app = typer.Typer(
@@ -25,6 +26,7 @@ app.add_typer(datasets.app, name="datasets")
 app.command("teach")(teach)
 app.command("train")(train)
 app.command("evaluate")(evaluate)
+app.command("lineworld")(lineworld)
 app.add_typer(bench.app, name="bench")
 
 

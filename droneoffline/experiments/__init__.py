@@ -1,0 +1,1 @@
+"""Experiments: the Lineworld study, flight renders and plots of runs."""
