@@ -33,9 +33,8 @@ def lineworld(
     start = time.perf_counter()
     result = study(sizes, seeds=seeds, cfg=LineworldConfig(iterations=iterations))
     paths = write_outputs(result, out)
-    typer.echo(
-        f"lineworld: {len(sizes)} chain lengths x 2 agents x {seeds} seeds in {time.perf_counter() - start:.1f} s"
-    )
+    elapsed = time.perf_counter() - start
+    typer.echo(f"lineworld: {len(sizes)} chain lengths x 2 agents x {seeds} seeds in {elapsed:.1f} s")
     for agent in ("online", "offline"):
         regret = ", ".join(
             f"{n}: {r:.1f}" for n, r in zip(sizes, result[f"{agent}_regret"].mean(1), strict=True)
