@@ -26,7 +26,8 @@ install: $(STAMP)
 DEMO := .demo
 DEMO_ENV := MINARI_DATASETS_PATH=$(DEMO)/datasets
 
-# The main job end to end on a small default: teachers, a dataset, ADV-CQL, its evaluation.
+# The main job end to end on a small default: teachers, a dataset, ADV-CQL, its evaluation
+# and its learning curve.
 demo: install
 	rm -rf $(DEMO)
 	$(BIN)/droneoffline teacher check --task all --episodes 5
@@ -34,6 +35,7 @@ demo: install
 	$(DEMO_ENV) $(BIN)/droneoffline train --algo adv-cql --dataset hover-expert-v0 --steps 300 \
 		--eval-every 100 --out $(DEMO)/runs/hover-adv-cql
 	$(DEMO_ENV) $(BIN)/droneoffline evaluate $(DEMO)/runs/hover-adv-cql --episodes 10
+	$(BIN)/droneoffline plot $(DEMO)/runs --out $(DEMO)/plots
 
 test: install
 	$(BIN)/pytest -q

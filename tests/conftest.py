@@ -1,10 +1,13 @@
-"""Every test gets its own empty Minari datasets folder."""
+"""Every test gets its own empty Minari datasets folder; small real datasets for training tests."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+import torch
+
+from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset
 
 
 @pytest.fixture(autouse=True)
@@ -12,3 +15,25 @@ def datasets_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     root = tmp_path / "minari"
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
     return root
+
+
+def make_dataset(
+    alias: str, episodes: int = 4, teacher: str = "pid:std=0.1", noise: float | None = 0.1
+) -> str:
+    """Collect a few teacher episodes and write them as a dataset with fixed reference scores."""
+    did = parse_dataset_id(alias)
+    eps = collect_episodes(did.task, teacher, episodes, seed=0, noise=noise, workers=1)
+    write_dataset(
+        did, eps, teacher_spec=teacher, description="test data", ref_min_score=8.0, ref_max_score=194.0
+    )
+    return alias
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread() -> None:
+    torch.set_num_threads(1)
+
+
+@pytest.fixture
+def hover_expert() -> str:
+    return make_dataset("hover-expert-v0")

@@ -9,6 +9,7 @@ import typer
 from droneoffline import __version__
 from droneoffline.cli import bench, datasets, envs, teacher
 from droneoffline.cli.collect import collect
+from droneoffline.cli.experiments import plot, render, results
 from droneoffline.cli.lineworld import lineworld
 from droneoffline.cli.train import evaluate, teach, train
 
@@ -27,6 +28,9 @@ app.command("teach")(teach)
 app.command("train")(train)
 app.command("evaluate")(evaluate)
 app.command("lineworld")(lineworld)
+app.command("render")(render)
+app.command("plot")(plot)
+app.command("results")(results)
 app.add_typer(bench.app, name="bench")
 
 

@@ -299,7 +299,7 @@ class DroneEnv(gym.Env[np.ndarray, np.ndarray]):
         pos = p.getBasePositionAndOrientation(self._drone, c)[0]
         view = p.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=pos,
-            distance=1.6,
+            distance=0.9,
             yaw=30.0,
             pitch=-25.0,
             roll=0.0,
@@ -319,6 +319,11 @@ class DroneEnv(gym.Env[np.ndarray, np.ndarray]):
     def client_id(self) -> int:
         """The PyBullet physics client this env owns."""
         return self._client
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        """The drone's position after the last reset or step."""
+        return self._pos
 
     @property
     def drone_id(self) -> int:

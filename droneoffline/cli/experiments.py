@@ -1,0 +1,101 @@
+"""``droneoffline render``, ``plot`` and ``results``: look at flights and at folders of runs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from droneoffline.cli._common import quiet_d3rlpy, user_errors
+from droneoffline.errors import DroneOfflineError
+
+
+def render(
+    run: Annotated[Path | None, typer.Argument(help="A run directory (its policy flies).")] = None,
+    teacher: Annotated[str | None, typer.Option(help="Fly a teacher instead of a run, e.g. pid.")] = None,
+    task: Annotated[str | None, typer.Option(help="Task to fly (default: the run's).")] = None,
+    out: Annotated[Path | None, typer.Option(help="GIF to write (e.g. flight.gif).")] = None,
+    plot: Annotated[Path | None, typer.Option(help="3-D trajectory PNG to write.")] = None,
+    seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
+) -> None:
+    """A GIF of one episode from the PyBullet camera, and/or a 3-D trajectory plot with the targets."""
+    from droneoffline import envs  # noqa: PLC0415
+    from droneoffline.experiments.render import fly, plot_trajectory, write_gif  # noqa: PLC0415
+    from droneoffline.teachers import make_teacher  # noqa: PLC0415
+
+    quiet_d3rlpy()
+    with user_errors():
+        if (run is None) == (teacher is None):
+            raise DroneOfflineError("give a run directory or --teacher SPEC (one of them)")
+        if out is None and plot is None:
+            raise DroneOfflineError("nothing to write: pass --out FLIGHT.gif and/or --plot TRAJECTORY.png")
+        if run is not None:
+            from droneoffline.train import load_run  # noqa: PLC0415
+
+            cfg, algo = load_run(run)
+            name = envs.task_name(task or cfg.task)
+
+            def policy(obs):  # type: ignore[no-untyped-def]
+                return algo.predict(obs[None])[0]
+        else:
+            flyer = make_teacher(str(teacher))
+            if task is None:
+                raise DroneOfflineError("--task is needed with --teacher")
+            name = envs.task_name(task)
+
+            def policy(obs):  # type: ignore[no-untyped-def]
+                return flyer.act(obs, deterministic=True)
+
+        flight = fly(name, policy, seed=seed, frames=out is not None)
+    outcome = "success" if flight["success"] else ("crash" if flight["crashed"] else "no success")
+    typer.echo(f"{name}: return {flight['return']:.1f}, {outcome}")
+    if out is not None:
+        typer.echo(f"wrote {write_gif(flight['frames'], out)}")  # type: ignore[arg-type]
+    if plot is not None:
+        typer.echo(f"wrote {plot_trajectory(flight, plot)}")
+
+
+def plot(
+    runs_dir: Annotated[Path, typer.Argument(help="A folder of runs (searched recursively).")],
+    out: Annotated[Path | None, typer.Option(help="Folder for the PNGs (default: RUNS_DIR/plots).")] = None,
+) -> None:
+    """Learning curves per task: normalised score, mean +- std over seeds, a line per algorithm."""
+    from droneoffline.experiments.plots import find_runs, plot_learning_curves  # noqa: PLC0415
+
+    runs = find_runs(runs_dir)
+    if not runs:
+        typer.echo(f"error: no runs with evaluations under {runs_dir}", err=True)
+        raise typer.Exit(2)
+    for path in plot_learning_curves(runs, out or runs_dir / "plots"):
+        typer.echo(f"wrote {path}")
+
+
+def results(
+    runs_dir: Annotated[Path, typer.Argument(help="A folder of runs (searched recursively).")],
+    as_json: Annotated[
+        bool, typer.Option("--json", help="One JSON object per dataset and algorithm.")
+    ] = False,
+) -> None:
+    """Final normalised score per dataset and algorithm: mean, std, IQM (bootstrap 95% CI), success, seeds."""
+    from droneoffline.experiments.plots import find_runs, results_table  # noqa: PLC0415
+
+    runs = find_runs(runs_dir)
+    if not runs:
+        typer.echo(f"error: no runs with evaluations under {runs_dir}", err=True)
+        raise typer.Exit(2)
+    rows = results_table(runs)
+    if as_json:
+        for row in rows:
+            typer.echo(json.dumps(row))
+        return
+    typer.echo(
+        f"{'dataset':<26}{'algo':<10}{'seeds':>6}{'mean':>8}{'std':>7}{'IQM':>8}{'95% CI':>17}{'success':>9}"
+    )
+    for r in rows:
+        ci = f"[{r['iqm_ci_low']:.1f}, {r['iqm_ci_high']:.1f}]"
+        typer.echo(
+            f"{r['dataset']:<26}{r['algo']:<10}{r['seeds']:>6}{r['mean']:>8.1f}{r['std']:>7.1f}"
+            f"{r['iqm']:>8.1f}{ci:>17}{r['success_rate']:>9.0%}"
+        )

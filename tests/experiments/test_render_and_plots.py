@@ -1,0 +1,86 @@
+"""Flight renders, learning curves and results tables, on real flights and real (short) runs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from droneoffline.cli import app
+from droneoffline.experiments.plots import bootstrap_ci, iqm
+
+runner = CliRunner()
+
+
+def test_render_a_teacher_flight_as_gif_and_trajectory(tmp_path: Path) -> None:
+    gif, png = tmp_path / "flight.gif", tmp_path / "flight.png"
+    result = runner.invoke(
+        app, ["render", "--teacher", "pid", "--task", "flythrugate", "--out", str(gif), "--plot", str(png)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "flythrugate: return" in result.stdout and "success" in result.stdout
+    with Image.open(gif) as im:
+        assert im.n_frames == 288 // 2 + 1 and im.size == (320, 240)
+    with Image.open(png) as im:
+        assert im.size[0] > 300 and np.asarray(im.convert("L")).std() > 10
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["render", "--task", "hover", "--out", "x.gif"], "give a run directory or --teacher"),
+        (["render", "--teacher", "pid", "--out", "x.gif"], "--task is needed"),
+        (["render", "--teacher", "pid", "--task", "hover"], "nothing to write"),
+        (["render", "--teacher", "pdi", "--task", "hover", "--out", "x.gif"], "unknown teacher 'pdi'"),
+    ],
+)
+def test_render_bad_input(args: list[str], message: str) -> None:
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2 and message in result.stderr
+
+
+def test_iqm_and_its_bootstrap_interval() -> None:
+    values = np.array([0.0, 10.0, 20.0, 30.0, 1000.0, -1000.0, 15.0, 25.0])
+    assert iqm(values) == pytest.approx(np.mean([10.0, 15.0, 20.0, 25.0]))
+    lo, hi = bootstrap_ci(values)
+    assert lo <= iqm(values) <= hi
+
+
+def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    for algo in ("bc", "cql"):
+        for seed in (0, 1):
+            result = runner.invoke(
+                app,
+                [
+                    "train",
+                    "--algo",
+                    algo,
+                    "--dataset",
+                    hover_expert,
+                    "--steps",
+                    "6",
+                    "--eval-every",
+                    "3",
+                    "--eval-episodes",
+                    "1",
+                    "--seed",
+                    str(seed),
+                    "--out",
+                    str(runs / f"{algo}-{seed}"),
+                ],
+            )
+            assert result.exit_code == 0, result.output
+    table = runner.invoke(app, ["results", str(runs), "--json"])
+    rows = [json.loads(line) for line in table.stdout.splitlines()]
+    assert [(r["algo"], r["seeds"]) for r in rows] == [("bc", 2), ("cql", 2)]
+    assert all(r["iqm_ci_low"] <= r["iqm"] <= r["iqm_ci_high"] for r in rows)
+    plotted = runner.invoke(app, ["plot", str(runs)])
+    assert plotted.exit_code == 0, plotted.output
+    assert (runs / "plots" / "curves_hover-expert-v0.png").stat().st_size > 5000
+    empty = runner.invoke(app, ["results", str(tmp_path / "nothing")])
+    assert empty.exit_code == 2 and "no runs" in empty.stderr
