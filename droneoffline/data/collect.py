@@ -140,5 +140,7 @@ def collect_episodes(
             process.terminate()
         raise
     finally:
-        executor.shutdown(wait=False, cancel_futures=True)
+        # waiting is quick: the work is done or the workers are gone; not waiting leaves the
+        # executor's wake-up pipe to a race at interpreter exit ("Bad file descriptor")
+        executor.shutdown(wait=True, cancel_futures=True)
     return [ep for i in range(len(batches)) for ep in results[i]]
