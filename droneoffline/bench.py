@@ -238,3 +238,47 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
             }
         )
     return rows
+
+
+def bench_sweep(runs: int = 4, steps: int = 800, workers: int = 2) -> dict[str, Any]:
+    """Wall time of ``runs`` CQL runs as a sweep on a local Ray instance against one after another.
+
+    The sweep's time includes starting Ray and its workers. Both use the same small
+    hover dataset, written first under a temporary datasets root.
+    """
+    import tempfile  # noqa: PLC0415
+
+    from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset  # noqa: PLC0415
+    from droneoffline.data.storage import minari_root  # noqa: PLC0415
+    from droneoffline.experiments.sweep import plan, run_sweep  # noqa: PLC0415
+    from droneoffline.train import RunConfig, train  # noqa: PLC0415
+
+    with tempfile.TemporaryDirectory() as tmp, minari_root(Path(tmp) / "datasets"):
+        did = parse_dataset_id("hover-medium-v0")
+        write_dataset(
+            did,
+            collect_episodes("hover", "pid", 20, noise=1.0, workers=1),
+            teacher_spec="pid",
+            description="bench",
+            ref_min_score=8.0,
+            ref_max_score=194.0,
+        )
+        options = {"eval_every": steps, "eval_episodes": 2}
+        start = time.perf_counter()
+        for seed in range(runs):
+            cfg = RunConfig.resolve("cql", did.alias, seed=seed, steps=steps, **options)  # type: ignore[arg-type]
+            train(cfg, Path(tmp) / "sequential" / str(seed))
+        sequential = time.perf_counter() - start
+        planned = plan(["hover"], ["cql"], list(range(runs)), "medium", Path(tmp) / "sweep")
+        start = time.perf_counter()
+        run_sweep(planned, options, steps, num_cpus=workers)
+        swept = time.perf_counter() - start
+    return {
+        "bench": "sweep",
+        "runs": runs,
+        "steps": steps,
+        "workers": workers,
+        "sequential_s": round(sequential, 2),
+        "sweep_s": round(swept, 2),
+        "sweep_over_sequential": round(swept / sequential, 3),
+    }

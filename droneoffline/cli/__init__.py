@@ -9,7 +9,7 @@ import typer
 from droneoffline import __version__
 from droneoffline.cli import bench, datasets, envs, teacher
 from droneoffline.cli.collect import collect
-from droneoffline.cli.experiments import plot, render, results
+from droneoffline.cli.experiments import plot, render, results, sweep
 from droneoffline.cli.lineworld import lineworld
 from droneoffline.cli.train import evaluate, teach, train
 
@@ -28,6 +28,7 @@ app.command("teach")(teach)
 app.command("train")(train)
 app.command("evaluate")(evaluate)
 app.command("lineworld")(lineworld)
+app.command("sweep")(sweep)
 app.command("render")(render)
 app.command("plot")(plot)
 app.command("results")(results)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from droneoffline.bench import bench_collect, bench_env, bench_train
+from droneoffline.bench import bench_collect, bench_env, bench_sweep, bench_train
 from droneoffline.cli._common import quiet_d3rlpy, user_errors
 
 app = typer.Typer(
@@ -56,3 +56,16 @@ def train(
         rows = bench_train(names, scale=scale)
     for row in rows:
         typer.echo(json.dumps(row))
+
+
+@app.command("sweep")
+def sweep(
+    runs: Annotated[int, typer.Option(min=1, help="Runs in the sweep.")] = 4,
+    steps: Annotated[int, typer.Option(min=10, help="CQL updates per run.")] = 800,
+    workers: Annotated[int, typer.Option(min=1, help="CPUs of the local Ray instance.")] = 2,
+) -> None:
+    """Wall time of a sweep on a local Ray instance against the same runs one after another."""
+    quiet_d3rlpy()
+    with user_errors():
+        result = bench_sweep(runs, steps, workers)
+    typer.echo(json.dumps(result))

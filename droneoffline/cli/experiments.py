@@ -99,3 +99,61 @@ def results(
             f"{r['dataset']:<26}{r['algo']:<10}{r['seeds']:>6}{r['mean']:>8.1f}{r['std']:>7.1f}"
             f"{r['iqm']:>8.1f}{ci:>17}{r['success_rate']:>9.0%}"
         )
+
+
+def sweep(
+    tasks: Annotated[str, typer.Option(help="Comma-separated tasks, e.g. hover,zigzag.")],
+    algos: Annotated[str, typer.Option(help="Comma-separated algorithms, e.g. bc,cql,exp-cql,adv-cql.")],
+    seeds: Annotated[str, typer.Option(help="Seeds: 0-15, or 0,1,2.")] = "0-3",
+    steps: Annotated[int | None, typer.Option(min=1, help="Updates per run (default: the preset's).")] = None,
+    out: Annotated[Path, typer.Option(help="Runs folder: OUT/<task>/<algo>/seed-<seed>.")] = Path(
+        "runs/sweep"
+    ),
+    dataset_kind: Annotated[
+        str, typer.Option(help="Data of BC, CQL and ADV-CQL (EXP-CQL: expert).")
+    ] = "medium",
+    preset: Annotated[str, typer.Option(help="cpu or paper.")] = "cpu",
+    eval_every: Annotated[int | None, typer.Option(min=0, help="Updates between evaluations.")] = None,
+    eval_episodes: Annotated[int | None, typer.Option(min=1, help="Episodes per evaluation.")] = None,
+    address: Annotated[
+        str | None, typer.Option(help="An existing Ray cluster (default: a local instance).")
+    ] = None,
+    num_cpus: Annotated[
+        int | None, typer.Option(min=1, help="CPUs of the local instance (default: all).")
+    ] = None,
+) -> None:
+    """Every (task, algo, seed) as a Ray task; finished runs are skipped, interrupted ones resumed."""
+    from droneoffline.algos import get_preset  # noqa: PLC0415
+    from droneoffline.data import resolve  # noqa: PLC0415
+    from droneoffline.experiments.sweep import parse_seeds, plan, run_sweep  # noqa: PLC0415
+
+    quiet_d3rlpy()
+    with user_errors("interrupted: finished runs are kept; start the same sweep again to go on"):
+        p = get_preset(preset)
+        runs = plan(
+            [t for t in tasks.split(",") if t],
+            [a for a in algos.split(",") if a],
+            parse_seeds(seeds),
+            dataset_kind,
+            out,
+        )
+        for dataset in sorted({r.dataset for r in runs}):
+            resolve(dataset)  # every dataset exists before a single run starts
+        total = steps or p.steps
+        options = {"preset": preset, "eval_every": eval_every, "eval_episodes": eval_episodes}
+        typer.echo(f"sweep: {len(runs)} runs ({tasks} x {algos} x seeds {seeds}) into {out}")
+        count = {"done": 0}
+
+        def report(result: dict[str, object]) -> None:
+            count["done"] += 1
+            score = result["normalized_score"]
+            typer.echo(
+                f"  [{count['done']}] {result['task']}/{result['algo']}/seed-{result['seed']}: "
+                f"normalised score {score if score is None else f'{score:.1f}'}"
+            )
+
+        results = run_sweep(runs, options, total, address=address, num_cpus=num_cpus, on_result=report)
+    typer.echo(
+        f"done: {len(results)} runs trained, {len(runs) - len(results)} already finished; "
+        f"`droneoffline results {out}` for the table"
+    )

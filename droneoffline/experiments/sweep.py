@@ -1,0 +1,148 @@
+"""Sweeps over tasks x algorithms x seeds, each run a Ray task: a local instance or a cluster.
+
+Run directories are ``OUT/<task>/<algo>/seed-<seed>``, so a sweep that is started again
+skips the runs that finished and resumes the ones that were interrupted.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from droneoffline.errors import DroneOfflineError
+
+
+class SweepError(DroneOfflineError):
+    """A sweep that cannot start: Ray missing or unreachable, or a bad task, algo or seed list."""
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    task: str
+    algo: str
+    seed: int
+    dataset: str
+    run_dir: Path
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0-15``, ``0,3,7`` or a mix (``0-3,8``)."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            if "-" in part.strip()[1:]:
+                lo, hi = part.split("-", 1)
+                seeds.extend(range(int(lo), int(hi) + 1))
+            elif part.strip():
+                seeds.append(int(part))
+    except ValueError:
+        raise SweepError(f"malformed seeds {text!r}; expected e.g. 0-15 or 0,1,2") from None
+    if not seeds:
+        raise SweepError(f"no seeds in {text!r}")
+    return sorted(set(seeds))
+
+
+def plan(
+    tasks: list[str], algos: list[str], seeds: list[int], dataset_kind: str, out: Path
+) -> list[PlannedRun]:
+    """Every (task, algo, seed); EXP-CQL trains on the task's expert data, the others on ``dataset_kind``."""
+    from droneoffline import envs  # noqa: PLC0415
+    from droneoffline.algos.presets import check_algo  # noqa: PLC0415
+
+    runs = []
+    for task in tasks:
+        name = envs.task_name(task)
+        for algo in algos:
+            check_algo(algo)
+            kind = "expert" if algo == "exp-cql" else dataset_kind
+            for seed in seeds:
+                runs.append(
+                    PlannedRun(name, algo, seed, f"{name}-{kind}-v0", out / name / algo / f"seed-{seed}")
+                )
+    return runs
+
+
+def finished(run: PlannedRun, steps: int) -> bool:
+    state = run.run_dir / "state.json"
+    return state.exists() and int(json.loads(state.read_text())["step"]) >= steps
+
+
+def _train_one(run: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
+    """The body of one Ray task: train (or resume) one run and evaluate it."""
+    from droneoffline.train import RunConfig, train  # noqa: PLC0415
+
+    run_dir = Path(run["run_dir"])
+    resume = (run_dir / "state.json").exists()
+    if resume:
+        cfg = RunConfig(**json.loads((run_dir / "config.json").read_text()))
+    else:
+        cfg = RunConfig.resolve(run["algo"], run["dataset"], seed=run["seed"], **options)
+    result = train(cfg, run_dir, resume=resume)
+    return {
+        "run_dir": str(run_dir),
+        "task": cfg.task,
+        "algo": cfg.algo,
+        "seed": cfg.seed,
+        "normalized_score": result.get("normalized_score"),
+        "resumed": resume,
+    }
+
+
+def run_sweep(
+    runs: list[PlannedRun],
+    options: dict[str, Any],
+    steps: int,
+    *,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    on_result: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict]:
+    """Run the unfinished runs as Ray tasks (one CPU each) and return their results as they finish."""
+    try:
+        import ray  # noqa: PLC0415
+    except ImportError:
+        raise SweepError(
+            "sweeps run on Ray, which is not installed: pip install 'droneoffline[ray]'"
+        ) from None
+    todo = [r for r in runs if not finished(r, steps)]
+    if not todo:
+        return []
+    env_vars = {k: os.environ[k] for k in ("MINARI_DATASETS_PATH",) if k in os.environ}
+    env_vars.update({"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})
+    try:
+        if address:
+            ray.init(address=address, runtime_env={"env_vars": env_vars}, log_to_driver=False)
+        else:
+            ray.init(
+                num_cpus=num_cpus,
+                include_dashboard=False,
+                runtime_env={"env_vars": env_vars},
+                log_to_driver=False,
+            )
+    except (ConnectionError, RuntimeError, ValueError) as err:
+        raise SweepError(f"cannot start Ray{' at ' + address if address else ''}: {err}") from None
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(_train_one)
+        pending = {
+            task.remote({**asdict(r), "run_dir": str(r.run_dir)}, {**options, "steps": steps}): r
+            for r in todo
+        }
+        results = []
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except ray.exceptions.RayTaskError as err:
+                    raise SweepError(f"a run failed: {err.cause}") from None
+                results.append(result)
+                if on_result:
+                    on_result(result)
+        return results
+    finally:
+        ray.shutdown()

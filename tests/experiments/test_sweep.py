@@ -1,0 +1,96 @@
+"""Sweeps on a real local Ray instance: every run, resumption, and the messages around it."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import make_dataset
+from typer.testing import CliRunner
+
+from droneoffline.cli import app
+from droneoffline.experiments.sweep import SweepError, parse_seeds
+
+runner = CliRunner()
+
+
+def test_parse_seeds() -> None:
+    assert parse_seeds("0-3") == [0, 1, 2, 3]
+    assert parse_seeds("5,1,2-3") == [1, 2, 3, 5]
+    with pytest.raises(SweepError, match="malformed seeds 'a-b'"):
+        parse_seeds("a-b")
+
+
+def test_a_two_task_two_algo_two_seed_sweep_on_local_ray_and_its_resumption(tmp_path: Path) -> None:
+    for alias in ("hover-medium-v0", "hover-expert-v0", "zigzag-medium-v0", "zigzag-expert-v0"):
+        make_dataset(alias, episodes=2)
+    out = tmp_path / "sweep"
+    args = [
+        "sweep",
+        "--tasks",
+        "hover,zigzag",
+        "--algos",
+        "bc,exp-cql",
+        "--seeds",
+        "0-1",
+        "--steps",
+        "4",
+        "--eval-every",
+        "2",
+        "--eval-episodes",
+        "1",
+        "--num-cpus",
+        "2",
+        "--out",
+        str(out),
+    ]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "done: 8 runs trained, 0 already finished" in result.stdout
+    for task in ("hover", "zigzag"):
+        for algo in ("bc", "exp-cql"):
+            for seed in (0, 1):
+                assert (out / task / algo / f"seed-{seed}" / "model.d3").exists()
+    table = runner.invoke(app, ["results", str(out), "--json"])
+    assert table.stdout.count('"seeds": 2') == 4
+    assert '"dataset": "zigzag-expert-v0", "algo": "exp-cql"' in table.stdout  # EXP-CQL: expert data
+
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0, again.output
+    assert "done: 0 runs trained, 8 already finished" in again.stdout
+
+
+def test_a_sweep_checks_every_dataset_before_it_starts(tmp_path: Path) -> None:
+    make_dataset("hover-medium-v0", episodes=1)
+    result = runner.invoke(
+        app, ["sweep", "--tasks", "hover", "--algos", "bc,exp-cql", "--seeds", "0", "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 2 and "no dataset 'hover-expert-v0'" in result.stderr
+    bad = runner.invoke(app, ["sweep", "--tasks", "hover", "--algos", "dqn", "--out", str(tmp_path)])
+    assert bad.exit_code == 2 and "unknown algo 'dqn'" in bad.stderr
+
+
+def test_without_ray_the_sweep_says_how_to_install_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    make_dataset("hover-medium-v0", episodes=1)
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray now fails as if it were not installed
+    result = runner.invoke(
+        app,
+        [
+            "sweep",
+            "--tasks",
+            "hover",
+            "--algos",
+            "bc",
+            "--seeds",
+            "0",
+            "--steps",
+            "2",
+            "--out",
+            str(tmp_path),
+        ],
+    )
+    assert result.exit_code == 2
+    assert "pip install 'droneoffline[ray]'" in result.stderr
