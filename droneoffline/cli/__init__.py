@@ -9,7 +9,7 @@ import typer
 from droneoffline import __version__
 from droneoffline.cli import bench, datasets, envs, teacher
 from droneoffline.cli.collect import collect
-from droneoffline.cli.experiments import plot, render, results, sweep
+from droneoffline.cli.experiments import plot, render, report, results, sweep
 from droneoffline.cli.lineworld import lineworld
 from droneoffline.cli.train import evaluate, teach, train
 
@@ -32,6 +32,7 @@ app.command("sweep")(sweep)
 app.command("render")(render)
 app.command("plot")(plot)
 app.command("results")(results)
+app.command("report")(report)
 app.add_typer(bench.app, name="bench")
 
 

@@ -157,3 +157,20 @@ def sweep(
         f"done: {len(results)} runs trained, {len(runs) - len(results)} already finished; "
         f"`droneoffline results {out}` for the table"
     )
+
+
+def report(
+    runs_dir: Annotated[Path, typer.Argument(help="A folder of runs (searched recursively).")],
+    out: Annotated[Path, typer.Option(help="Markdown file to write; figures go beside it.")] = Path(
+        "report.md"
+    ),
+) -> None:
+    """A markdown report: results table, learning curves, the exact commands and the versions used."""
+    from droneoffline.experiments.report import write_report  # noqa: PLC0415
+
+    try:
+        path = write_report(runs_dir, out)
+    except FileNotFoundError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"wrote {path}")

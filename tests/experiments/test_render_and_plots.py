@@ -84,3 +84,15 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     assert (runs / "plots" / "curves_hover-expert-v0.png").stat().st_size > 5000
     empty = runner.invoke(app, ["results", str(tmp_path / "nothing")])
     assert empty.exit_code == 2 and "no runs" in empty.stderr
+
+    report = tmp_path / "report" / "report.md"
+    written = runner.invoke(app, ["report", str(runs), "--out", str(report)])
+    assert written.exit_code == 0, written.output
+    text = report.read_text()
+    assert "| hover-expert-v0 | bc | 2 |" in text and "| hover-expert-v0 | cql | 2 |" in text
+    assert "![curves_hover-expert-v0](figures/curves_hover-expert-v0.png)" in text
+    assert (report.parent / "figures" / "curves_hover-expert-v0.png").exists()
+    assert "droneoffline train --algo cql --dataset hover-expert-v0 --seed 1 --steps 6" in text
+    assert "| d3rlpy | 2.8.1 |" in text
+    missing = runner.invoke(app, ["report", str(tmp_path / "nothing")])
+    assert missing.exit_code == 2 and "no runs" in missing.stderr
