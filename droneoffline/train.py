@@ -75,6 +75,8 @@ class RunConfig:
     device: str = "cpu"
     ref_min_score: float = 0.0
     ref_max_score: float = 1.0
+    #: a run whose last model starts this one (fine-tuning, the transfer study)
+    init_from: str = ""
 
     @classmethod
     def resolve(
@@ -92,6 +94,7 @@ class RunConfig:
         eval_every: int | None = None,
         eval_episodes: int | None = None,
         device: str = "cpu",
+        init_from: str = "",
     ) -> RunConfig:
         """Fill every default from the preset and the dataset; check every name."""
         check_algo(algo)
@@ -125,6 +128,7 @@ class RunConfig:
             device=device,
             ref_min_score=float(meta["ref_min_score"]),
             ref_max_score=float(meta["ref_max_score"]),
+            init_from=init_from,
         )
 
     @property
@@ -235,8 +239,16 @@ def _prepare(cfg: RunConfig, run_dir: Path, resume: bool) -> tuple[Any, Any, int
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
         d3rlpy.seed(cfg.seed)
-        algo = build_algo(cfg)
-        algo.build_with_dataset(buffer)
+        if cfg.init_from:
+            source = Path(cfg.init_from) / "model.d3"
+            if not source.exists():
+                raise TrainingError(f"no model to start from at {source}")
+            algo = d3rlpy.load_learnable(str(source), device=cfg.device)
+            if cfg.algo == "adv-cql":
+                algo.attach_teacher(make_teacher(cfg.teacher))
+        else:
+            algo = build_algo(cfg)
+            algo.build_with_dataset(buffer)
     aggregator = None
     if cfg.algo == "adv-cql":
         aggregator = _Aggregator(cfg, buffer)
@@ -270,6 +282,9 @@ def train(
     metrics_path = run_dir / "metrics.csv"
     new_file = not metrics_path.exists()
     last: dict[str, float] = {}
+    # losses in metrics.csv are means over the updates since the previous row, not one update's
+    sums: dict[str, float] = {}
+    counted = 0
     started = time.perf_counter()
     with metrics_path.open("a", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=METRICS_FIELDS, extrasaction="ignore")
@@ -288,11 +303,17 @@ def train(
                     )
                 step += 1
                 last.update(losses)
+                for key, value in losses.items():
+                    sums[key] = sums.get(key, 0.0) + value
+                counted += 1
                 if cfg.eval_every and (step % cfg.eval_every == 0 or step == cfg.steps):
                     last.update(evaluate_policy(algo, cfg, cfg.eval_episodes))
+                    means = {key: total / counted for key, total in sums.items()}
+                    sums, counted = {}, 0
                     writer.writerow(
                         {
                             **last,
+                            **means,
                             "step": step,
                             "seconds": round(time.perf_counter() - started, 2),
                             "eval_return": last["mean_return"],

@@ -9,7 +9,7 @@ import typer
 from droneoffline import __version__
 from droneoffline.cli import bench, datasets, envs, teacher
 from droneoffline.cli.collect import collect
-from droneoffline.cli.experiments import plot, render, report, results, sweep
+from droneoffline.cli.experiments import plot, render, report, results, sweep, transfer
 from droneoffline.cli.lineworld import lineworld
 from droneoffline.cli.train import evaluate, teach, train
 
@@ -33,6 +33,7 @@ app.command("render")(render)
 app.command("plot")(plot)
 app.command("results")(results)
 app.command("report")(report)
+app.command("transfer")(transfer)
 app.add_typer(bench.app, name="bench")
 
 

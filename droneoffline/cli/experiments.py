@@ -174,3 +174,40 @@ def report(
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     typer.echo(f"wrote {path}")
+
+
+def transfer(
+    out: Annotated[Path, typer.Option(help="Folder of the pre-training and fine-tuning runs.")] = Path(
+        "runs/transfer"
+    ),
+    algos: Annotated[str, typer.Option(help="Comma-separated algorithms.")] = "cql,adv-cql",
+    seeds: Annotated[str, typer.Option(help="Seeds: 0-3, or 0,1.")] = "0",
+    source: Annotated[str, typer.Option(help="Pre-training dataset.")] = "hover-expert-v0",
+    target: Annotated[str, typer.Option(help="Fine-tuning dataset.")] = "hover_downfall-expert-v0",
+    pretrain_steps: Annotated[int, typer.Option(min=1, help="Updates on the source data.")] = 10_000,
+    steps: Annotated[int, typer.Option(min=1, help="Fine-tuning updates on the target data.")] = 5_000,
+    eval_every: Annotated[
+        int, typer.Option(min=1, help="Updates between evaluations (and loss points).")
+    ] = 500,
+) -> None:
+    """The offline-transfer study (paper figure 5): fine-tune hover-trained agents on HoverDownfall."""
+    from droneoffline.data import resolve  # noqa: PLC0415
+    from droneoffline.experiments.sweep import parse_seeds  # noqa: PLC0415
+    from droneoffline.experiments.transfer import plot_transfer, run_transfer  # noqa: PLC0415
+
+    quiet_d3rlpy()
+    with user_errors("interrupted: finished runs are kept; the same command goes on"):
+        resolve(source)
+        resolve(target)
+        runs = run_transfer(
+            out,
+            algos=tuple(a for a in algos.split(",") if a),
+            seeds=tuple(parse_seeds(seeds)),
+            source=source,
+            target=target,
+            pretrain_steps=pretrain_steps,
+            finetune_steps=steps,
+            eval_every=eval_every,
+            on_run=typer.echo,
+        )
+    typer.echo(f"wrote {plot_transfer(runs, out / 'transfer_policy_loss.png')}")

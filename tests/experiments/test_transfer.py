@@ -1,0 +1,57 @@
+"""The offline-transfer study: pre-train on hover, fine-tune on HoverDownfall from that model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import d3rlpy
+import numpy as np
+from conftest import make_dataset
+from typer.testing import CliRunner
+
+from droneoffline.cli import app
+
+runner = CliRunner()
+
+
+def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss(tmp_path: Path) -> None:
+    make_dataset("hover-expert-v0", episodes=2)
+    make_dataset("hover_downfall-expert-v0", episodes=2)
+    out = tmp_path / "transfer"
+    args = [
+        "transfer",
+        "--out",
+        str(out),
+        "--pretrain-steps",
+        "6",
+        "--steps",
+        "6",
+        "--eval-every",
+        "3",
+        "--seeds",
+        "0-1",
+    ]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert (out / "transfer_policy_loss.png").stat().st_size > 5000
+    fine = out / "finetune" / "adv-cql" / "seed-1"
+    cfg = json.loads((fine / "config.json").read_text())
+    assert cfg["dataset"] == "hover_downfall-expert-v0" and cfg["init_from"].endswith(
+        "pretrain/adv-cql/seed-1"
+    )
+    rows = (fine / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 3 and "actor_loss" in rows[0]
+
+    # fine-tuning starts from the pre-trained weights, not from scratch: after 0 updates they would
+    # be equal; after 6 they differ, but far less than two independent initialisations do
+    pre = d3rlpy.load_learnable(str(out / "pretrain" / "cql" / "seed-0" / "model.d3"))
+    tuned = d3rlpy.load_learnable(str(out / "finetune" / "cql" / "seed-0" / "model.d3"))
+    other = d3rlpy.load_learnable(str(out / "pretrain" / "cql" / "seed-1" / "model.d3"))
+    obs = np.zeros((4, 24), np.float32)
+    near = np.abs(pre.predict(obs) - tuned.predict(obs)).mean()
+    far = np.abs(pre.predict(obs) - other.predict(obs)).mean()
+    assert near < far
+
+    again = runner.invoke(app, args)  # finished runs are reused
+    assert again.exit_code == 0 and (fine / "metrics.csv").read_text().splitlines() == rows
