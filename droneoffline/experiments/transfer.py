@@ -91,7 +91,12 @@ def plot_transfer(runs: list[Path], path: Path) -> Path:
         n = min(len(s) for s, _ in series)
         steps, losses = series[0][0][:n], np.array([loss[:n] for _, loss in series])
         colour = {"cql": "tab:blue", "adv-cql": "tab:red"}.get(algo)
-        ax.plot(steps, losses.mean(0), color=colour, label=f"{algo} ({len(series)} seeds)")
+        ax.plot(
+            steps,
+            losses.mean(0),
+            color=colour,
+            label=f"{algo} ({len(series)} seed{'s' if len(series) > 1 else ''})",
+        )
         ax.fill_between(
             steps, losses.mean(0) - losses.std(0), losses.mean(0) + losses.std(0), color=colour, alpha=0.2
         )
