@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from droneoffline.train import EVAL_SEED, evaluate_policy, load_run
 
 
@@ -18,4 +20,55 @@ def evaluate_run(run_dir: Path, episodes: int = 10, seed: int = EVAL_SEED) -> di
         "dataset": cfg.dataset,
         "episodes": episodes,
         **result,
+    }
+
+
+def probe_critic(
+    run_dir: Path, teacher: str | None = None, samples: int = 2048, seed: int = 0
+) -> dict[str, float | str | int]:
+    """What a run's critic thinks of four actions on states drawn from its dataset.
+
+    Mean Q at the data's actions, the teacher's mean actions, the policy's and uniform
+    random ones; the fraction of states where the teacher's action scores above the
+    policy's; and the mean absolute gap between the two actions. A critic that cannot tell
+    the teacher's action from the noisy data's gives the actor nothing to improve on.
+    """
+    from droneoffline.data import load, resolve  # noqa: PLC0415
+    from droneoffline.data.storage import metadata  # noqa: PLC0415
+    from droneoffline.teachers import make_teacher  # noqa: PLC0415
+    from droneoffline.train import TrainingError  # noqa: PLC0415
+
+    cfg, algo = load_run(run_dir)
+    if cfg.algo == "bc":
+        raise TrainingError(f"{run_dir} is a BC run: it has no critic to probe")
+    recorded = (metadata(resolve(cfg.dataset)).get("droneoffline") or {}).get("teacher")
+    spec = teacher or cfg.teacher or str(recorded or "")
+    if not spec:
+        raise TrainingError(f"{cfg.dataset} records no teacher; pass --teacher SPEC")
+    pi_b = make_teacher(spec)
+    obs_parts, act_parts = [], []
+    for episode in load(cfg.dataset).iterate_episodes():
+        obs_parts.append(episode.observations[:-1])
+        act_parts.append(episode.actions)
+    observations = np.concatenate(obs_parts).astype(np.float32)
+    actions = np.concatenate(act_parts).astype(np.float32)
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(observations), size=min(samples, len(observations)), replace=False)
+    obs = observations[idx]
+    candidates = {
+        "data": actions[idx],
+        "teacher": pi_b.act(obs, deterministic=True).astype(np.float32),
+        "policy": np.asarray(algo.predict(obs), dtype=np.float32),
+        "uniform": rng.uniform(-1.0, 1.0, size=actions[idx].shape).astype(np.float32),
+    }
+    q = {name: np.asarray(algo.predict_value(obs, a), dtype=np.float64) for name, a in candidates.items()}
+    return {
+        "run": str(run_dir),
+        "algo": cfg.algo,
+        "dataset": cfg.dataset,
+        "teacher": spec,
+        "states": len(idx),
+        **{f"q_{name}": float(values.mean()) for name, values in q.items()},
+        "teacher_over_policy": float(np.mean(q["teacher"] > q["policy"])),
+        "policy_teacher_gap": float(np.mean(np.abs(candidates["policy"] - candidates["teacher"]))),
     }

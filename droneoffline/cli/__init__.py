@@ -11,7 +11,7 @@ from droneoffline.cli import bench, datasets, envs, teacher
 from droneoffline.cli.collect import collect
 from droneoffline.cli.experiments import plot, render, report, results, sweep, transfer
 from droneoffline.cli.lineworld import lineworld
-from droneoffline.cli.train import evaluate, teach, train
+from droneoffline.cli.train import evaluate, probe, teach, train
 
 app = typer.Typer(
     name="droneoffline",
@@ -27,6 +27,7 @@ app.add_typer(datasets.app, name="datasets")
 app.command("teach")(teach)
 app.command("train")(train)
 app.command("evaluate")(evaluate)
+app.command("probe")(probe)
 app.command("lineworld")(lineworld)
 app.command("sweep")(sweep)
 app.command("render")(render)

@@ -129,7 +129,6 @@ def sweep(
 
     quiet_d3rlpy()
     with user_errors("interrupted: finished runs are kept; start the same sweep again to go on"):
-        p = get_preset(preset)
         runs = plan(
             [t for t in tasks.split(",") if t],
             [a for a in algos.split(",") if a],
@@ -139,7 +138,7 @@ def sweep(
         )
         for dataset in sorted({r.dataset for r in runs}):
             resolve(dataset)  # every dataset exists before a single run starts
-        total = steps or p.steps
+        get_preset(preset)
         options = {"preset": preset, "eval_every": eval_every, "eval_episodes": eval_episodes}
         typer.echo(f"sweep: {len(runs)} runs ({tasks} x {algos} x seeds {seeds}) into {out}")
         count = {"done": 0}
@@ -152,7 +151,7 @@ def sweep(
                 f"normalised score {score if score is None else f'{score:.1f}'}"
             )
 
-        results = run_sweep(runs, options, total, address=address, num_cpus=num_cpus, on_result=report)
+        results = run_sweep(runs, options, steps, address=address, num_cpus=num_cpus, on_result=report)
     typer.echo(
         f"done: {len(results)} runs trained, {len(runs) - len(results)} already finished; "
         f"`droneoffline results {out}` for the table"

@@ -124,6 +124,35 @@ def evaluate(
     )
 
 
+def probe(
+    run: Annotated[Path, typer.Argument(help="A CQL, EXP-CQL or ADV-CQL run directory.")],
+    teacher: Annotated[
+        str | None, typer.Option(help="Teacher spec (default: the run's, else the dataset's).")
+    ] = None,
+    samples: Annotated[int, typer.Option(min=1, help="Dataset states to probe.")] = 2048,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """The critic's Q at the data's, the teacher's, the policy's and uniform actions on dataset states."""
+    from droneoffline.evaluate import probe_critic  # noqa: PLC0415
+
+    quiet_d3rlpy()
+    with user_errors():
+        result = probe_critic(run, teacher, samples)
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    typer.echo(
+        f"{result['algo']} on {result['dataset']}, {result['states']} states, teacher {result['teacher']}"
+    )
+    typer.echo(f"{'action':<10}{'mean Q':>10}")
+    for name in ("data", "teacher", "policy", "uniform"):
+        typer.echo(f"{name:<10}{result[f'q_{name}']:>10.2f}")
+    typer.echo(
+        f"teacher's action above the policy's on {result['teacher_over_policy']:.0%} of the states; "
+        f"mean |policy - teacher| {result['policy_teacher_gap']:.2f}"
+    )
+
+
 def teach(
     task: Annotated[str, typer.Option(help="Task name or env id.")],
     steps: Annotated[int, typer.Option(min=100, help="Environment steps (one SAC update each).")] = 50_000,

@@ -66,9 +66,45 @@ def plan(
     return runs
 
 
+def run_steps(run: PlannedRun, steps: int | None, preset: str) -> int:
+    """The updates of one run: ``steps``, or the preset's for its task (more for the gate)."""
+    from droneoffline.algos.presets import get_preset  # noqa: PLC0415
+
+    return steps if steps is not None else get_preset(preset).steps_for(run.task)
+
+
 def finished(run: PlannedRun, steps: int) -> bool:
     state = run.run_dir / "state.json"
     return state.exists() and int(json.loads(state.read_text())["step"]) >= steps
+
+
+def check_existing(runs: list[PlannedRun], options: dict[str, Any], steps: int | None) -> None:
+    """Refuse a sweep whose out folder holds a run of the same name made with other settings.
+
+    Resuming such a run would train it to its own settings and mix it into the results.
+    """
+    preset = str(options.get("preset") or "cpu")
+    for run in runs:
+        path = run.run_dir / "config.json"
+        if not path.exists():
+            continue
+        try:
+            saved = json.loads(path.read_text())
+        except (OSError, ValueError):
+            raise SweepError(
+                f"{path} is not a run config: remove {run.run_dir} or use another --out"
+            ) from None
+        want: dict[str, Any] = {
+            "algo": run.algo,
+            "dataset": run.dataset,
+            "seed": run.seed,
+            "preset": preset,
+            "steps": run_steps(run, steps, preset),
+        }
+        want.update({k: options[k] for k in ("eval_every", "eval_episodes") if options.get(k) is not None})
+        diff = [f"{k}={saved.get(k)!r} (this sweep: {v!r})" for k, v in want.items() if saved.get(k) != v]
+        if diff:
+            raise SweepError(f"{run.run_dir} was made with {', '.join(diff)}: remove it or use another --out")
 
 
 def _train_one(run: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
@@ -95,20 +131,25 @@ def _train_one(run: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
 def run_sweep(
     runs: list[PlannedRun],
     options: dict[str, Any],
-    steps: int,
+    steps: int | None,
     *,
     address: str | None = None,
     num_cpus: int | None = None,
     on_result: Callable[[dict[str, Any]], None] | None = None,
 ) -> list[dict]:
-    """Run the unfinished runs as Ray tasks (one CPU each) and return their results as they finish."""
+    """Run the unfinished runs as Ray tasks (one CPU each) and return their results as they finish.
+
+    ``steps`` is every run's number of updates; None takes the preset's for each task.
+    """
     try:
         import ray  # noqa: PLC0415
     except ImportError:
         raise SweepError(
             "sweeps run on Ray, which is not installed: pip install 'droneoffline[ray]'"
         ) from None
-    todo = [r for r in runs if not finished(r, steps)]
+    check_existing(runs, options, steps)
+    preset = str(options.get("preset") or "cpu")
+    todo = [r for r in runs if not finished(r, run_steps(r, steps, preset))]
     if not todo:
         return []
     env_vars = {k: os.environ[k] for k in ("MINARI_DATASETS_PATH",) if k in os.environ}

@@ -165,3 +165,24 @@ def test_train_and_evaluate_from_the_cli(hover_expert: str, tmp_path: Path) -> N
     row = json.loads(shown.stdout)
     assert {"mean_return", "std_return", "normalized_score", "success_rate", "crash_rate"} <= set(row)
     assert row["episodes"] == 2
+
+
+def test_probe_reads_the_critic_at_data_teacher_policy_and_uniform_actions(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    run = tmp_path / "cql"
+    train(RunConfig.resolve("cql", hover_expert, steps=150, eval_every=150, eval_episodes=1), run)
+    result = runner.invoke(app, ["probe", str(run), "--samples", "256", "--json"])
+    assert result.exit_code == 0, result.output
+    row = json.loads(result.stdout)
+    assert row["states"] == 256 and row["teacher"] == "pid:std=0.1"
+    # CQL pushes Q down off the data: expert actions score above uniform random ones
+    assert row["q_data"] > row["q_uniform"] and row["q_teacher"] > row["q_uniform"]
+    assert 0.0 <= row["teacher_over_policy"] <= 1.0 and row["policy_teacher_gap"] > 0.0
+    table = runner.invoke(app, ["probe", str(run), "--samples", "64"])
+    assert table.exit_code == 0 and "teacher's action above the policy's" in table.stdout
+
+    bc = tmp_path / "bc"
+    train(RunConfig.resolve("bc", hover_expert, steps=5, eval_every=5, eval_episodes=1), bc)
+    refused = runner.invoke(app, ["probe", str(bc)])
+    assert refused.exit_code == 2 and "is a BC run: it has no critic" in refused.stderr

@@ -60,6 +60,10 @@ def test_a_two_task_two_algo_two_seed_sweep_on_local_ray_and_its_resumption(tmp_
     assert again.exit_code == 0, again.output
     assert "done: 0 runs trained, 8 already finished" in again.stdout
 
+    longer = runner.invoke(app, [*args[:8], "6", *args[9:]])  # the same out folder, --steps 6
+    assert longer.exit_code == 2
+    assert "was made with steps=4 (this sweep: 6): remove it or use another --out" in longer.stderr
+
 
 def test_a_sweep_checks_every_dataset_before_it_starts(tmp_path: Path) -> None:
     make_dataset("hover-medium-v0", episodes=1)
