@@ -71,37 +71,41 @@ def run_transfer(
     return finetuned
 
 
+def _series(run: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
+    with (run / "metrics.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if r.get(column)]
+    return np.array([int(r["step"]) for r in rows]), np.array([float(r[column]) for r in rows])
+
+
 def plot_transfer(runs: list[Path], path: Path) -> Path:
-    """Policy loss (the actor's) against fine-tuning updates, mean +- std over seeds per algorithm."""
+    """Fine-tuning on HoverDownfall, mean +- std over seeds per algorithm: the policy (actor)
+    loss against updates (the paper's figure 5) and, beside it, the normalised score."""
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    curves: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    by_algo: dict[str, list[Path]] = {}
     for run in runs:
-        algo = json.loads((run / "config.json").read_text())["algo"]
-        with (run / "metrics.csv").open() as f:
-            rows = [r for r in csv.DictReader(f) if r.get("actor_loss")]
-        curves.setdefault(algo, []).append(
-            (np.array([int(r["step"]) for r in rows]), np.array([float(r["actor_loss"]) for r in rows]))
-        )
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for algo, series in sorted(curves.items()):
-        n = min(len(s) for s, _ in series)
-        steps, losses = series[0][0][:n], np.array([loss[:n] for _, loss in series])
-        colour = {"cql": "tab:blue", "adv-cql": "tab:red"}.get(algo)
-        ax.plot(
-            steps,
-            losses.mean(0),
-            color=colour,
-            label=f"{algo} ({len(series)} seed{'s' if len(series) > 1 else ''})",
-        )
-        ax.fill_between(
-            steps, losses.mean(0) - losses.std(0), losses.mean(0) + losses.std(0), color=colour, alpha=0.2
-        )
-    ax.set(xlabel="fine-tuning updates on HoverDownfall", ylabel="policy loss", title="Offline transfer")
-    ax.legend()
+        by_algo.setdefault(json.loads((run / "config.json").read_text())["algo"], []).append(run)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    panels = (("actor_loss", "policy loss"), ("normalized_score", "normalised score"))
+    for ax, (column, label) in zip(axes, panels, strict=True):
+        for algo, members in sorted(by_algo.items()):
+            series = [_series(run, column) for run in members]
+            n = min(len(steps) for steps, _ in series)
+            if n == 0:
+                continue
+            steps, values = series[0][0][:n], np.array([v[:n] for _, v in series])
+            colour = {"cql": "tab:blue", "adv-cql": "tab:red"}.get(algo)
+            mean, std = values.mean(0), values.std(0)
+            seeds = f"{len(series)} seed{'s' if len(series) > 1 else ''}"
+            ax.plot(steps, mean, color=colour, marker="o", markersize=3, label=f"{algo} ({seeds})")
+            ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.2)
+        ax.set(xlabel="fine-tuning updates on HoverDownfall", ylabel=label)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle("Offline transfer: hover-trained agents fine-tuned on HoverDownfall (mean +- std)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
