@@ -62,11 +62,18 @@ def plot(
     out: Annotated[Path | None, typer.Option(help="Folder for the PNGs (default: RUNS_DIR/plots).")] = None,
 ) -> None:
     """Learning curves per task: normalised score, mean +- std over seeds, a line per algorithm."""
-    from droneoffline.experiments.plots import find_runs, plot_learning_curves  # noqa: PLC0415
+    from droneoffline.experiments.plots import (  # noqa: PLC0415
+        describe_unfinished,
+        find_runs,
+        plot_learning_curves,
+        split_finished,
+    )
 
-    runs = find_runs(runs_dir)
+    runs, unfinished = split_finished(find_runs(runs_dir))
+    if unfinished:
+        typer.echo(f"note: {describe_unfinished(unfinished)}", err=True)
     if not runs:
-        typer.echo(f"error: no runs with evaluations under {runs_dir}", err=True)
+        typer.echo(f"error: no finished runs with evaluations under {runs_dir}", err=True)
         raise typer.Exit(2)
     for path in plot_learning_curves(runs, out or runs_dir / "plots"):
         typer.echo(f"wrote {path}")
@@ -79,11 +86,18 @@ def results(
     ] = False,
 ) -> None:
     """Final normalised score per dataset and algorithm: mean, std, IQM (bootstrap 95% CI), success, seeds."""
-    from droneoffline.experiments.plots import find_runs, results_table  # noqa: PLC0415
+    from droneoffline.experiments.plots import (  # noqa: PLC0415
+        describe_unfinished,
+        find_runs,
+        results_table,
+        split_finished,
+    )
 
-    runs = find_runs(runs_dir)
+    runs, unfinished = split_finished(find_runs(runs_dir))
+    if unfinished:
+        typer.echo(f"note: {describe_unfinished(unfinished)}", err=True)
     if not runs:
-        typer.echo(f"error: no runs with evaluations under {runs_dir}", err=True)
+        typer.echo(f"error: no finished runs with evaluations under {runs_dir}", err=True)
         raise typer.Exit(2)
     rows = results_table(runs)
     if as_json:

@@ -20,6 +20,13 @@ class Run:
     steps: np.ndarray
     scores: np.ndarray
     success: np.ndarray
+    #: updates done and updates the run was configured for
+    done: int = 0
+    total: int = 0
+
+    @property
+    def finished(self) -> bool:
+        return self.done >= self.total
 
 
 def find_runs(root: Path) -> list[Run]:
@@ -34,6 +41,8 @@ def find_runs(root: Path) -> list[Run]:
             rows = [r for r in csv.DictReader(f) if r.get("normalized_score")]
         if not rows:
             continue
+        state = cfg_path.parent / "state.json"
+        done = int(json.loads(state.read_text())["step"]) if state.exists() else int(rows[-1]["step"])
         runs.append(
             Run(
                 cfg_path.parent,
@@ -44,9 +53,22 @@ def find_runs(root: Path) -> list[Run]:
                 np.array([int(r["step"]) for r in rows]),
                 np.array([float(r["normalized_score"]) for r in rows]),
                 np.array([float(r["success_rate"]) for r in rows]),
+                done,
+                int(cfg.get("steps") or done),
             )
         )
     return runs
+
+
+def split_finished(runs: list[Run]) -> tuple[list[Run], list[Run]]:
+    """The finished runs, and the ones still training or interrupted (left out of tables and plots)."""
+    return [r for r in runs if r.finished], [r for r in runs if not r.finished]
+
+
+def describe_unfinished(runs: list[Run]) -> str:
+    shown = ", ".join(f"{r.path} ({r.done} of {r.total} updates)" for r in runs[:3])
+    more = f" and {len(runs) - 3} more" if len(runs) > 3 else ""
+    return f"left out {len(runs)} unfinished run{'s' if len(runs) > 1 else ''}: {shown}{more}"
 
 
 def iqm(values: np.ndarray) -> float:

@@ -9,7 +9,14 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-from droneoffline.experiments.plots import Run, find_runs, plot_learning_curves, results_table
+from droneoffline.experiments.plots import (
+    Run,
+    describe_unfinished,
+    find_runs,
+    plot_learning_curves,
+    results_table,
+    split_finished,
+)
 
 PACKAGES = ("droneoffline", "d3rlpy", "torch", "gymnasium", "minari", "pybullet", "numpy", "ray")
 
@@ -49,14 +56,15 @@ def command_of(run: Run) -> str:
 
 def write_report(runs_dir: Path, out: Path) -> Path:
     """Results table, learning curves (drawn into ``<out dir>/figures``) and reproduction details."""
-    runs = find_runs(runs_dir)
+    runs, unfinished = split_finished(find_runs(runs_dir))
     if not runs:
-        raise FileNotFoundError(f"no runs with evaluations under {runs_dir}")
+        raise FileNotFoundError(f"no finished runs with evaluations under {runs_dir}")
     figures = plot_learning_curves(runs, out.parent / "figures")
     lines = [
         f"# droneoffline report: {runs_dir}",
         "",
-        f"Generated {time.strftime('%Y-%m-%d %H:%M:%S %Z')} from {len(runs)} runs.",
+        f"Generated {time.strftime('%Y-%m-%d %H:%M:%S %Z')} from {len(runs)} runs"
+        + (f"; {describe_unfinished(unfinished)}." if unfinished else "."),
         "",
         "## Results",
         "",

@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from droneoffline.cli import app
 from droneoffline.experiments.plots import bootstrap_ci, iqm
+from droneoffline.train import RunConfig, train
 
 runner = CliRunner()
 
@@ -75,24 +76,34 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
                 ],
             )
             assert result.exit_code == 0, result.output
+
+    def stop(step: int, _last: dict[str, float]) -> None:
+        if step == 6:
+            raise KeyboardInterrupt
+
+    interrupted = RunConfig.resolve("bc", hover_expert, steps=12, eval_every=3, eval_episodes=1, seed=2)
+    with pytest.raises(KeyboardInterrupt):
+        train(interrupted, runs / "bc-2", on_step=stop)
     table = runner.invoke(app, ["results", str(runs), "--json"])
     rows = [json.loads(line) for line in table.stdout.splitlines()]
-    assert [(r["algo"], r["seeds"]) for r in rows] == [("bc", 2), ("cql", 2)]
+    assert [(r["algo"], r["seeds"]) for r in rows] == [("bc", 2), ("cql", 2)]  # bc-2 is left out
+    assert "left out 1 unfinished run" in table.stderr and "bc-2 (6 of 12 updates)" in table.stderr
     assert all(r["iqm_ci_low"] <= r["iqm"] <= r["iqm_ci_high"] for r in rows)
     plotted = runner.invoke(app, ["plot", str(runs)])
     assert plotted.exit_code == 0, plotted.output
     assert (runs / "plots" / "curves_hover-expert-v0.png").stat().st_size > 5000
     empty = runner.invoke(app, ["results", str(tmp_path / "nothing")])
-    assert empty.exit_code == 2 and "no runs" in empty.stderr
+    assert empty.exit_code == 2 and "no finished runs" in empty.stderr
 
     report = tmp_path / "report" / "report.md"
     written = runner.invoke(app, ["report", str(runs), "--out", str(report)])
     assert written.exit_code == 0, written.output
     text = report.read_text()
+    assert "left out 1 unfinished run" in text
     assert "| hover-expert-v0 | bc | 2 |" in text and "| hover-expert-v0 | cql | 2 |" in text
     assert "![curves_hover-expert-v0](figures/curves_hover-expert-v0.png)" in text
     assert (report.parent / "figures" / "curves_hover-expert-v0.png").exists()
     assert "droneoffline train --algo cql --dataset hover-expert-v0 --seed 1 --steps 6" in text
     assert "| d3rlpy | 2.8.1 |" in text
     missing = runner.invoke(app, ["report", str(tmp_path / "nothing")])
-    assert missing.exit_code == 2 and "no runs" in missing.stderr
+    assert missing.exit_code == 2 and "no finished runs" in missing.stderr
