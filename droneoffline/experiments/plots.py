@@ -140,6 +140,8 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
             scores = np.array([r.scores[:n] for r in group])
             colour = ALGO_COLOURS.get(algo)
             label = f"{algo} ({len(group)} seed{'s' if len(group) > 1 else ''})"
+            if group[0].dataset != dataset:
+                label = f"{algo} on {group[0].dataset} ({len(group)} seed{'s' if len(group) > 1 else ''})"
             ax.plot(steps, scores.mean(0), color=colour, label=label)
             ax.fill_between(
                 steps, scores.mean(0) - scores.std(0), scores.mean(0) + scores.std(0), color=colour, alpha=0.2
