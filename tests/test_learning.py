@@ -54,9 +54,11 @@ def test_bc_and_adv_cql_reach_70_on_hover_expert(tmp_path: Path) -> None:
 @pytest.mark.usefixtures("hover_datasets")
 @pytest.mark.xfail(
     strict=False,
-    reason="measured 2026-12-15, seed 0, cpu preset: BC 79.9, CQL -2.8 (47.5 at 3000 updates), "
-    "ADV-CQL -1.9 (19.8 at 2000): BC averages the medium data's zero-mean action noise away, "
-    "and the CQL family diverges on it within 10,000 updates; open in the training issue",
+    reason="measured 2026-12-15, cpu preset, seeds 0-2 (droneoffline sweep): BC 77.1 +- 5.1, "
+    "CQL -2.8 +- 0.1, ADV-CQL -2.0 +- 0.4; every CQL-family seed peaks at 2000-4000 updates "
+    "(best 47.5) and then collapses. BC averages the medium data's zero-mean action noise away, "
+    "and `droneoffline probe` shows the critic scoring the teacher's actions no higher than the "
+    "noisy data's; open in the training issue",
 )
 def test_cql_and_adv_cql_beat_bc_on_hover_medium(tmp_path: Path) -> None:
     scores = {algo: _score(algo, "hover-medium-v0", tmp_path) for algo in ("bc", "cql", "adv-cql")}
