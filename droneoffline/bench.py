@@ -132,19 +132,11 @@ def bench_collect(task: str = "hover", episodes: int = 200, workers: int | None 
 
 
 def _bench_buffer(episodes: int = 20) -> Any:
-    import d3rlpy  # noqa: PLC0415
-
     from droneoffline.data import collect_episodes  # noqa: PLC0415
+    from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_arrays  # noqa: PLC0415
 
     eps = collect_episodes("hover", "pid:std=0.1", episodes, seed=0, workers=1)
-    return d3rlpy.dataset.MDPDataset(
-        observations=np.concatenate([e.observations[:-1] for e in eps]),
-        actions=np.concatenate([e.actions for e in eps]),
-        rewards=np.concatenate([e.rewards for e in eps]).astype(np.float32)[:, None],
-        terminals=np.concatenate([np.r_[np.zeros(len(e) - 1), float(e.terminations[-1])] for e in eps]),
-        timeouts=np.concatenate([np.r_[np.zeros(len(e) - 1), float(not e.terminations[-1])] for e in eps]),
-        action_space=d3rlpy.ActionSpace.CONTINUOUS,
-    )
+    return arrays_to_replay_buffer(episodes_to_arrays(eps))
 
 
 def _round_robin_updates_per_s(

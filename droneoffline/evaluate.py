@@ -34,24 +34,20 @@ def probe_critic(
     the teacher's action from the noisy data's gives the actor nothing to improve on.
     """
     from droneoffline.data import load, resolve  # noqa: PLC0415
+    from droneoffline.data.convert import to_arrays  # noqa: PLC0415
     from droneoffline.data.storage import metadata  # noqa: PLC0415
     from droneoffline.teachers import make_teacher  # noqa: PLC0415
-    from droneoffline.train import TrainingError  # noqa: PLC0415
+    from droneoffline.train import TrainingError, recorded_teacher  # noqa: PLC0415
 
     cfg, algo = load_run(run_dir)
     if cfg.algo == "bc":
         raise TrainingError(f"{run_dir} is a BC run: it has no critic to probe")
-    recorded = (metadata(resolve(cfg.dataset)).get("droneoffline") or {}).get("teacher")
-    spec = teacher or cfg.teacher or str(recorded or "")
+    spec = teacher or cfg.teacher or recorded_teacher(metadata(resolve(cfg.dataset)))
     if not spec:
         raise TrainingError(f"{cfg.dataset} records no teacher; pass --teacher SPEC")
     pi_b = make_teacher(spec)
-    obs_parts, act_parts = [], []
-    for episode in load(cfg.dataset).iterate_episodes():
-        obs_parts.append(episode.observations[:-1])
-        act_parts.append(episode.actions)
-    observations = np.concatenate(obs_parts).astype(np.float32)
-    actions = np.concatenate(act_parts).astype(np.float32)
+    arrays = to_arrays(load(cfg.dataset))
+    observations, actions = arrays["observations"], arrays["actions"]
     rng = np.random.default_rng(seed)
     idx = rng.choice(len(observations), size=min(samples, len(observations)), replace=False)
     obs = observations[idx]

@@ -10,8 +10,8 @@ from typing import Any
 
 from droneoffline import envs
 from droneoffline.algos.presets import get_preset, sac_config
-from droneoffline.data.reference import normalized_score, reference_scores
-from droneoffline.envs.rollout import run_episodes, summarise
+from droneoffline.data.reference import reference_scores
+from droneoffline.train import evaluate_algo
 
 EVAL_SEED = 6_000_000
 
@@ -46,18 +46,8 @@ def teach(
     history: list[dict[str, float]] = []
 
     def evaluate(step: int) -> None:
-        eval_env = envs.make(name, disable_env_checker=True)
-        results = run_episodes(
-            eval_env, lambda obs: sac.predict(obs[None])[0], range(EVAL_SEED, EVAL_SEED + eval_episodes)
-        )
-        eval_env.close()
-        s = summarise(results)
-        row = {
-            "step": step,
-            "mean_return": s.mean_return,
-            "success_rate": s.success_rate,
-            "normalized_score": float(normalized_score(s.mean_return, refs)),
-        }
+        result = evaluate_algo(sac, name, refs, eval_episodes, EVAL_SEED)
+        row = {"step": step, **{k: result[k] for k in ("mean_return", "success_rate", "normalized_score")}}
         history.append(row)
         if on_eval:
             on_eval(step, row)

@@ -56,6 +56,11 @@ class TrainingError(DroneOfflineError):
     """Training stopped: a loss or an observation is not finite, or the run cannot resume."""
 
 
+def recorded_teacher(meta: dict[str, Any]) -> str:
+    """The teacher spec a dataset's metadata records ("" if none)."""
+    return str((meta.get("droneoffline") or {}).get("teacher") or meta.get("algorithm_name") or "")
+
+
 @dataclasses.dataclass
 class RunConfig:
     """Everything that defines a run; saved as ``config.json`` beside the model."""
@@ -106,7 +111,7 @@ class RunConfig:
         meta = metadata(did)
         if meta.get("ref_min_score") is None or meta.get("ref_max_score") is None:
             raise TrainingError(f"dataset {did.alias} has no reference scores (ref_min_score, ref_max_score)")
-        recorded = str((meta.get("droneoffline") or {}).get("teacher") or meta.get("algorithm_name") or "")
+        recorded = recorded_teacher(meta)
         teacher_spec = teacher if teacher is not None else (recorded if algo == "adv-cql" else "")
         if algo == "adv-cql":
             if not teacher_spec:
@@ -158,7 +163,14 @@ def build_algo(cfg: RunConfig) -> Any:
 
 def evaluate_policy(algo: Any, cfg: RunConfig, episodes: int, seed: int = EVAL_SEED) -> dict[str, float]:
     """Mean and std of return, normalised score, success and crash rates over seeded episodes."""
-    env = envs.make(cfg.task, disable_env_checker=True)
+    return evaluate_algo(algo, cfg.task, cfg.reference, episodes, seed)
+
+
+def evaluate_algo(
+    algo: Any, task: str, reference: ReferenceScores, episodes: int, seed: int
+) -> dict[str, float]:
+    """:func:`evaluate_policy` for any d3rlpy algorithm on ``task`` (the SAC teacher's too)."""
+    env = envs.make(task, disable_env_checker=True)
     try:
         results = run_episodes(env, lambda obs: algo.predict(obs[None])[0], range(seed, seed + episodes))
     finally:
@@ -167,7 +179,7 @@ def evaluate_policy(algo: Any, cfg: RunConfig, episodes: int, seed: int = EVAL_S
     return {
         "mean_return": s.mean_return,
         "std_return": s.std_return,
-        "normalized_score": float(normalized_score(s.mean_return, cfg.reference)),
+        "normalized_score": float(normalized_score(s.mean_return, reference)),
         "success_rate": s.success_rate,
         "crash_rate": s.crash_rate,
     }
@@ -195,6 +207,16 @@ class _Aggregator:
             )
         self.done += n
         logger.info("aggregated %d teacher episodes (%d in all)", n, self.done)
+
+
+def _load_model(path: Path, cfg: RunConfig) -> Any:
+    """A saved model, with the run's teacher attached again (ADV-CQL: it is not pickled)."""
+    import d3rlpy  # noqa: PLC0415
+
+    algo = d3rlpy.load_learnable(str(path), device=cfg.device)
+    if cfg.algo == "adv-cql":
+        algo.attach_teacher(make_teacher(cfg.teacher))
+    return algo
 
 
 def _save_checkpoint(algo: Any, run_dir: Path, step: int, aggregated: int) -> None:
@@ -232,9 +254,7 @@ def _prepare(cfg: RunConfig, run_dir: Path, resume: bool) -> tuple[Any, Any, int
             raise TrainingError(f"no checkpoint to resume in {run_dir}")
         state = json.loads(state_path.read_text())
         start_step, aggregated = int(state["step"]), int(state.get("aggregated_episodes", 0))
-        algo = d3rlpy.load_learnable(str(run_dir / "model.d3"), device=cfg.device)
-        if cfg.algo == "adv-cql":
-            algo.attach_teacher(make_teacher(cfg.teacher))
+        algo = _load_model(run_dir / "model.d3", cfg)
     else:
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
@@ -243,9 +263,7 @@ def _prepare(cfg: RunConfig, run_dir: Path, resume: bool) -> tuple[Any, Any, int
             source = Path(cfg.init_from) / "model.d3"
             if not source.exists():
                 raise TrainingError(f"no model to start from at {source}")
-            algo = d3rlpy.load_learnable(str(source), device=cfg.device)
-            if cfg.algo == "adv-cql":
-                algo.attach_teacher(make_teacher(cfg.teacher))
+            algo = _load_model(source, cfg)
         else:
             algo = build_algo(cfg)
             algo.build_with_dataset(buffer)
@@ -331,17 +349,17 @@ def train(
     return last
 
 
-def load_run(run_dir: Path) -> tuple[RunConfig, Any]:
-    """A run's config and its model, with the teacher reattached (ADV-CQL)."""
-    import d3rlpy  # noqa: PLC0415
-
+def load_config(run_dir: Path) -> RunConfig:
+    """A run's config (``config.json``)."""
     cfg_path = run_dir / "config.json"
     if not cfg_path.exists():
         raise TrainingError(f"{run_dir} is not a run directory (no config.json)")
-    cfg = RunConfig(**json.loads(cfg_path.read_text()))
+    return RunConfig(**json.loads(cfg_path.read_text()))
+
+
+def load_run(run_dir: Path) -> tuple[RunConfig, Any]:
+    """A run's config and its model, with the teacher reattached (ADV-CQL)."""
+    cfg = load_config(run_dir)
     if not (run_dir / "model.d3").exists():
         raise TrainingError(f"{run_dir} has no model.d3 yet")
-    algo = d3rlpy.load_learnable(str(run_dir / "model.d3"), device=cfg.device)
-    if cfg.algo == "adv-cql":
-        algo.attach_teacher(make_teacher(cfg.teacher))
-    return cfg, algo
+    return cfg, _load_model(run_dir / "model.d3", cfg)

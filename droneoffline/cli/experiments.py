@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from droneoffline.cli._common import quiet_d3rlpy, user_errors
 from droneoffline.errors import DroneOfflineError
+
+if TYPE_CHECKING:
+    from droneoffline.experiments.plots import Run
 
 
 def render(
@@ -57,17 +60,9 @@ def render(
         typer.echo(f"wrote {plot_trajectory(flight, plot)}")
 
 
-def plot(
-    runs_dir: Annotated[Path, typer.Argument(help="A folder of runs (searched recursively).")],
-    out: Annotated[Path | None, typer.Option(help="Folder for the PNGs (default: RUNS_DIR/plots).")] = None,
-) -> None:
-    """Learning curves per task: normalised score, mean +- std over seeds, a line per algorithm."""
-    from droneoffline.experiments.plots import (  # noqa: PLC0415
-        describe_unfinished,
-        find_runs,
-        plot_learning_curves,
-        split_finished,
-    )
+def _finished_runs(runs_dir: Path) -> list[Run]:
+    """The finished runs under ``runs_dir``; the unfinished ones named on stderr; none: exit 2."""
+    from droneoffline.experiments.plots import describe_unfinished, find_runs, split_finished  # noqa: PLC0415
 
     runs, unfinished = split_finished(find_runs(runs_dir))
     if unfinished:
@@ -75,6 +70,17 @@ def plot(
     if not runs:
         typer.echo(f"error: no finished runs with evaluations under {runs_dir}", err=True)
         raise typer.Exit(2)
+    return runs
+
+
+def plot(
+    runs_dir: Annotated[Path, typer.Argument(help="A folder of runs (searched recursively).")],
+    out: Annotated[Path | None, typer.Option(help="Folder for the PNGs (default: RUNS_DIR/plots).")] = None,
+) -> None:
+    """Learning curves per task: normalised score, mean +- std over seeds, a line per algorithm."""
+    from droneoffline.experiments.plots import plot_learning_curves  # noqa: PLC0415
+
+    runs = _finished_runs(runs_dir)
     for path in plot_learning_curves(runs, out or runs_dir / "plots"):
         typer.echo(f"wrote {path}")
 
@@ -86,19 +92,9 @@ def results(
     ] = False,
 ) -> None:
     """Final normalised score per dataset and algorithm: mean, std, IQM (bootstrap 95% CI), success, seeds."""
-    from droneoffline.experiments.plots import (  # noqa: PLC0415
-        describe_unfinished,
-        find_runs,
-        results_table,
-        split_finished,
-    )
+    from droneoffline.experiments.plots import results_table  # noqa: PLC0415
 
-    runs, unfinished = split_finished(find_runs(runs_dir))
-    if unfinished:
-        typer.echo(f"note: {describe_unfinished(unfinished)}", err=True)
-    if not runs:
-        typer.echo(f"error: no finished runs with evaluations under {runs_dir}", err=True)
-        raise typer.Exit(2)
+    runs = _finished_runs(runs_dir)
     rows = results_table(runs)
     if as_json:
         for row in rows:

@@ -50,7 +50,7 @@ def train(
     quiet_d3rlpy()
     with user_errors("interrupted"):
         if resume is not None:
-            cfg, _ = training.load_run(resume)  # checks the directory
+            cfg = training.load_config(resume)
             run_dir = resume
         else:
             if not dataset:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -14,7 +15,15 @@ class DatasetContentError(DroneOfflineError):
 
 
 def to_arrays(dataset: Any) -> dict[str, np.ndarray]:
-    """Concatenated transitions of every episode: observations, actions, rewards, terminals, timeouts.
+    """Concatenated transitions of every episode of a Minari dataset; see :func:`episodes_to_arrays`."""
+    return episodes_to_arrays(dataset.iterate_episodes())
+
+
+def episodes_to_arrays(episodes: Iterable[Any]) -> dict[str, np.ndarray]:
+    """Concatenated transitions of episodes: observations, actions, rewards, terminals, timeouts.
+
+    Each episode has ``observations`` (T+1), ``actions``, ``rewards`` and ``terminations``
+    (T): Minari's episodes and the collector's alike.
 
     Minari stores T+1 observations for T actions; the last observation of each episode is
     dropped so that observation t is the one action t was taken in (d3rlpy 2.8.1's own
@@ -23,16 +32,17 @@ def to_arrays(dataset: Any) -> dict[str, np.ndarray]:
     two episodes.
     """
     obs, acts, rews, terms, touts = [], [], [], [], []
-    for ep in dataset.iterate_episodes():
+    for index, ep in enumerate(episodes):
         n = len(ep.actions)
+        name = getattr(ep, "id", index)
         o = np.asarray(ep.observations)
         if o.shape[0] != n + 1:
             raise DatasetContentError(
-                f"episode {ep.id} has {o.shape[0]} observations for {n} actions (expected {n + 1})"
+                f"episode {name} has {o.shape[0]} observations for {n} actions (expected {n + 1})"
             )
         if not np.isfinite(o).all():
             bad = int(np.argwhere(~np.isfinite(o))[0, 0])
-            raise DatasetContentError(f"episode {ep.id} has a non-finite observation at step {bad}")
+            raise DatasetContentError(f"episode {name} has a non-finite observation at step {bad}")
         terminal = np.zeros(n, dtype=np.float32)
         timeout = np.zeros(n, dtype=np.float32)
         if bool(np.asarray(ep.terminations)[-1]):
@@ -61,9 +71,13 @@ def to_replay_buffer(dataset: Any, observation_slice: slice | None = None) -> An
     ``observation_slice`` keeps part of each observation, e.g. ``slice(0, 20)`` for a
     student that sees only the 20 state values.
     """
+    return arrays_to_replay_buffer(to_arrays(dataset), observation_slice)
+
+
+def arrays_to_replay_buffer(arrays: dict[str, np.ndarray], observation_slice: slice | None = None) -> Any:
+    """A d3rlpy ``ReplayBuffer`` from :func:`episodes_to_arrays`'s arrays."""
     import d3rlpy  # noqa: PLC0415  (torch is slow to import)
 
-    arrays = to_arrays(dataset)
     observations = arrays["observations"]
     if observation_slice is not None:
         observations = np.ascontiguousarray(observations[:, observation_slice])

@@ -73,8 +73,9 @@ def run_steps(run: PlannedRun, steps: int | None, preset: str) -> int:
     return steps if steps is not None else get_preset(preset).steps_for(run.task)
 
 
-def finished(run: PlannedRun, steps: int) -> bool:
-    state = run.run_dir / "state.json"
+def finished(run_dir: Path, steps: int) -> bool:
+    """Whether the run in ``run_dir`` has a checkpoint at ``steps`` updates or later."""
+    state = run_dir / "state.json"
     return state.exists() and int(json.loads(state.read_text())["step"]) >= steps
 
 
@@ -109,12 +110,12 @@ def check_existing(runs: list[PlannedRun], options: dict[str, Any], steps: int |
 
 def _train_one(run: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
     """The body of one Ray task: train (or resume) one run and evaluate it."""
-    from droneoffline.train import RunConfig, train  # noqa: PLC0415
+    from droneoffline.train import RunConfig, load_config, train  # noqa: PLC0415
 
     run_dir = Path(run["run_dir"])
     resume = (run_dir / "state.json").exists()
     if resume:
-        cfg = RunConfig(**json.loads((run_dir / "config.json").read_text()))
+        cfg = load_config(run_dir)
     else:
         cfg = RunConfig.resolve(run["algo"], run["dataset"], seed=run["seed"], **options)
     result = train(cfg, run_dir, resume=resume)
@@ -149,7 +150,7 @@ def run_sweep(
         ) from None
     check_existing(runs, options, steps)
     preset = str(options.get("preset") or "cpu")
-    todo = [r for r in runs if not finished(r, run_steps(r, steps, preset))]
+    todo = [r for r in runs if not finished(r.run_dir, run_steps(r, steps, preset))]
     if not todo:
         return []
     env_vars = {k: os.environ[k] for k in ("MINARI_DATASETS_PATH",) if k in os.environ}

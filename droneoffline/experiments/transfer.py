@@ -15,12 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from droneoffline.experiments.sweep import finished
 from droneoffline.train import RunConfig, train
-
-
-def _finished(run: Path, steps: int) -> bool:
-    state = run / "state.json"
-    return state.exists() and int(json.loads(state.read_text())["step"]) >= steps
 
 
 def run_transfer(
@@ -37,34 +33,29 @@ def run_transfer(
     on_run: Callable[[str], None] | None = None,
 ) -> list[Path]:
     """Pre-train on ``source``, fine-tune on ``target``; the fine-tuning run directories."""
+
+    def run(algo: str, dataset: str, seed: int, steps: int, run_dir: Path, *, init_from: str = "") -> None:
+        if not finished(run_dir, steps):
+            cfg = RunConfig.resolve(
+                algo,
+                dataset,
+                seed=seed,
+                steps=steps,
+                eval_every=eval_every,
+                eval_episodes=eval_episodes,
+                init_from=init_from,
+            )
+            train(cfg, run_dir, resume=(run_dir / "state.json").exists())
+
     finetuned = []
     for algo in algos:
         for seed in seeds:
             pre = out / "pretrain" / algo / f"seed-{seed}"
-            if not _finished(pre, pretrain_steps):
-                cfg = RunConfig.resolve(
-                    algo,
-                    source,
-                    seed=seed,
-                    steps=pretrain_steps,
-                    eval_every=eval_every,
-                    eval_episodes=eval_episodes,
-                )
-                train(cfg, pre, resume=(pre / "state.json").exists())
+            run(algo, source, seed, pretrain_steps, pre)
             if on_run:
                 on_run(f"pre-trained {algo} seed {seed} on {source}")
             fine = out / "finetune" / algo / f"seed-{seed}"
-            if not _finished(fine, finetune_steps):
-                cfg = RunConfig.resolve(
-                    algo,
-                    target,
-                    seed=seed,
-                    steps=finetune_steps,
-                    eval_every=eval_every,
-                    eval_episodes=eval_episodes,
-                    init_from=str(pre),
-                )
-                train(cfg, fine, resume=(fine / "state.json").exists())
+            run(algo, target, seed, finetune_steps, fine, init_from=str(pre))
             if on_run:
                 on_run(f"fine-tuned {algo} seed {seed} on {target}")
             finetuned.append(fine)
