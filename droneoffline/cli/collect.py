@@ -34,6 +34,10 @@ def collect(
             min=0.0, help="Std of the Gaussian action noise (default: by kind, expert 0.1, medium 1.0)."
         ),
     ] = None,
+    noise_mode: Annotated[
+        str,
+        typer.Option(help="Keep noisy actions in [-1, 1] by clipping (clip) or redrawing (truncate)."),
+    ] = "clip",
     seed: Annotated[int, typer.Option(help="Seed of the first episode; episode i uses SEED+i.")] = 0,
     workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = DEFAULT_WORKERS,
     dataset_id: Annotated[
@@ -52,7 +56,14 @@ def collect(
         start = time.perf_counter()
         with tqdm(total=episodes, desc=f"collect {did.alias}", unit="ep", disable=None) as bar:
             eps = collect_episodes(
-                name, spec, episodes, seed=seed, noise=action_noise, workers=workers, on_episodes=bar.update
+                name,
+                spec,
+                episodes,
+                seed=seed,
+                noise=action_noise,
+                noise_mode=noise_mode,
+                workers=workers,
+                on_episodes=bar.update,
             )
         refs = reference_scores(name, workers=workers)
         returns = np.array([e.episode_return for e in eps])
@@ -63,11 +74,22 @@ def collect(
             description=(
                 f"{episodes} episodes of {spec} on {envs.env_id(name)}"
                 + (f" with Gaussian action noise std {action_noise:g}" if action_noise is not None else "")
+                + (
+                    " truncated to the action box"
+                    if action_noise is not None and noise_mode == "truncate"
+                    else ""
+                )
                 + f", seeds {seed}..{seed + episodes - 1}."
             ),
             ref_min_score=refs.ref_min_score,
             ref_max_score=refs.ref_max_score,
-            extra_metadata={"kind": did.kind, "noise": action_noise, "seed": seed, "episodes": episodes},
+            extra_metadata={
+                "kind": did.kind,
+                "noise": action_noise,
+                "seed": seed,
+                "episodes": episodes,
+                **({"noise_mode": noise_mode} if noise_mode != "clip" else {}),
+            },
         )
         elapsed = time.perf_counter() - start
     steps = int(sum(len(e) for e in eps))

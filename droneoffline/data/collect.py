@@ -41,12 +41,37 @@ class Episode:
         return float(self.rewards.sum())
 
 
-def rollout(env: gym.Env, teacher: Teacher, seed: int, noise: float | None) -> Episode:
+#: How Gaussian action noise is kept inside the action box [-1, 1]:
+#: ``clip`` clips each noisy action (the v0 datasets; with large noise a big share of the
+#: actions lands exactly on the bounds), ``truncate`` redraws each out-of-box coordinate,
+#: so the actions follow the Gaussian truncated to the box and none sits on a bound.
+NOISE_MODES = ("clip", "truncate")
+
+
+def noisy_action(mean: np.ndarray, noise: float, rng: np.random.Generator, mode: str = "clip") -> np.ndarray:
+    """``mean`` plus Gaussian noise of std ``noise``, kept in [-1, 1] as ``mode`` says."""
+    if mode == "clip":
+        return np.clip(mean + noise * rng.standard_normal(mean.shape), -1, 1).astype(np.float32)
+    if mode != "truncate":
+        raise ValueError(f"unknown noise mode {mode!r}; valid: {', '.join(NOISE_MODES)}")
+    centre = np.clip(mean, -1, 1)
+    action = centre + noise * rng.standard_normal(mean.shape)
+    outside = np.abs(action) > 1
+    while outside.any():
+        action[outside] = centre[outside] + noise * rng.standard_normal(int(outside.sum()))
+        outside = np.abs(action) > 1
+    return action.astype(np.float32)
+
+
+def rollout(
+    env: gym.Env, teacher: Teacher, seed: int, noise: float | None, noise_mode: str = "clip"
+) -> Episode:
     """One teacher episode from ``env.reset(seed=seed)``.
 
     ``noise`` is the std of the Gaussian the teacher's actions are drawn from (None: the
-    teacher's own std; 0: its mean). The action noise is seeded from the episode seed, so an
-    episode is reproducible alone, whichever worker runs it.
+    teacher's own std; 0: its mean), kept in the action box as ``noise_mode`` says (see
+    :data:`NOISE_MODES`). The action noise is seeded from the episode seed, so an episode is
+    reproducible alone, whichever worker runs it.
     """
     rng = np.random.default_rng([seed, 0x5EED])
     obs, info = env.reset(seed=seed)
@@ -57,7 +82,7 @@ def rollout(env: gym.Env, teacher: Teacher, seed: int, noise: float | None) -> E
             action = teacher.act(obs, deterministic=False, rng=rng)
         else:
             mean, _ = teacher.distribution(obs[None])
-            action = np.clip(mean[0] + noise * rng.standard_normal(4), -1, 1).astype(np.float32)
+            action = noisy_action(mean[0], noise, rng, noise_mode)
         obs, reward, terminated, truncated, info = env.step(action)
         observations.append(obs)
         actions.append(action)
@@ -83,11 +108,13 @@ def rollout(env: gym.Env, teacher: Teacher, seed: int, noise: float | None) -> E
     )
 
 
-def _worker(task: str, teacher_spec: str, seeds: list[int], noise: float | None) -> list[Episode]:
+def _worker(
+    task: str, teacher_spec: str, seeds: list[int], noise: float | None, noise_mode: str
+) -> list[Episode]:
     env = envs.make(task, disable_env_checker=True)
     teacher = make_teacher(teacher_spec)
     try:
-        return [rollout(env, teacher, s, noise) for s in seeds]
+        return [rollout(env, teacher, s, noise, noise_mode) for s in seeds]
     finally:
         env.close()
 
@@ -103,6 +130,7 @@ def collect_episodes(
     seed: int = 0,
     *,
     noise: float | None = None,
+    noise_mode: str = "clip",
     workers: int | None = None,
     on_episodes: Callable[[int], None] | None = None,
 ) -> list[Episode]:
@@ -111,6 +139,8 @@ def collect_episodes(
     The result does not depend on ``workers``: each episode is seeded alone.
     """
     make_teacher(teacher_spec)  # a bad spec fails here, before any process starts
+    if noise_mode not in NOISE_MODES:
+        raise DroneOfflineError(f"unknown noise mode {noise_mode!r}; valid: {', '.join(NOISE_MODES)}")
     task = envs.task_name(task)
     seeds = list(range(seed, seed + episodes))
     workers = max(1, min(workers or default_workers(), episodes))
@@ -119,14 +149,17 @@ def collect_episodes(
     results: dict[int, list[Episode]] = {}
     if workers == 1:
         for i, batch in enumerate(batches):
-            results[i] = _worker(task, teacher_spec, batch, noise)
+            results[i] = _worker(task, teacher_spec, batch, noise, noise_mode)
             if on_episodes:
                 on_episodes(len(batch))
         return [ep for i in range(len(batches)) for ep in results[i]]
     context = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
     try:
-        futures = {executor.submit(_worker, task, teacher_spec, b, noise): i for i, b in enumerate(batches)}
+        futures = {
+            executor.submit(_worker, task, teacher_spec, b, noise, noise_mode): i
+            for i, b in enumerate(batches)
+        }
         for future in as_completed(futures):
             results[futures[future]] = future.result()
             if on_episodes:

@@ -7,6 +7,7 @@ first seed; a combined recipe names the datasets it joins::
     kind = "expert"
     teacher = "pid:std=0.1"
     noise = 0.1
+    noise_mode = "clip"          # optional: "clip" (default) or "truncate"
     episodes = 420
     seed = 0
     description = "..."
@@ -24,11 +25,12 @@ from pathlib import Path
 from typing import Any
 
 from droneoffline import envs
+from droneoffline.data.collect import NOISE_MODES
 from droneoffline.data.ids import DatasetId, parse_dataset_id
 from droneoffline.errors import DroneOfflineError
 from droneoffline.teachers import TeacherSpecError, make_teacher
 
-_COLLECTED = {"task", "kind", "teacher", "noise", "episodes", "seed", "description"}
+_COLLECTED = {"task", "kind", "teacher", "noise", "noise_mode", "episodes", "seed", "description"}
 _COMBINED = {"task", "kind", "combine", "description"}
 
 
@@ -45,6 +47,7 @@ class Recipe:
     description: str
     teacher: str = ""
     noise: float | None = None
+    noise_mode: str = "clip"
     episodes: int = 0
     seed: int = 0
     combine: tuple[DatasetId, ...] = field(default=())
@@ -117,6 +120,11 @@ def _collected(path: Path, raw: dict[str, Any], did: DatasetId, description: str
     noise = raw.get("noise")
     if noise is not None and (not isinstance(noise, int | float) or isinstance(noise, bool) or noise < 0):
         raise RecipeError(f"recipe {path}: field 'noise' must be a number >= 0, got {noise!r}")
+    noise_mode = raw.get("noise_mode", "clip")
+    if noise_mode not in NOISE_MODES:
+        raise RecipeError(
+            f"recipe {path}: field 'noise_mode' must be one of {', '.join(NOISE_MODES)}, got {noise_mode!r}"
+        )
     episodes = _field(path, raw, "episodes", int)
     if episodes < 1:
         raise RecipeError(f"recipe {path}: field 'episodes' must be >= 1, got {episodes}")
@@ -127,6 +135,7 @@ def _collected(path: Path, raw: dict[str, Any], did: DatasetId, description: str
         description,
         teacher=teacher,
         noise=None if noise is None else float(noise),
+        noise_mode=noise_mode,
         episodes=episodes,
         seed=seed,
     )

@@ -70,6 +70,7 @@ def aggregate(
         episodes,
         first_seed,
         noise=extra.get("noise"),
+        noise_mode=extra.get("noise_mode", "clip"),
         workers=workers,
         on_episodes=on_episodes,
     )

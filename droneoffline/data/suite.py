@@ -188,6 +188,7 @@ def build(
         recipe.episodes,
         recipe.seed,
         noise=recipe.noise,
+        noise_mode=recipe.noise_mode,
         workers=workers,
         on_episodes=on_episodes,
     )
@@ -198,6 +199,8 @@ def build(
         "episodes": recipe.episodes,
         "recipe": recipe.path.name,
     }
+    if recipe.noise_mode != "clip":  # recorded only off the default, so the v0 datasets keep their hashes
+        extra["noise_mode"] = recipe.noise_mode
     return write_dataset(
         did,
         episodes,
@@ -251,6 +254,14 @@ def summary(did: DatasetId) -> dict[str, Any]:
     }
 
 
+def _noise_cell(extra: dict[str, Any]) -> str:
+    if extra.get("noise") is None:
+        return "-"
+    if extra.get("noise_mode", "clip") == "truncate":
+        return f"{extra['noise']:g}, truncated to the action box (no action on a bound)"
+    return f"{extra['noise']:g}"
+
+
 def card(did: DatasetId, recipe: Recipe | None = None, checksum: str | None = None) -> str:
     """A markdown dataset card, generated from the dataset itself."""
     s = summary(did)
@@ -260,7 +271,7 @@ def card(did: DatasetId, recipe: Recipe | None = None, checksum: str | None = No
         ("Dataset id", f"`{s['id']}` (alias `{s['alias']}`)"),
         ("Environment", f"`{s['env_id']}`"),
         ("Teacher", f"`{s['teacher']}`"),
-        ("Action noise (std)", "-" if extra.get("noise") is None else f"{extra['noise']:g}"),
+        ("Action noise (std)", _noise_cell(extra)),
         ("Episodes", f"{s['episodes']:,}"),
         ("Steps (transitions)", f"{s['steps']:,}"),
         ("Mean episode length", f"{s['mean_length']:.1f}"),

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import minari
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -41,6 +42,22 @@ def test_random_kind_scores_near_zero() -> None:
     assert summary["teacher"] == "random" and abs(summary["normalized_score"]) < 10
 
 
+def test_collect_with_truncated_noise_puts_no_action_on_a_bound() -> None:
+    args = ["collect", "--task", "hover", "--kind", "medium", "--episodes", "2", "--workers", "1"]
+    for mode, alias in (("clip", "hover-medium-v0"), ("truncate", "hover-medium-v1")):
+        result = runner.invoke(app, [*args, "--noise-mode", mode, "--dataset-id", alias])
+        assert result.exit_code == 0, result.output
+    clipped, truncated = (
+        np.concatenate(
+            [e.actions for e in minari.load_dataset(f"droneoffline/hover/medium-v{v}").iterate_episodes()]
+        )
+        for v in (0, 1)
+    )
+    assert np.mean(np.abs(clipped) == 1.0) > 0.2 and np.abs(truncated).max() < 1.0
+    meta = json.loads(runner.invoke(app, ["datasets", "show", "hover-medium-v1", "--json"]).stdout)
+    assert "truncated to the action box" in meta["description"]
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -49,6 +66,7 @@ def test_random_kind_scores_near_zero() -> None:
         (["collect", "--task", "hover", "--dataset-id", "zigzag-expert-v0"], "is for task 'zigzag'"),
         (["datasets", "show", "hover-expert-v0"], "no dataset 'hover-expert-v0'"),
         (["datasets", "show", "nonsense"], "malformed dataset id"),
+        (["collect", "--task", "hover", "--noise-mode", "fold"], "unknown noise mode 'fold'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str) -> None:

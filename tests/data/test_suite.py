@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import io
 import json
+import math
 import tarfile
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from typer.testing import CliRunner
 from droneoffline import envs
 from droneoffline.cli import app
 from droneoffline.data import parse_dataset_id, share, suite
+from droneoffline.data.collect import noisy_action
 from droneoffline.data.recipes import RecipeError, default_recipes_dir, load_recipe, load_recipes
 from droneoffline.data.storage import DatasetExistsError, metadata
 
@@ -127,6 +129,10 @@ def test_a_combined_recipe_joins_its_sources_in_order(tmp_path: Path) -> None:
             "must be named hover-medium-v<N>",
         ),
         ('task = "hover"\nkind = "expert\n', "not valid TOML"),
+        (
+            'task = "hover"\nkind = "expert"\nteacher = "pid"\nnoise_mode = "fold"\nepisodes = 3\nseed = 0\n',
+            "field 'noise_mode' must be one of clip, truncate",
+        ),
     ],
 )
 def test_bad_recipes_name_the_file_and_the_field(tmp_path: Path, text: str, message: str) -> None:
@@ -154,6 +160,48 @@ def test_aggregate_adds_exactly_the_episodes_asked_for_as_a_new_version(tmp_path
     assert (
         meta["droneoffline"]["aggregated_from"] == "hover-expert-v0" and meta["droneoffline"]["noise"] == 0.1
     )
+
+
+def test_truncated_noise_keeps_actions_off_the_bounds_and_clipped_noise_is_unchanged() -> None:
+    mean = np.array([0.9, 0.5, 0.0, -0.95])
+    clipped = np.array([noisy_action(mean, 0.95, np.random.default_rng(i)) for i in range(4000)])
+    truncated = np.array(
+        [noisy_action(mean, 0.95, np.random.default_rng(i), "truncate") for i in range(4000)]
+    )
+    # clip: the v0 formula, draw for draw, and a large share of the coordinates on +-1
+    rng = np.random.default_rng(0)
+    np.testing.assert_array_equal(
+        clipped[0], np.clip(mean + 0.95 * rng.standard_normal(4), -1, 1).astype(np.float32)
+    )
+    assert np.mean(np.abs(clipped) == 1.0) > 0.3
+    # truncate: nothing on or past a bound, and the mean of the Gaussian truncated to [-1, 1]
+    assert np.abs(truncated).max() < 1.0
+    a, b = (-1 - mean) / 0.95, (1 - mean) / 0.95
+    pdf = lambda x: np.exp(-(x**2) / 2) / math.sqrt(2 * math.pi)  # noqa: E731
+    cdf = np.vectorize(lambda x: 0.5 * (1 + math.erf(x / math.sqrt(2))))
+    expected = mean + 0.95 * (pdf(a) - pdf(b)) / (cdf(b) - cdf(a))
+    np.testing.assert_allclose(truncated.mean(axis=0), expected, atol=0.03)
+    again = noisy_action(mean, 0.95, np.random.default_rng(7), "truncate")
+    np.testing.assert_array_equal(again, truncated[7])
+
+
+def test_a_truncate_recipe_builds_without_bound_actions_and_aggregates_the_same_way(tmp_path: Path) -> None:
+    folder = tmp_path / "recipes"
+    folder.mkdir()
+    (folder / "hover-medium-v1.toml").write_text(
+        'task = "hover"\nkind = "medium"\nteacher = "pid:std=0.1"\nnoise = 0.9\nnoise_mode = "truncate"\n'
+        "episodes = 2\nseed = 50\n"
+    )
+    result = runner.invoke(app, ["datasets", "build", "hover-medium-v1", "--recipes", str(folder)])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["datasets", "aggregate", "hover-medium-v1", "--episodes", "2"])
+    assert result.exit_code == 0, result.output
+    for alias in ("hover-medium-v1", "hover-medium-v2"):
+        meta = metadata(parse_dataset_id(alias))
+        assert meta["droneoffline"]["noise_mode"] == "truncate", alias
+        actions = np.concatenate([e.actions for e in suite.episodes_of(parse_dataset_id(alias))])
+        assert np.abs(actions).max() < 1.0 and actions.std() > 0.3, alias
+    assert "truncated to the action box" in (folder / "hover-medium-v1.md").read_text()
 
 
 def test_combine_keeps_reference_scores_and_refuses_mixed_tasks(tmp_path: Path) -> None:
