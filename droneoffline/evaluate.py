@@ -32,6 +32,12 @@ def probe_critic(
     random ones; the fraction of states where the teacher's action scores above the
     policy's; and the mean absolute gap between the two actions. A critic that cannot tell
     the teacher's action from the noisy data's gives the actor nothing to improve on.
+
+    Also the bound ridge: Q at the teacher's action with one motor (drawn per state) set
+    to a bound (sign drawn too), minus Q with that motor at 0.9 of the way there, and the
+    share of the data's action coordinates that lie on a bound. Clipped action noise puts
+    many actions exactly on +-1; CQL raises Q where data is dense, so its critic can learn
+    a ridge on the bounds that the actor then climbs.
     """
     from droneoffline.data import load, resolve  # noqa: PLC0415
     from droneoffline.data.convert import to_arrays  # noqa: PLC0415
@@ -57,6 +63,13 @@ def probe_critic(
         "policy": np.asarray(algo.predict(obs), dtype=np.float32),
         "uniform": rng.uniform(-1.0, 1.0, size=actions[idx].shape).astype(np.float32),
     }
+    rows = np.arange(len(idx))
+    motor = rng.integers(0, actions.shape[1], size=len(idx))
+    sign = rng.choice([-1.0, 1.0], size=len(idx))
+    for name, level in (("bound", 1.0), ("near_bound", 0.9)):
+        action = candidates["teacher"].copy()
+        action[rows, motor] = sign * level
+        candidates[name] = action
     q = {name: np.asarray(algo.predict_value(obs, a), dtype=np.float64) for name, a in candidates.items()}
     return {
         "run": str(run_dir),
@@ -67,4 +80,6 @@ def probe_critic(
         **{f"q_{name}": float(values.mean()) for name, values in q.items()},
         "teacher_over_policy": float(np.mean(q["teacher"] > q["policy"])),
         "policy_teacher_gap": float(np.mean(np.abs(candidates["policy"] - candidates["teacher"]))),
+        "bound_ridge": float((q["bound"] - q["near_bound"]).mean()),
+        "data_on_bound": float(np.mean(np.abs(actions) >= 1.0)),
     }

@@ -132,7 +132,7 @@ def probe(
     samples: Annotated[int, typer.Option(min=1, help="Dataset states to probe.")] = 2048,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
 ) -> None:
-    """The critic's Q at the data's, the teacher's, the policy's and uniform actions on dataset states."""
+    """The critic's Q at the data's, the teacher's, the policy's, uniform and bound actions."""
     from droneoffline.evaluate import probe_critic  # noqa: PLC0415
 
     quiet_d3rlpy()
@@ -144,12 +144,16 @@ def probe(
     typer.echo(
         f"{result['algo']} on {result['dataset']}, {result['states']} states, teacher {result['teacher']}"
     )
-    typer.echo(f"{'action':<10}{'mean Q':>10}")
-    for name in ("data", "teacher", "policy", "uniform"):
-        typer.echo(f"{name:<10}{result[f'q_{name}']:>10.2f}")
+    typer.echo(f"{'action':<12}{'mean Q':>10}")
+    for name in ("data", "teacher", "policy", "uniform", "bound", "near_bound"):
+        typer.echo(f"{name:<12}{result[f'q_{name}']:>10.2f}")
     typer.echo(
         f"teacher's action above the policy's on {result['teacher_over_policy']:.0%} of the states; "
         f"mean |policy - teacher| {result['policy_teacher_gap']:.2f}"
+    )
+    typer.echo(
+        f"bound ridge (Q with one motor on a bound minus at 0.9 of it) {result['bound_ridge']:+.2f}; "
+        f"{result['data_on_bound']:.0%} of the data's action coordinates lie on a bound"
     )
 
 

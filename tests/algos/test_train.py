@@ -16,6 +16,8 @@ from minari.data_collector import EpisodeBuffer
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
+from droneoffline.data import load
+from droneoffline.data.convert import to_arrays
 from droneoffline.data.storage import datasets_root, minari_root
 from droneoffline.train import RunConfig, TrainingError, load_run, train
 
@@ -179,8 +181,12 @@ def test_probe_reads_the_critic_at_data_teacher_policy_and_uniform_actions(
     # CQL pushes Q down off the data: expert actions score above uniform random ones
     assert row["q_data"] > row["q_uniform"] and row["q_teacher"] > row["q_uniform"]
     assert 0.0 <= row["teacher_over_policy"] <= 1.0 and row["policy_teacher_gap"] > 0.0
+    actions = to_arrays(load(hover_expert))["actions"]
+    assert row["data_on_bound"] == pytest.approx(float(np.mean(np.abs(actions) >= 1.0)))
+    assert np.isfinite(row["bound_ridge"]) and row["q_bound"] != row["q_near_bound"]
     table = runner.invoke(app, ["probe", str(run), "--samples", "64"])
     assert table.exit_code == 0 and "teacher's action above the policy's" in table.stdout
+    assert "bound ridge" in table.stdout
 
     bc = tmp_path / "bc"
     train(RunConfig.resolve("bc", hover_expert, steps=5, eval_every=5, eval_episodes=1), bc)
