@@ -122,6 +122,9 @@ def sweep(
     dataset_kind: Annotated[
         str, typer.Option(help="Data of BC, CQL and ADV-CQL (EXP-CQL: expert).")
     ] = "medium",
+    dataset_version: Annotated[
+        int, typer.Option(min=0, help="Version of the --dataset-kind datasets (EXP-CQL: expert-v0).")
+    ] = 0,
     preset: Annotated[str, typer.Option(help="cpu or paper.")] = "cpu",
     eval_every: Annotated[int | None, typer.Option(min=0, help="Updates between evaluations.")] = None,
     eval_episodes: Annotated[int | None, typer.Option(min=1, help="Episodes per evaluation.")] = None,
@@ -145,6 +148,7 @@ def sweep(
             parse_seeds(seeds),
             dataset_kind,
             out,
+            version=dataset_version,
         )
         for dataset in sorted({r.dataset for r in runs}):
             resolve(dataset)  # every dataset exists before a single run starts

@@ -47,9 +47,10 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def plan(
-    tasks: list[str], algos: list[str], seeds: list[int], dataset_kind: str, out: Path
+    tasks: list[str], algos: list[str], seeds: list[int], dataset_kind: str, out: Path, *, version: int = 0
 ) -> list[PlannedRun]:
-    """Every (task, algo, seed); EXP-CQL trains on the task's expert data, the others on ``dataset_kind``."""
+    """Every (task, algo, seed); EXP-CQL trains on the task's ``expert-v0``, the others on
+    ``<dataset_kind>-v<version>``."""
     from droneoffline import envs  # noqa: PLC0415
     from droneoffline.algos.presets import check_algo  # noqa: PLC0415
 
@@ -58,11 +59,9 @@ def plan(
         name = envs.task_name(task)
         for algo in algos:
             check_algo(algo)
-            kind = "expert" if algo == "exp-cql" else dataset_kind
+            dataset = f"{name}-expert-v0" if algo == "exp-cql" else f"{name}-{dataset_kind}-v{version}"
             for seed in seeds:
-                runs.append(
-                    PlannedRun(name, algo, seed, f"{name}-{kind}-v0", out / name / algo / f"seed-{seed}")
-                )
+                runs.append(PlannedRun(name, algo, seed, dataset, out / name / algo / f"seed-{seed}"))
     return runs
 
 

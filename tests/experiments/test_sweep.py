@@ -10,7 +10,7 @@ from conftest import make_dataset
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
-from droneoffline.experiments.sweep import SweepError, parse_seeds
+from droneoffline.experiments.sweep import SweepError, parse_seeds, plan
 
 runner = CliRunner()
 
@@ -73,6 +73,25 @@ def test_a_sweep_checks_every_dataset_before_it_starts(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "no dataset 'hover-expert-v0'" in result.stderr
     bad = runner.invoke(app, ["sweep", "--tasks", "hover", "--algos", "dqn", "--out", str(tmp_path)])
     assert bad.exit_code == 2 and "unknown algo 'dqn'" in bad.stderr
+    # --dataset-version picks the version of the --dataset-kind data; EXP-CQL keeps expert-v0
+    make_dataset("hover-expert-v0", episodes=1)
+    v1 = runner.invoke(
+        app,
+        [
+            "sweep",
+            "--tasks",
+            "hover",
+            "--algos",
+            "bc,exp-cql",
+            "--dataset-version",
+            "1",
+            "--out",
+            str(tmp_path),
+        ],
+    )
+    assert v1.exit_code == 2 and "no dataset 'hover-medium-v1'" in v1.stderr
+    planned = plan(["hover"], ["bc", "exp-cql"], [0], "medium", tmp_path, version=1)
+    assert [r.dataset for r in planned] == ["hover-medium-v1", "hover-expert-v0"]
 
 
 def test_without_ray_the_sweep_says_how_to_install_it(
