@@ -242,3 +242,35 @@ def download(
         did = parse_dataset_id(dataset_id)
         path = share.download(did, remote)
     typer.echo(f"downloaded {did.full} to {path}")
+
+
+@app.command("gap")
+def gap(
+    dataset_id: Annotated[str, typer.Argument(help="Dataset id or alias, e.g. hover-medium-v1.")],
+    states: Annotated[int, typer.Option(min=2, help="Dataset states to branch from.")] = 100,
+    draws: Annotated[int, typer.Option(min=1, help="Noise draws of the behaviour after each action.")] = 8,
+    seed: Annotated[int, typer.Option(help="Seed of the state and draw choice.")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """The true value of one step's action: replay episodes, branch, follow the behaviour."""
+    from droneoffline.data.gap import GAMMA, action_gap  # noqa: PLC0415
+
+    with user_errors():
+        did = resolve(dataset_id)
+        with tqdm(total=states, desc=f"gap {did.alias}", unit="state", disable=None) as bar:
+            report = action_gap(did, states, draws, seed, on_state=lambda: bar.update(1))
+    if as_json:
+        typer.echo(json.dumps(report.as_dict()))
+        return
+    typer.echo(
+        f"{report.dataset}: {report.states} states x {report.draws} draws of the behaviour, "
+        f"discount {GAMMA}; discounted return from the state after each action"
+    )
+    for name, value in report.q.items():
+        typer.echo(f"  {name:<10}{value:>9.2f}")
+    for label, (mean, se) in (
+        ("teacher - data", report.gap_teacher_data),
+        ("teacher - uniform", report.gap_teacher_uniform),
+    ):
+        typer.echo(f"  {label:<18}{mean:>+8.2f} +- {se:.2f} (standard error)")
+    typer.echo(f"  return noise over the draws (std, mean over states) {report.return_noise:.2f}")

@@ -1,0 +1,59 @@
+"""``droneoffline datasets gap``: the true value of one step's action, by replaying episodes."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import pytest
+from conftest import make_dataset
+from typer.testing import CliRunner
+
+from droneoffline.cli import app
+from droneoffline.data import parse_dataset_id
+from droneoffline.data.gap import ReplayError, action_gap
+from droneoffline.data.storage import dataset_path
+
+runner = CliRunner()
+
+
+def test_without_noise_the_data_action_is_the_teachers_and_the_gap_is_exactly_zero() -> None:
+    make_dataset("hover-expert-v0", episodes=2, noise=0.0)
+    report = action_gap(parse_dataset_id("hover-expert-v0"), states=4, draws=1)
+    assert report.gap_teacher_data == (0.0, 0.0)
+    assert report.q["teacher"] == report.q["data"] != report.q["uniform"]
+    assert report.return_noise == 0.0  # the teacher alone follows: one draw is all there is
+
+
+def test_a_noisy_dataset_replays_with_its_own_noise_and_the_same_seed_gives_the_same_figures() -> None:
+    args = ["collect", "--task", "hover", "--kind", "medium", "--episodes", "2", "--workers", "1"]
+    assert runner.invoke(app, [*args, "--noise", "0.9", "--noise-mode", "truncate"]).exit_code == 0
+    first = runner.invoke(
+        app, ["datasets", "gap", "hover-medium-v0", "--states", "3", "--draws", "3", "--json"]
+    )
+    assert first.exit_code == 0, first.output
+    row = json.loads(first.stdout)
+    assert row["states"] == 3 and row["return_noise"] > 0.0  # the behaviour's noise follows each branch
+    again = runner.invoke(
+        app, ["datasets", "gap", "hover-medium-v0", "--states", "3", "--draws", "3", "--json"]
+    )
+    assert json.loads(again.stdout) == row
+    other = runner.invoke(
+        app, ["datasets", "gap", "hover-medium-v0", "--states", "3", "--draws", "3", "--seed", "1"]
+    )
+    assert other.exit_code == 0 and "teacher - data" in other.stdout and "return noise" in other.stdout
+
+
+def test_a_dataset_that_does_not_replay_or_has_no_teacher_is_refused_in_one_line() -> None:
+    make_dataset("hover-expert-v0", episodes=1, noise=0.0)
+    with h5py.File(dataset_path(parse_dataset_id("hover-expert-v0")) / "data" / "main_data.hdf5", "r+") as f:
+        for name in f:
+            f[name]["observations"][1:] += 0.5  # every state after the first is no longer the env's
+    with pytest.raises(ReplayError, match="does not replay here"):
+        action_gap(parse_dataset_id("hover-expert-v0"), states=2, draws=1, seed=3)
+    result = runner.invoke(app, ["datasets", "gap", "hover-expert-v0", "--states", "2", "--seed", "3"])
+    assert result.exit_code == 2 and len(result.stderr.strip().splitlines()) == 1
+
+    make_dataset("hover-random-v0", episodes=1, teacher="random", noise=None)
+    refused = runner.invoke(app, ["datasets", "gap", "hover-random-v0"])
+    assert refused.exit_code == 2 and "records no teacher to follow" in refused.stderr
