@@ -106,8 +106,9 @@ class RunConfig:
         p = get_preset(preset)
         did = resolve(dataset)
         if algo == "exp-cql" and did.kind != "expert":
-            # EXP-CQL is CQL on the task's expert data, whatever data the others get
-            did = resolve(DatasetId(did.task, "expert", did.version).alias)
+            # EXP-CQL is CQL on the task's expert data, whatever data the others get: the
+            # suite's expert-v0 (there is one expert recipe per task; medium has a v1 too)
+            did = resolve(DatasetId(did.task, "expert", 0).alias)
         meta = metadata(did)
         if meta.get("ref_min_score") is None or meta.get("ref_max_score") is None:
             raise TrainingError(f"dataset {did.alias} has no reference scores (ref_min_score, ref_max_score)")

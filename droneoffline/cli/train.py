@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from tqdm import tqdm
 
-from droneoffline.cli._common import quiet_d3rlpy, user_errors
+from droneoffline.cli._common import quiet_d3rlpy, terminate_as_interrupt, user_errors
 
 
 def _default_device() -> str:
@@ -48,7 +48,7 @@ def train(
     from droneoffline import train as training  # noqa: PLC0415
 
     quiet_d3rlpy()
-    with user_errors("interrupted"):
+    with user_errors("interrupted"), terminate_as_interrupt():
         if resume is not None:
             cfg = training.load_config(resume)
             run_dir = resume

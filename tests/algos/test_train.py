@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import csv
 import json
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -192,3 +195,50 @@ def test_probe_reads_the_critic_at_data_teacher_policy_and_uniform_actions(
     train(RunConfig.resolve("bc", hover_expert, steps=5, eval_every=5, eval_episodes=1), bc)
     refused = runner.invoke(app, ["probe", str(bc)])
     assert refused.exit_code == 2 and "is a BC run: it has no critic" in refused.stderr
+
+
+def test_exp_cql_trains_on_the_tasks_expert_v0_whatever_the_others_get(hover_expert: str) -> None:
+    make_dataset("hover-medium-v1", episodes=1, noise=0.6)
+    assert RunConfig.resolve("exp-cql", "hover-medium-v1").dataset == "hover-expert-v0"
+    make_dataset("hover-expert-v1", episodes=1)
+    assert RunConfig.resolve("exp-cql", "hover-expert-v1").dataset == "hover-expert-v1"
+    assert RunConfig.resolve("cql", "hover-medium-v1").dataset == "hover-medium-v1"
+
+
+def test_sigterm_during_train_keeps_a_loadable_checkpoint_like_ctrl_c(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    run = tmp_path / "run"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "from droneoffline.cli import main; main()",
+            "train",
+            "--algo",
+            "cql",
+            "--dataset",
+            hover_expert,
+            "--steps",
+            "100000",
+            "--eval-every",
+            "0",
+            "--out",
+            str(run),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while not (run / "config.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(2.0)  # updating by now: 100,000 updates take over an hour
+    assert proc.poll() is None
+    proc.terminate()
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted; the last checkpoint is in" in err and "Traceback" not in err
+    step = json.loads((run / "state.json").read_text())["step"]
+    assert 0 < step < 100_000
+    load_run(run)
