@@ -73,6 +73,8 @@ class RunConfig:
     seed: int = 0
     teacher: str = ""
     advice_weight: float = 0.1
+    #: where CQL's and ADV-CQL's learned entropy temperature starts (d3rlpy's default 1.0)
+    initial_temperature: float = 1.0
     aggregate_every: int = 0
     aggregate_episodes: int = 0
     eval_every: int = 0
@@ -94,6 +96,7 @@ class RunConfig:
         seed: int = 0,
         teacher: str | None = None,
         advice_weight: float | None = None,
+        initial_temperature: float | None = None,
         aggregate_every: int | None = None,
         aggregate_episodes: int | None = None,
         eval_every: int | None = None,
@@ -127,6 +130,7 @@ class RunConfig:
             seed=seed,
             teacher=teacher_spec,
             advice_weight=advice_weight if advice_weight is not None else 0.1,
+            initial_temperature=initial_temperature if initial_temperature is not None else 1.0,
             aggregate_every=aggregate_every if aggregate_every is not None else p.aggregate_every,
             aggregate_episodes=aggregate_episodes if aggregate_episodes is not None else p.aggregate_episodes,
             eval_every=eval_every if eval_every is not None else p.eval_every,
@@ -156,7 +160,9 @@ def build_algo(cfg: RunConfig) -> Any:
             aggregate_episodes=cfg.aggregate_episodes,
             advice_seed=cfg.seed,
         )
-    algo = algo_config(cfg.algo, get_preset(cfg.preset), **overrides).create(device=cfg.device)
+    algo = algo_config(
+        cfg.algo, get_preset(cfg.preset), initial_temperature=cfg.initial_temperature, **overrides
+    ).create(device=cfg.device)
     if cfg.algo == "adv-cql":
         algo.attach_teacher(make_teacher(cfg.teacher))
     return algo

@@ -104,8 +104,13 @@ def check_algo(name: str) -> str:
     return name
 
 
-def algo_config(algo: str, preset: Preset, **overrides: Any) -> d3rlpy.base.LearnableConfig:
-    """The d3rlpy config of ``algo`` under ``preset``; ``overrides`` set config fields (ADV-CQL's)."""
+def algo_config(
+    algo: str, preset: Preset, *, initial_temperature: float = 1.0, **overrides: Any
+) -> d3rlpy.base.LearnableConfig:
+    """The d3rlpy config of ``algo`` under ``preset``; ``overrides`` set config fields (ADV-CQL's).
+
+    ``initial_temperature`` is where the CQL family's learned entropy temperature starts.
+    """
     check_algo(algo)
     encoder = VectorEncoderFactory(hidden_units=list(preset.hidden_units))
     if algo == "bc":
@@ -122,10 +127,12 @@ def algo_config(algo: str, preset: Preset, **overrides: Any) -> d3rlpy.base.Lear
         actor_encoder_factory=encoder,
         critic_encoder_factory=encoder,
         n_action_samples=preset.n_action_samples,
-        # CQL's own entropy temperature is learned (d3rlpy's default, from 1.0): with the SAC
-        # teacher's fixed 0.001 the CQL policy collapses onto full throttle on hover-medium
-        # (normalised score 7.2 after 3000 updates, against 23.5 with it learned).
-        initial_temperature=1.0,
+        # CQL's own entropy temperature is learned (by default from 1.0, d3rlpy's default):
+        # with the SAC teacher's fixed 0.001 the CQL policy collapses onto full throttle on
+        # hover-medium-v0 (normalised score 7.2 after 3000 updates, against 23.5 learned).
+        # From 0.1 (`train --initial-temperature 0.1`) CQL beats BC on hover-medium-v1 but
+        # learns hover-expert-v0 far more slowly (README, Measured).
+        initial_temperature=initial_temperature,
         temp_learning_rate=preset.cql_actor_lr,
     )
     if algo in ("cql", "exp-cql"):

@@ -30,6 +30,10 @@ def train(
         str | None, typer.Option(help="ADV-CQL's teacher spec (default: the dataset's).")
     ] = None,
     advice_weight: Annotated[float | None, typer.Option(help="Weight of the intrinsic reward (0.1).")] = None,
+    initial_temperature: Annotated[
+        float | None,
+        typer.Option(min=1e-6, help="Start of CQL's and ADV-CQL's learned entropy temperature (1.0)."),
+    ] = None,
     aggregate_every: Annotated[int | None, typer.Option(min=0, help="Updates between aggregations.")] = None,
     aggregate_episodes: Annotated[
         int | None, typer.Option(min=0, help="Teacher episodes per aggregation.")
@@ -63,6 +67,7 @@ def train(
                 seed=seed,
                 teacher=teacher,
                 advice_weight=advice_weight,
+                initial_temperature=initial_temperature,
                 aggregate_every=aggregate_every,
                 aggregate_episodes=aggregate_episodes,
                 eval_every=eval_every,

@@ -22,7 +22,7 @@ from droneoffline.cli import app
 from droneoffline.data import load
 from droneoffline.data.convert import to_arrays
 from droneoffline.data.storage import datasets_root, minari_root
-from droneoffline.train import RunConfig, TrainingError, load_run, train
+from droneoffline.train import RunConfig, TrainingError, build_algo, load_run, train
 
 runner = CliRunner()
 
@@ -242,3 +242,18 @@ def test_sigterm_during_train_keeps_a_loadable_checkpoint_like_ctrl_c(
     step = json.loads((run / "state.json").read_text())["step"]
     assert 0 < step < 100_000
     load_run(run)
+
+
+def test_initial_temperature_reaches_the_cql_family_and_the_run_config(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    for algo in ("cql", "adv-cql"):
+        cfg = RunConfig.resolve(algo, hover_expert, initial_temperature=0.1)
+        assert build_algo(cfg).config.initial_temperature == pytest.approx(0.1)
+    assert build_algo(RunConfig.resolve("cql", hover_expert)).config.initial_temperature == 1.0
+    run = tmp_path / "run"
+    args = ["train", "--algo", "cql", "--dataset", hover_expert, "--steps", "2", "--eval-every", "0"]
+    result = runner.invoke(app, [*args, "--initial-temperature", "0.1", "--out", str(run)])
+    assert result.exit_code == 0, result.output
+    assert json.loads((run / "config.json").read_text())["initial_temperature"] == 0.1
+    assert load_run(run)[1].config.initial_temperature == pytest.approx(0.1)
