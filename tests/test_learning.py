@@ -1,12 +1,13 @@
 """It must learn (issue: the training layer): real training on the cpu preset, ``make test-slow``.
 
-The same runs, by hand (datasets from `droneoffline datasets build hover-expert-v0 hover-medium-v0`):
+The same runs, by hand (datasets from
+`droneoffline datasets build hover-expert-v0 hover-medium-v0 hover-medium-v1`):
 
     droneoffline train --algo bc      --dataset hover-expert-v0 --seed 0
     droneoffline train --algo adv-cql --dataset hover-expert-v0 --seed 0
-    droneoffline train --algo bc      --dataset hover-medium-v0 --seed 0
-    droneoffline train --algo cql     --dataset hover-medium-v0 --seed 0
-    droneoffline train --algo adv-cql --dataset hover-medium-v0 --seed 0
+    droneoffline train --algo bc      --dataset hover-medium-v1 --seed 0   # and so on for v0
+    droneoffline train --algo cql     --dataset hover-medium-v1 --seed 0
+    droneoffline train --algo adv-cql --dataset hover-medium-v1 --seed 0
     droneoffline evaluate RUN --episodes 20
 
 Each run takes under 20 minutes on the 2-core development machine (cpu preset, 10,000 updates).
@@ -32,7 +33,16 @@ def hover_datasets(tmp_path: Path) -> None:
     recipes = tmp_path / "recipes"
     shutil.copytree(REPO / "datasets", recipes)
     result = CliRunner().invoke(
-        app, ["datasets", "build", "hover-expert-v0", "hover-medium-v0", "--recipes", str(recipes)]
+        app,
+        [
+            "datasets",
+            "build",
+            "hover-expert-v0",
+            "hover-medium-v0",
+            "hover-medium-v1",
+            "--recipes",
+            str(recipes),
+        ],
     )
     assert result.exit_code == 0, result.output
 
@@ -50,16 +60,30 @@ def test_bc_and_adv_cql_reach_70_on_hover_expert(tmp_path: Path) -> None:
     assert min(scores.values()) >= 70, scores
 
 
+MEDIUM_V0 = (
+    "measured 2026-12-15, cpu preset, seeds 0-2 (droneoffline sweep, 5 evaluation episodes): BC 77.1 +- 5.1, "
+    "CQL -2.8 +- 0.1, ADV-CQL -2.0 +- 0.4; every CQL-family seed peaks at 2000-4000 updates (best 47.5) "
+    "and collapses. v0 clips its action noise, so 41% of the action coordinates lie on +-1, and "
+    "`droneoffline probe` shows CQL's critic with a ridge on the bounds (+0.79) as large as the true "
+    "teacher-vs-data gap (`datasets gap`: +0.83); open in the training issue"
+)
+MEDIUM_V1 = (
+    "measured 2026-12-15, cpu preset, seeds 0-2, final models over 20 episodes: BC 83.9 +- 1.6, "
+    "CQL 83.9 +- 0.4, ADV-CQL 79.5 +- 2.0; no collapse on v1, but no margin over BC either. With "
+    "`--initial-temperature 0.1` CQL beats BC on every seed (87.7 +- 1.2) and ADV-CQL does not "
+    "(65.7 +- 2.1), and both learn hover-expert-v0 far more slowly; open in the training issue"
+)
+
+
 @pytest.mark.slow
 @pytest.mark.usefixtures("hover_datasets")
-@pytest.mark.xfail(
-    strict=False,
-    reason="measured 2026-12-15, cpu preset, seeds 0-2 (droneoffline sweep): BC 77.1 +- 5.1, "
-    "CQL -2.8 +- 0.1, ADV-CQL -2.0 +- 0.4; every CQL-family seed peaks at 2000-4000 updates "
-    "(best 47.5) and then collapses. BC averages the medium data's zero-mean action noise away, "
-    "and `droneoffline probe` shows the critic scoring the teacher's actions no higher than the "
-    "noisy data's; open in the training issue",
+@pytest.mark.parametrize(
+    "dataset",
+    [
+        pytest.param("hover-medium-v0", marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V0)),
+        pytest.param("hover-medium-v1", marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V1)),
+    ],
 )
-def test_cql_and_adv_cql_beat_bc_on_hover_medium(tmp_path: Path) -> None:
-    scores = {algo: _score(algo, "hover-medium-v0", tmp_path) for algo in ("bc", "cql", "adv-cql")}
+def test_cql_and_adv_cql_beat_bc_on_hover_medium(dataset: str, tmp_path: Path) -> None:
+    scores = {algo: _score(algo, dataset, tmp_path) for algo in ("bc", "cql", "adv-cql")}
     assert scores["cql"] > scores["bc"] and scores["adv-cql"] > scores["bc"], scores
