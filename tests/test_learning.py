@@ -71,7 +71,8 @@ MEDIUM_V1 = (
     "measured 2026-12-15, cpu preset, seeds 0-2, final models over 20 episodes: BC 83.9 +- 1.6, "
     "CQL 83.9 +- 0.4, ADV-CQL 79.5 +- 2.0; no collapse on v1, but no margin over BC either. With "
     "`--initial-temperature 0.1` CQL beats BC on every seed (87.7 +- 1.2) and ADV-CQL does not "
-    "(65.7 +- 2.1), and both learn hover-expert-v0 far more slowly; open in the training issue"
+    "(65.7 +- 2.1; 88.2 +- 4.1 with `--aggregate-every 0`), and both learn hover-expert-v0 far more "
+    "slowly; open in the training issue"
 )
 
 
