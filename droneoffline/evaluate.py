@@ -41,9 +41,9 @@ def probe_critic(
     """
     from droneoffline.data import load, resolve  # noqa: PLC0415
     from droneoffline.data.convert import to_arrays  # noqa: PLC0415
-    from droneoffline.data.storage import metadata  # noqa: PLC0415
+    from droneoffline.data.storage import metadata, recorded_teacher  # noqa: PLC0415
     from droneoffline.teachers import make_teacher  # noqa: PLC0415
-    from droneoffline.train import TrainingError, recorded_teacher  # noqa: PLC0415
+    from droneoffline.train import TrainingError  # noqa: PLC0415
 
     cfg, algo = load_run(run_dir)
     if cfg.algo == "bc":

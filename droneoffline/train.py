@@ -25,7 +25,7 @@ from droneoffline.algos.presets import algo_config, check_algo, get_preset
 from droneoffline.data import collect_episodes, load, parse_dataset_id, resolve, to_replay_buffer
 from droneoffline.data.ids import DatasetId
 from droneoffline.data.reference import ReferenceScores, normalized_score
-from droneoffline.data.storage import metadata
+from droneoffline.data.storage import metadata, recorded_teacher
 from droneoffline.envs.rollout import run_episodes, summarise
 from droneoffline.errors import DroneOfflineError
 from droneoffline.teachers import make_teacher
@@ -54,11 +54,6 @@ AGGREGATE_SEED = 7_000_000
 
 class TrainingError(DroneOfflineError):
     """Training stopped: a loss or an observation is not finite, or the run cannot resume."""
-
-
-def recorded_teacher(meta: dict[str, Any]) -> str:
-    """The teacher spec a dataset's metadata records ("" if none)."""
-    return str((meta.get("droneoffline") or {}).get("teacher") or meta.get("algorithm_name") or "")
 
 
 @dataclasses.dataclass

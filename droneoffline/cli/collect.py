@@ -14,7 +14,7 @@ from droneoffline.cli._common import DEFAULT_WORKERS, user_errors
 from droneoffline.data import collect_episodes, parse_dataset_id, reference_scores, write_dataset
 from droneoffline.data.ids import DatasetId, DatasetIdError
 from droneoffline.data.reference import EXPERT_TEACHER
-from droneoffline.data.storage import ensure_new
+from droneoffline.data.storage import ensure_new, noise_mode_metadata
 
 #: Action noise (Gaussian std) of each kind when --noise is not given. Medium is the
 #: teacher with large noise (about a third to a half of the expert's return on most tasks).
@@ -88,7 +88,7 @@ def collect(
                 "noise": action_noise,
                 "seed": seed,
                 "episodes": episodes,
-                **({"noise_mode": noise_mode} if noise_mode != "clip" else {}),
+                **noise_mode_metadata(noise_mode),
             },
         )
         elapsed = time.perf_counter() - start

@@ -63,6 +63,17 @@ def noisy_action(mean: np.ndarray, noise: float, rng: np.random.Generator, mode:
     return action.astype(np.float32)
 
 
+def behaviour_action(
+    teacher: Teacher, obs: np.ndarray, noise: float | None, rng: np.random.Generator, mode: str = "clip"
+) -> np.ndarray:
+    """The action a dataset's behaviour takes at ``obs``: the teacher's own draw (``noise``
+    None) or its mean plus Gaussian noise of std ``noise``, kept in the box as ``mode`` says."""
+    if noise is None:
+        return teacher.act(obs, deterministic=False, rng=rng)
+    mean, _ = teacher.distribution(obs[None])
+    return noisy_action(mean[0], noise, rng, mode)
+
+
 def rollout(
     env: gym.Env, teacher: Teacher, seed: int, noise: float | None, noise_mode: str = "clip"
 ) -> Episode:
@@ -78,11 +89,7 @@ def rollout(
     observations, actions, rewards, terms, truncs = [obs], [], [], [], []
     infos: list[dict] = [info]
     while True:
-        if noise is None:
-            action = teacher.act(obs, deterministic=False, rng=rng)
-        else:
-            mean, _ = teacher.distribution(obs[None])
-            action = noisy_action(mean[0], noise, rng, noise_mode)
+        action = behaviour_action(teacher, obs, noise, rng, noise_mode)
         obs, reward, terminated, truncated, info = env.step(action)
         observations.append(obs)
         actions.append(action)

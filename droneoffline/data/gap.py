@@ -12,6 +12,9 @@ so their differences are not swamped by the noise that follows.
 Candidates: the teacher's mean action, the dataset's own action at step k, and a uniform
 random action. Also reported: the spread of the return over the noise draws, which is the
 noise a single TD target carries, against which a critic must resolve the gaps.
+
+A dataset that records no noise std (collected with the teacher's own) is followed with
+the teacher's mean action, not its own draws.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 from droneoffline import envs
-from droneoffline.data.collect import Episode, noisy_action
+from droneoffline.data.collect import Episode, behaviour_action
 from droneoffline.data.ids import DatasetId
 from droneoffline.errors import DroneOfflineError
 from droneoffline.teachers import Teacher, make_teacher
@@ -87,8 +90,7 @@ def _branch(
         discount *= GAMMA
         if terminated or truncated:
             return ret
-        mean, _ = teacher.distribution(obs[None])
-        action = noisy_action(mean[0], noise, rng, mode) if noise > 0 else mean[0].astype(np.float32)
+        action = behaviour_action(teacher, obs, noise, rng, mode)
 
 
 def action_gap(
@@ -99,20 +101,18 @@ def action_gap(
     on_state: Callable[[], None] | None = None,
 ) -> GapReport:
     """Measure the action gap on ``states`` dataset states, ``draws`` noise draws each."""
-    from droneoffline.data.storage import metadata  # noqa: PLC0415
+    from droneoffline.data.storage import metadata, recorded_noise, recorded_teacher  # noqa: PLC0415
     from droneoffline.data.suite import episodes_of  # noqa: PLC0415
-    from droneoffline.train import recorded_teacher  # noqa: PLC0415
 
     meta = metadata(did)
-    extra = dict(meta.get("droneoffline") or {})
     spec = recorded_teacher(meta)
     if not spec or spec == "random":
         raise DroneOfflineError(f"{did.alias} records no teacher to follow (teacher {spec or 'none'!r})")
     episodes = [e for e in episodes_of(did) if e.seed >= 0]
     if not episodes:
         raise ReplayError(f"{did.alias} records no episode seeds, so its episodes cannot be replayed")
-    noise = float(extra.get("noise") or 0.0)
-    mode = str(extra.get("noise_mode", "clip"))
+    recorded, mode = recorded_noise(meta)
+    noise = recorded or 0.0  # none recorded: the teacher's mean (see the module's note)
     teacher = make_teacher(spec)
     rng = np.random.default_rng(seed)
     env = envs.make(did.task, disable_env_checker=True)

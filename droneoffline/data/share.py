@@ -24,6 +24,8 @@ from droneoffline.data.storage import (
     metadata,
     minari_root,
     next_version,
+    recorded_noise,
+    recorded_teacher,
     scoped_env,
     staging,
     write_dataset,
@@ -57,9 +59,10 @@ def aggregate(
     """
     meta = metadata(did)
     extra = dict(meta.get("droneoffline") or {})
-    teacher = str(extra.get("teacher") or meta.get("algorithm_name") or "")
+    teacher = recorded_teacher(meta)
     if not teacher:
         raise DroneOfflineError(f"{did.alias} records no teacher to aggregate with")
+    noise, noise_mode = recorded_noise(meta)
     old = episodes_of(did)
     first_seed = max(e.seed for e in old) + 1
     target = out or next_version(did)
@@ -69,8 +72,8 @@ def aggregate(
         teacher,
         episodes,
         first_seed,
-        noise=extra.get("noise"),
-        noise_mode=extra.get("noise_mode", "clip"),
+        noise=noise,
+        noise_mode=noise_mode,
         workers=workers,
         on_episodes=on_episodes,
     )

@@ -33,6 +33,24 @@ class DatasetFileError(DroneOfflineError):
     """A dataset whose files are missing, truncated or corrupt."""
 
 
+def recorded_teacher(meta: dict[str, Any]) -> str:
+    """The teacher spec a dataset's metadata records ("" if none)."""
+    return str((meta.get("droneoffline") or {}).get("teacher") or meta.get("algorithm_name") or "")
+
+
+def recorded_noise(meta: dict[str, Any]) -> tuple[float | None, str]:
+    """The action noise (std; None: the teacher's own) and noise mode a dataset records."""
+    extra = meta.get("droneoffline") or {}
+    noise = extra.get("noise")
+    return (None if noise is None else float(noise)), str(extra.get("noise_mode", "clip"))
+
+
+def noise_mode_metadata(mode: str) -> dict[str, str]:
+    """What a dataset records of its noise mode: nothing for the default (clip), so the v0
+    datasets keep their hashes."""
+    return {} if mode == "clip" else {"noise_mode": mode}
+
+
 def datasets_root() -> Path:
     """``$MINARI_DATASETS_PATH``, or Minari's default ``~/.minari/datasets``, as an absolute path."""
     root = os.environ.get("MINARI_DATASETS_PATH")

@@ -16,7 +16,15 @@ from droneoffline.data.collect import Episode, collect_episodes
 from droneoffline.data.ids import DatasetId
 from droneoffline.data.recipes import Recipe, RecipeError
 from droneoffline.data.reference import ReferenceScores, normalized_score, reference_scores
-from droneoffline.data.storage import dataset_path, ensure_new, exists, load, metadata, write_dataset
+from droneoffline.data.storage import (
+    dataset_path,
+    ensure_new,
+    exists,
+    load,
+    metadata,
+    noise_mode_metadata,
+    write_dataset,
+)
 from droneoffline.errors import DroneOfflineError
 
 CHECKSUMS_FILE = "checksums"
@@ -199,8 +207,7 @@ def build(
         "episodes": recipe.episodes,
         "recipe": recipe.path.name,
     }
-    if recipe.noise_mode != "clip":  # recorded only off the default, so the v0 datasets keep their hashes
-        extra["noise_mode"] = recipe.noise_mode
+    extra.update(noise_mode_metadata(recipe.noise_mode))
     return write_dataset(
         did,
         episodes,
