@@ -14,7 +14,7 @@ import logging
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,9 @@ METRICS_FIELDS = (
     "success_rate",
     "crash_rate",
     "transitions",
+    "conservative_loss",
+    "alpha",
+    "temp",
 )
 #: Seeds of evaluation episodes, far from those of every dataset.
 EVAL_SEED = 5_000_000
@@ -306,8 +309,12 @@ def train(
     sums: dict[str, float] = {}
     counted = 0
     started = time.perf_counter()
+    fields: Sequence[str] = METRICS_FIELDS
+    if not new_file:  # a resumed run keeps the columns its file started with
+        with metrics_path.open(newline="") as f:
+            fields = next(csv.reader(f), []) or METRICS_FIELDS
     with metrics_path.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRICS_FIELDS, extrasaction="ignore")
+        writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         if new_file:
             writer.writeheader()
         try:

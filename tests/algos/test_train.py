@@ -46,6 +46,40 @@ def test_a_run_writes_config_metrics_and_a_loadable_model(hover_expert: str, tmp
     assert result["normalized_score"] == pytest.approx(float(rows[-1]["normalized_score"]))
 
 
+def test_cql_runs_record_their_temperature_and_conservative_weight(hover_expert: str, tmp_path: Path) -> None:
+    cfg = RunConfig.resolve(
+        "cql", hover_expert, steps=20, eval_every=10, eval_episodes=1, initial_temperature=0.5
+    )
+    train(cfg, tmp_path / "run")
+    rows = _rows(tmp_path / "run")
+    temps = [float(r["temp"]) for r in rows]
+    # learned from 0.5: near it after 20 updates, but moved
+    assert all(0.45 < t < 0.55 for t in temps) and temps[0] != 0.5
+    assert all(0 < float(r["alpha"]) <= 1.01 and r["conservative_loss"] for r in rows)
+
+
+def test_a_resumed_run_keeps_the_columns_its_metrics_file_started_with(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    cfg = RunConfig.resolve("cql", hover_expert, steps=20, eval_every=10, eval_episodes=1)
+    run = tmp_path / "run"
+
+    def interrupt(step: int, _last: dict[str, float]) -> None:
+        if step == 10:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, run, on_step=interrupt)
+    lines = (run / "metrics.csv").read_text().splitlines()
+    old_header = ",".join(lines[0].split(",")[:12])  # a file from before alpha and temp were recorded
+    (run / "metrics.csv").write_text(old_header + "\n" + ",".join(lines[1].split(",")[:12]) + "\n")
+    train(cfg, run, resume=True)
+    with (run / "metrics.csv").open() as f:
+        table = list(csv.reader(f))
+    assert table[0] == old_header.split(",") and all(len(row) == 12 for row in table)
+    assert [row[0] for row in table[1:]] == ["10", "20"]
+
+
 def test_ctrl_c_keeps_a_checkpoint_and_resume_reaches_the_same_final_step(
     hover_expert: str, tmp_path: Path
 ) -> None:
