@@ -25,7 +25,7 @@ from droneoffline.algos.presets import algo_config, check_algo, get_preset
 from droneoffline.data import collect_episodes, load, parse_dataset_id, resolve, to_replay_buffer
 from droneoffline.data.ids import DatasetId
 from droneoffline.data.reference import ReferenceScores, normalized_score
-from droneoffline.data.storage import metadata, recorded_teacher
+from droneoffline.data.storage import metadata, recorded_noise, recorded_teacher
 from droneoffline.envs.rollout import run_episodes, summarise
 from droneoffline.errors import DroneOfflineError
 from droneoffline.teachers import make_teacher
@@ -51,6 +51,8 @@ METRICS_FIELDS = (
 )
 #: Seeds of evaluation episodes, far from those of every dataset.
 EVAL_SEED = 5_000_000
+#: Where ADV-CQL's aggregated episodes come from (RunConfig.aggregate_from).
+AGGREGATE_FROM: tuple[str, ...] = ("teacher", "dataset")
 #: Seeds of the teacher episodes aggregated during training.
 AGGREGATE_SEED = 7_000_000
 
@@ -73,8 +75,13 @@ class RunConfig:
     advice_weight: float = 0.1
     #: where CQL's and ADV-CQL's learned entropy temperature starts (d3rlpy's default 1.0)
     initial_temperature: float = 1.0
+    #: Adam's learning rate for that temperature (both presets: 1e-4, d3rlpy's default)
+    temp_learning_rate: float = 1e-4
     aggregate_every: int = 0
     aggregate_episodes: int = 0
+    #: ADV-CQL's aggregated episodes: "teacher" (its own sampling, the paper's) or "dataset"
+    #: (the teacher with the dataset's recorded action noise, as `datasets aggregate` does)
+    aggregate_from: str = "teacher"
     eval_every: int = 0
     eval_episodes: int = 0
     device: str = "cpu"
@@ -95,8 +102,10 @@ class RunConfig:
         teacher: str | None = None,
         advice_weight: float | None = None,
         initial_temperature: float | None = None,
+        temp_learning_rate: float | None = None,
         aggregate_every: int | None = None,
         aggregate_episodes: int | None = None,
+        aggregate_from: str = "teacher",
         eval_every: int | None = None,
         eval_episodes: int | None = None,
         device: str = "cpu",
@@ -105,6 +114,10 @@ class RunConfig:
         """Fill every default from the preset and the dataset; check every name."""
         check_algo(algo)
         p = get_preset(preset)
+        if aggregate_from not in AGGREGATE_FROM:
+            raise TrainingError(
+                f"unknown aggregation source {aggregate_from!r}; valid: {', '.join(AGGREGATE_FROM)}"
+            )
         did = resolve(dataset)
         if algo == "exp-cql" and did.kind != "expert":
             # EXP-CQL is CQL on the task's expert data, whatever data the others get: the
@@ -129,8 +142,10 @@ class RunConfig:
             teacher=teacher_spec,
             advice_weight=advice_weight if advice_weight is not None else 0.1,
             initial_temperature=initial_temperature if initial_temperature is not None else 1.0,
+            temp_learning_rate=temp_learning_rate if temp_learning_rate is not None else p.temp_lr,
             aggregate_every=aggregate_every if aggregate_every is not None else p.aggregate_every,
             aggregate_episodes=aggregate_episodes if aggregate_episodes is not None else p.aggregate_episodes,
+            aggregate_from=aggregate_from,
             eval_every=eval_every if eval_every is not None else p.eval_every,
             eval_episodes=eval_episodes if eval_episodes is not None else p.eval_episodes,
             device=device,
@@ -159,7 +174,11 @@ def build_algo(cfg: RunConfig) -> Any:
             advice_seed=cfg.seed,
         )
     algo = algo_config(
-        cfg.algo, get_preset(cfg.preset), initial_temperature=cfg.initial_temperature, **overrides
+        cfg.algo,
+        get_preset(cfg.preset),
+        initial_temperature=cfg.initial_temperature,
+        temp_learning_rate=cfg.temp_learning_rate,
+        **overrides,
     ).create(device=cfg.device)
     if cfg.algo == "adv-cql":
         algo.attach_teacher(make_teacher(cfg.teacher))
@@ -195,12 +214,24 @@ class _Aggregator:
 
     def __init__(self, cfg: RunConfig, buffer: Any) -> None:
         self.cfg, self.buffer, self.done = cfg, buffer, 0
+        self.noise: float | None = None
+        self.noise_mode = "clip"
+        if cfg.aggregate_from == "dataset":
+            self.noise, self.noise_mode = recorded_noise(metadata(resolve(cfg.dataset)))
 
     def __call__(self, n: int) -> None:
         import d3rlpy  # noqa: PLC0415
 
         first = AGGREGATE_SEED + 1000 * self.cfg.seed + self.done
-        episodes = collect_episodes(self.cfg.task, self.cfg.teacher, n, first, workers=1)
+        episodes = collect_episodes(
+            self.cfg.task,
+            self.cfg.teacher,
+            n,
+            first,
+            noise=self.noise,
+            noise_mode=self.noise_mode,
+            workers=1,
+        )
         for ep in episodes:
             self.buffer.append_episode(
                 d3rlpy.dataset.components.Episode(

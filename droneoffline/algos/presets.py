@@ -26,7 +26,8 @@ class Preset:
     ``paper`` is the paper's appendix: 2 x 1024 networks, batch 1024, CQL learning rate 1e-4,
     SAC learning rate 3e-5 with a fixed temperature of 0.001, BC batch 1024 and learning
     rate 1e-3, 2e5 steps (5e5 for the gate), 5 evaluation episodes every 1000 steps. The
-    fixed temperature is the SAC teacher's; CQL's (and ADV-CQL's) temperature is learned.
+    fixed temperature is the SAC teacher's; CQL's (and ADV-CQL's) temperature is learned,
+    with Adam at ``temp_lr`` (1e-4, d3rlpy's default, in both presets).
     ``cpu`` keeps the method and shrinks the cost for a 2-core machine without a GPU:
     2 x 256 networks, batch 256, 4 sampled actions in CQL's log-sum-exp instead of 10
     (that sum is most of CQL's update time) and fewer steps.
@@ -39,6 +40,7 @@ class Preset:
     cql_critic_lr: float
     n_action_samples: int
     temperature: float
+    temp_lr: float
     sac_lr: float
     bc_batch_size: int
     bc_lr: float
@@ -61,6 +63,7 @@ PAPER = Preset(
     cql_critic_lr=1e-4,
     n_action_samples=10,
     temperature=0.001,
+    temp_lr=1e-4,
     sac_lr=3e-5,
     bc_batch_size=1024,
     bc_lr=1e-3,
@@ -79,6 +82,7 @@ CPU = Preset(
     cql_critic_lr=3e-4,
     n_action_samples=4,
     temperature=0.001,
+    temp_lr=1e-4,
     sac_lr=3e-4,
     bc_batch_size=256,
     bc_lr=1e-3,
@@ -105,11 +109,17 @@ def check_algo(name: str) -> str:
 
 
 def algo_config(
-    algo: str, preset: Preset, *, initial_temperature: float = 1.0, **overrides: Any
+    algo: str,
+    preset: Preset,
+    *,
+    initial_temperature: float = 1.0,
+    temp_learning_rate: float | None = None,
+    **overrides: Any,
 ) -> d3rlpy.base.LearnableConfig:
     """The d3rlpy config of ``algo`` under ``preset``; ``overrides`` set config fields (ADV-CQL's).
 
-    ``initial_temperature`` is where the CQL family's learned entropy temperature starts.
+    ``initial_temperature`` is where the CQL family's learned entropy temperature starts and
+    ``temp_learning_rate`` (default: the preset's ``temp_lr``) how fast Adam moves it.
     """
     check_algo(algo)
     encoder = VectorEncoderFactory(hidden_units=list(preset.hidden_units))
@@ -133,7 +143,7 @@ def algo_config(
         # From 0.1 (`train --initial-temperature 0.1`) CQL beats BC on hover-medium-v1 but
         # learns hover-expert-v0 far more slowly (README, Measured).
         initial_temperature=initial_temperature,
-        temp_learning_rate=preset.cql_actor_lr,
+        temp_learning_rate=preset.temp_lr if temp_learning_rate is None else temp_learning_rate,
     )
     if algo in ("cql", "exp-cql"):
         return d3rlpy.algos.CQLConfig(**common)

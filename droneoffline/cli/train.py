@@ -34,10 +34,21 @@ def train(
         float | None,
         typer.Option(min=1e-6, help="Start of CQL's and ADV-CQL's learned entropy temperature (1.0)."),
     ] = None,
+    temp_learning_rate: Annotated[
+        float | None,
+        typer.Option(min=0.0, help="Adam's learning rate for that temperature (the preset's: 1e-4)."),
+    ] = None,
     aggregate_every: Annotated[int | None, typer.Option(min=0, help="Updates between aggregations.")] = None,
     aggregate_episodes: Annotated[
         int | None, typer.Option(min=0, help="Teacher episodes per aggregation.")
     ] = None,
+    aggregate_from: Annotated[
+        str,
+        typer.Option(
+            help="ADV-CQL's aggregated episodes: teacher (its own sampling) or dataset "
+            "(with the dataset's recorded action noise)."
+        ),
+    ] = "teacher",
     eval_every: Annotated[int | None, typer.Option(min=0, help="Updates between evaluations.")] = None,
     eval_episodes: Annotated[int | None, typer.Option(min=1, help="Episodes per evaluation.")] = None,
     device: Annotated[str | None, typer.Option(help="cpu or cuda:N (default: cuda:0 if present).")] = None,
@@ -68,8 +79,10 @@ def train(
                 teacher=teacher,
                 advice_weight=advice_weight,
                 initial_temperature=initial_temperature,
+                temp_learning_rate=temp_learning_rate,
                 aggregate_every=aggregate_every,
                 aggregate_episodes=aggregate_episodes,
+                aggregate_from=aggregate_from,
                 eval_every=eval_every,
                 eval_episodes=eval_episodes,
                 device=device or _default_device(),

@@ -19,8 +19,8 @@ from minari.data_collector import EpisodeBuffer
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
-from droneoffline.data import load
-from droneoffline.data.convert import to_arrays
+from droneoffline.data import collect_episodes, load, parse_dataset_id, write_dataset
+from droneoffline.data.convert import to_arrays, to_replay_buffer
 from droneoffline.data.storage import datasets_root, minari_root
 from droneoffline.train import RunConfig, TrainingError, build_algo, load_run, train
 
@@ -291,3 +291,56 @@ def test_initial_temperature_reaches_the_cql_family_and_the_run_config(
     assert result.exit_code == 0, result.output
     assert json.loads((run / "config.json").read_text())["initial_temperature"] == 0.1
     assert load_run(run)[1].config.initial_temperature == pytest.approx(0.1)
+
+
+def test_temp_learning_rate_reaches_the_cql_family_and_the_run_config(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    assert build_algo(RunConfig.resolve("cql", hover_expert)).config.temp_learning_rate == pytest.approx(1e-4)
+    for algo in ("cql", "adv-cql"):
+        cfg = RunConfig.resolve(algo, hover_expert, temp_learning_rate=1e-3)
+        assert build_algo(cfg).config.temp_learning_rate == pytest.approx(1e-3)
+    run = tmp_path / "run"
+    args = ["train", "--algo", "cql", "--dataset", hover_expert, "--steps", "20", "--eval-every", "10"]
+    result = runner.invoke(
+        app, [*args, "--eval-episodes", "1", "--temp-learning-rate", "0", "--out", str(run)]
+    )
+    assert result.exit_code == 0, result.output
+    assert json.loads((run / "config.json").read_text())["temp_learning_rate"] == 0.0
+    assert {float(r["temp"]) for r in _rows(run)} == {1.0}  # a rate of 0 holds the temperature
+
+
+def test_aggregating_from_the_dataset_rolls_out_its_recorded_noise(tmp_path: Path) -> None:
+    from droneoffline.train import AGGREGATE_SEED, _Aggregator  # noqa: PLC0415
+
+    did = parse_dataset_id("hover-medium-v1")
+    noisy = collect_episodes("hover", "pid:std=0.1", 2, noise=0.6, noise_mode="truncate", workers=1)
+    write_dataset(
+        did,
+        noisy,
+        teacher_spec="pid:std=0.1",
+        description="test data",
+        ref_min_score=8.0,
+        ref_max_score=194.0,
+        extra_metadata={"noise": 0.6, "noise_mode": "truncate"},
+    )
+    added = {}
+    for source in ("teacher", "dataset"):
+        cfg = RunConfig.resolve("adv-cql", did.alias, aggregate_from=source)
+        assert cfg.aggregate_from == source
+        buffer = to_replay_buffer(load(did))
+        before = buffer.transition_count
+        _Aggregator(cfg, buffer)(1)
+        assert buffer.transition_count > before
+        added[source] = np.asarray(buffer.episodes[-1].actions)
+    same = collect_episodes(
+        "hover", "pid:std=0.1", 1, AGGREGATE_SEED, noise=0.6, noise_mode="truncate", workers=1
+    )[0]
+    np.testing.assert_array_equal(added["dataset"], same.actions)
+    # the teacher's own sampling (std 0.1) spreads its actions far less than the data's noise
+    assert np.std(np.diff(added["teacher"], axis=0)) < 0.5 * np.std(np.diff(added["dataset"], axis=0))
+    result = runner.invoke(
+        app, ["train", "--algo", "adv-cql", "--dataset", did.alias, "--aggregate-from", "nowhere"]
+    )
+    assert result.exit_code != 0 and "unknown aggregation source 'nowhere'" in result.output
+    assert "Traceback" not in result.output
