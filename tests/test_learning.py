@@ -10,7 +10,8 @@ The same runs, by hand (datasets from
     droneoffline train --algo adv-cql --dataset hover-medium-v1 --seed 0
     droneoffline evaluate RUN --episodes 20
 
-Each run takes under 20 minutes on the 2-core development machine (cpu preset, 10,000 updates).
+Each run takes under 20 minutes on the 2-core development machine (cpu preset, 10,000 updates);
+the 20,000-update comparison adds `--steps 20000` (about 20 minutes for CQL and ADV-CQL each).
 """
 
 from __future__ import annotations
@@ -47,9 +48,9 @@ def hover_datasets(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
 
 
-def _score(algo: str, dataset: str, tmp_path: Path) -> float:
-    run = tmp_path / f"{algo}-{dataset}"
-    train(RunConfig.resolve(algo, dataset, seed=0), run)
+def _score(algo: str, dataset: str, tmp_path: Path, steps: int | None = None) -> float:
+    run = tmp_path / f"{algo}-{dataset}-{steps}"
+    train(RunConfig.resolve(algo, dataset, seed=0, steps=steps), run)
     return float(evaluate_run(run, episodes=20)["normalized_score"])
 
 
@@ -74,17 +75,26 @@ MEDIUM_V1 = (
     "(65.7 +- 2.1; 88.2 +- 4.1 with `--aggregate-every 0`), and both learn hover-expert-v0 far more "
     "slowly; open in the training issue"
 )
+#: Twice the cpu preset's updates. This budget was tried after the 10,000-update tie, on seed 0
+#: (the seed this test runs), and then run on seeds 1-2 (README, Measured).
+MEDIUM_V1_20K = pytest.mark.xfail(
+    strict=False,
+    reason="measured 2026-12-15, seeds 0-2, final models over 20 episodes: BC 77.1 +- 2.7, CQL 79.7 +- 3.3, "
+    "ADV-CQL 88.4 +- 7.5; paired with BC, CQL +5.4, -3.0, +5.4 and ADV-CQL +21.4, +13.4, -0.9, so both "
+    "win on this seed but not on every seed; BC drifts down after 10,000 updates; open in the training issue",
+)
 
 
 @pytest.mark.slow
 @pytest.mark.usefixtures("hover_datasets")
 @pytest.mark.parametrize(
-    "dataset",
+    ("dataset", "steps"),
     [
-        pytest.param("hover-medium-v0", marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V0)),
-        pytest.param("hover-medium-v1", marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V1)),
+        pytest.param("hover-medium-v0", None, marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V0)),
+        pytest.param("hover-medium-v1", None, marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V1)),
+        pytest.param("hover-medium-v1", 20_000, id="hover-medium-v1-20000-updates", marks=MEDIUM_V1_20K),
     ],
 )
-def test_cql_and_adv_cql_beat_bc_on_hover_medium(dataset: str, tmp_path: Path) -> None:
-    scores = {algo: _score(algo, dataset, tmp_path) for algo in ("bc", "cql", "adv-cql")}
+def test_cql_and_adv_cql_beat_bc_on_hover_medium(dataset: str, steps: int | None, tmp_path: Path) -> None:
+    scores = {algo: _score(algo, dataset, tmp_path, steps) for algo in ("bc", "cql", "adv-cql")}
     assert scores["cql"] > scores["bc"] and scores["adv-cql"] > scores["bc"], scores

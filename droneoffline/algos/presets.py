@@ -141,7 +141,9 @@ def algo_config(
         # with the SAC teacher's fixed 0.001 the CQL policy collapses onto full throttle on
         # hover-medium-v0 (normalised score 7.2 after 3000 updates, against 23.5 learned).
         # From 0.1 (`train --initial-temperature 0.1`) CQL beats BC on hover-medium-v1 but
-        # learns hover-expert-v0 far more slowly (README, Measured).
+        # learns hover-expert-v0 far more slowly; a faster rate (`--temp-learning-rate 1e-3`)
+        # settles it near 0.45 on the expert data and 0.01-0.02 on the medium data, too low
+        # there (README, Measured).
         initial_temperature=initial_temperature,
         temp_learning_rate=preset.temp_lr if temp_learning_rate is None else temp_learning_rate,
     )
