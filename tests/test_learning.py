@@ -79,10 +79,10 @@ MEDIUM_V1 = (
 #: (the seed this test runs), and then run on seeds 1-2 (README, Measured).
 MEDIUM_V1_20K = pytest.mark.xfail(
     strict=False,
-    reason="measured 2026-12-15, final models over 20 episodes: BC 74.7 +- 3.6 and CQL 78.7 +- 4.8 "
-    "(seeds 0-4), ADV-CQL 88.4 +- 7.5 (seeds 0-2); paired with BC, CQL +5.4, -3.0, +5.4, +11.6, +0.7 "
-    "and ADV-CQL +21.4, +13.4, -0.9, so both win on this seed but not on every seed; BC drifts "
-    "down after 10,000 updates; open in the training issue",
+    reason="measured 2026-12-15, seeds 0-4, final models over 20 episodes: BC 74.7 +- 3.6, "
+    "CQL 78.7 +- 4.8, ADV-CQL 87.3 +- 6.6; paired with BC, CQL +5.4, -3.0, +5.4, +11.6, +0.7 "
+    "and ADV-CQL +21.4, +13.4, -0.9, +18.5, +10.6, so both win on this seed but not on every "
+    "seed; BC drifts down after 10,000 updates; open in the training issue",
 )
 
 
