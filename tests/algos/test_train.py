@@ -32,6 +32,17 @@ def _rows(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def _train_until_ctrl_c(cfg: RunConfig, run: Path, at_step: int) -> None:
+    """Train ``cfg`` into ``run`` as if Ctrl-C were pressed after update ``at_step``."""
+
+    def interrupt(step: int, _last: dict[str, float]) -> None:
+        if step == at_step:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, run, on_step=interrupt)
+
+
 def test_a_run_writes_config_metrics_and_a_loadable_model(hover_expert: str, tmp_path: Path) -> None:
     cfg = RunConfig.resolve("bc", hover_expert, steps=20, eval_every=10, eval_episodes=1)
     result = train(cfg, tmp_path / "run")
@@ -63,13 +74,7 @@ def test_a_resumed_run_keeps_the_columns_its_metrics_file_started_with(
 ) -> None:
     cfg = RunConfig.resolve("cql", hover_expert, steps=20, eval_every=10, eval_episodes=1)
     run = tmp_path / "run"
-
-    def interrupt(step: int, _last: dict[str, float]) -> None:
-        if step == 10:
-            raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        train(cfg, run, on_step=interrupt)
+    _train_until_ctrl_c(cfg, run, 10)
     lines = (run / "metrics.csv").read_text().splitlines()
     old_header = ",".join(lines[0].split(",")[:12])  # a file from before alpha and temp were recorded
     (run / "metrics.csv").write_text(old_header + "\n" + ",".join(lines[1].split(",")[:12]) + "\n")
@@ -93,13 +98,7 @@ def test_ctrl_c_keeps_a_checkpoint_and_resume_reaches_the_same_final_step(
         aggregate_episodes=1,
     )
     run = tmp_path / "run"
-
-    def interrupt(step: int, _last: dict[str, float]) -> None:
-        if step == 15:
-            raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        train(cfg, run, on_step=interrupt)
+    _train_until_ctrl_c(cfg, run, 15)
     state = json.loads((run / "state.json").read_text())
     assert state == {"step": 15, "aggregated_episodes": 1}
     load_run(run)  # the checkpoint is loadable
