@@ -7,6 +7,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
+from typing import Annotated
 
 import typer
 
@@ -65,3 +66,30 @@ def quiet_d3rlpy() -> None:
     import structlog  # noqa: PLC0415
 
     structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
+
+
+# Options that `train` and `sweep` share. None means: the preset's value, or the default named.
+AdviceWeight = Annotated[float | None, typer.Option(help="ADV-CQL: weight of the intrinsic reward (0.1).")]
+InitialTemperature = Annotated[
+    float | None,
+    typer.Option(min=1e-6, help="Start of CQL's and ADV-CQL's learned entropy temperature (1.0)."),
+]
+TempLearningRate = Annotated[
+    float | None,
+    typer.Option(min=0.0, help="Adam's learning rate for that temperature (the preset's: 1e-4)."),
+]
+AggregateEvery = Annotated[
+    int | None, typer.Option(min=0, help="ADV-CQL: updates between aggregations (0: none).")
+]
+AggregateEpisodes = Annotated[
+    int | None, typer.Option(min=0, help="ADV-CQL: teacher episodes per aggregation.")
+]
+AggregateFrom = Annotated[
+    str,
+    typer.Option(
+        help="ADV-CQL's aggregated episodes: teacher (its own sampling) or dataset "
+        "(with the dataset's recorded action noise)."
+    ),
+]
+EvalEvery = Annotated[int | None, typer.Option(min=0, help="Updates between evaluations.")]
+EvalEpisodes = Annotated[int | None, typer.Option(min=1, help="Episodes per evaluation.")]

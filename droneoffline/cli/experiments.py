@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from droneoffline.cli import _common as opt
 from droneoffline.cli._common import quiet_d3rlpy, user_errors
 from droneoffline.errors import DroneOfflineError
 
@@ -88,27 +89,66 @@ def plot(
 def results(
     runs_dir: Annotated[Path, typer.Argument(help="A folder of runs (searched recursively).")],
     as_json: Annotated[
-        bool, typer.Option("--json", help="One JSON object per dataset and algorithm.")
+        bool, typer.Option("--json", help="One JSON object per dataset, algorithm and settings.")
     ] = False,
+    baseline: Annotated[
+        str | None,
+        typer.Option(
+            help="Also each algorithm minus this one (e.g. bc), paired by seed: mean, 95% CI, wins."
+        ),
+    ] = None,
 ) -> None:
-    """Final normalised score per dataset and algorithm: mean, std, IQM (bootstrap 95% CI), success, seeds."""
-    from droneoffline.experiments.plots import results_table  # noqa: PLC0415
+    """Final normalised score per dataset, algorithm and settings: mean, std, IQM (bootstrap 95% CI),
+    success, seeds; with --baseline, the paired difference from that algorithm."""
+    from droneoffline.algos.presets import check_algo  # noqa: PLC0415
+    from droneoffline.experiments.plots import paired_table, results_table  # noqa: PLC0415
 
+    with user_errors():
+        if baseline is not None:
+            check_algo(baseline)
     runs = _finished_runs(runs_dir)
     rows = results_table(runs)
+    if baseline is not None:
+        if not any(r.algo == baseline for r in runs):
+            typer.echo(f"error: no finished {baseline} runs under {runs_dir} to compare with", err=True)
+            raise typer.Exit(2)
+        paired = {(p["dataset"], p["algo"], p["settings"]): p for p in paired_table(runs, baseline)}
+        for row in rows:
+            p = paired.get((row["dataset"], row["algo"], row["settings"]))
+            if p is not None:
+                row.update(
+                    baseline=baseline,
+                    paired_seeds=p["seeds"],
+                    mean_difference=p["mean_difference"],
+                    difference_ci_low=p["ci_low"],
+                    difference_ci_high=p["ci_high"],
+                    wins=p["wins"],
+                )
     if as_json:
         for row in rows:
             typer.echo(json.dumps(row))
         return
-    typer.echo(
+    head = (
         f"{'dataset':<26}{'algo':<10}{'seeds':>6}{'mean':>8}{'std':>7}{'IQM':>8}{'95% CI':>17}{'success':>9}"
     )
+    if baseline is not None:
+        head += f"{'minus ' + baseline:>12}{'95% CI':>17}{'wins':>7}"
+    with_settings = any(r["settings"] for r in rows)
+    typer.echo(head + ("  settings" if with_settings else ""))
     for r in rows:
         ci = f"[{r['iqm_ci_low']:.1f}, {r['iqm_ci_high']:.1f}]"
-        typer.echo(
+        line = (
             f"{r['dataset']:<26}{r['algo']:<10}{r['seeds']:>6}{r['mean']:>8.1f}{r['std']:>7.1f}"
             f"{r['iqm']:>8.1f}{ci:>17}{r['success_rate']:>9.0%}"
         )
+        if baseline is not None:
+            if "mean_difference" in r:
+                dci = f"[{r['difference_ci_low']:+.1f}, {r['difference_ci_high']:+.1f}]"
+                wins = f"{r['wins']}/{len(r['paired_seeds'])}"  # type: ignore[arg-type]
+                line += f"{r['mean_difference']:>+12.1f}{dci:>17}{wins:>7}"
+            else:
+                line += f"{'':>12}{'':>17}{'':>7}"
+        typer.echo(line + (f"  {r['settings']}" if with_settings else ""))
 
 
 def sweep(
@@ -126,8 +166,14 @@ def sweep(
         int, typer.Option(min=0, help="Version of the --dataset-kind datasets (EXP-CQL: expert-v0).")
     ] = 0,
     preset: Annotated[str, typer.Option(help="cpu or paper.")] = "cpu",
-    eval_every: Annotated[int | None, typer.Option(min=0, help="Updates between evaluations.")] = None,
-    eval_episodes: Annotated[int | None, typer.Option(min=1, help="Episodes per evaluation.")] = None,
+    advice_weight: opt.AdviceWeight = None,
+    initial_temperature: opt.InitialTemperature = None,
+    temp_learning_rate: opt.TempLearningRate = None,
+    aggregate_every: opt.AggregateEvery = None,
+    aggregate_episodes: opt.AggregateEpisodes = None,
+    aggregate_from: opt.AggregateFrom = "teacher",
+    eval_every: opt.EvalEvery = None,
+    eval_episodes: opt.EvalEpisodes = None,
     address: Annotated[
         str | None, typer.Option(help="An existing Ray cluster (default: a local instance).")
     ] = None,
@@ -153,7 +199,17 @@ def sweep(
         for dataset in sorted({r.dataset for r in runs}):
             resolve(dataset)  # every dataset exists before a single run starts
         get_preset(preset)
-        options = {"preset": preset, "eval_every": eval_every, "eval_episodes": eval_episodes}
+        options = {
+            "preset": preset,
+            "advice_weight": advice_weight,
+            "initial_temperature": initial_temperature,
+            "temp_learning_rate": temp_learning_rate,
+            "aggregate_every": aggregate_every,
+            "aggregate_episodes": aggregate_episodes,
+            "aggregate_from": aggregate_from,
+            "eval_every": eval_every,
+            "eval_episodes": eval_episodes,
+        }
         typer.echo(f"sweep: {len(runs)} runs ({tasks} x {algos} x seeds {seeds}) into {out}")
         count = {"done": 0}
 

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 from tqdm import tqdm
 
+from droneoffline.cli import _common as opt
 from droneoffline.cli._common import quiet_d3rlpy, terminate_as_interrupt, user_errors
 
 
@@ -29,28 +30,14 @@ def train(
     teacher: Annotated[
         str | None, typer.Option(help="ADV-CQL's teacher spec (default: the dataset's).")
     ] = None,
-    advice_weight: Annotated[float | None, typer.Option(help="Weight of the intrinsic reward (0.1).")] = None,
-    initial_temperature: Annotated[
-        float | None,
-        typer.Option(min=1e-6, help="Start of CQL's and ADV-CQL's learned entropy temperature (1.0)."),
-    ] = None,
-    temp_learning_rate: Annotated[
-        float | None,
-        typer.Option(min=0.0, help="Adam's learning rate for that temperature (the preset's: 1e-4)."),
-    ] = None,
-    aggregate_every: Annotated[int | None, typer.Option(min=0, help="Updates between aggregations.")] = None,
-    aggregate_episodes: Annotated[
-        int | None, typer.Option(min=0, help="Teacher episodes per aggregation.")
-    ] = None,
-    aggregate_from: Annotated[
-        str,
-        typer.Option(
-            help="ADV-CQL's aggregated episodes: teacher (its own sampling) or dataset "
-            "(with the dataset's recorded action noise)."
-        ),
-    ] = "teacher",
-    eval_every: Annotated[int | None, typer.Option(min=0, help="Updates between evaluations.")] = None,
-    eval_episodes: Annotated[int | None, typer.Option(min=1, help="Episodes per evaluation.")] = None,
+    advice_weight: opt.AdviceWeight = None,
+    initial_temperature: opt.InitialTemperature = None,
+    temp_learning_rate: opt.TempLearningRate = None,
+    aggregate_every: opt.AggregateEvery = None,
+    aggregate_episodes: opt.AggregateEpisodes = None,
+    aggregate_from: opt.AggregateFrom = "teacher",
+    eval_every: opt.EvalEvery = None,
+    eval_episodes: opt.EvalEpisodes = None,
     device: Annotated[str | None, typer.Option(help="cpu or cuda:N (default: cuda:0 if present).")] = None,
     out: Annotated[
         Path | None, typer.Option(help="Run directory (default: runs/<task>/<algo>/<seed>-<time>).")

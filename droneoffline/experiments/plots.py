@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,10 +24,49 @@ class Run:
     #: updates done and updates the run was configured for
     done: int = 0
     total: int = 0
+    #: the settings that make the algorithm's result (see :func:`algo_settings`)
+    settings: dict[str, Any] = field(default_factory=dict)
 
     @property
     def finished(self) -> bool:
         return self.done >= self.total
+
+
+#: The settings each algorithm's result depends on, beside its dataset and seed, in flag order.
+_SETTINGS = {
+    "bc": ("steps", "preset"),
+    "cql": ("steps", "preset", "initial_temperature", "temp_learning_rate"),
+    "adv-cql": (
+        "steps",
+        "preset",
+        "initial_temperature",
+        "temp_learning_rate",
+        "teacher",
+        "advice_weight",
+        "aggregate_every",
+        "aggregate_episodes",
+        "aggregate_from",
+    ),
+}
+_SETTINGS["exp-cql"] = _SETTINGS["cql"]
+
+
+def algo_settings(cfg: dict[str, Any]) -> dict[str, Any]:
+    """The settings of a run's config.json that its algorithm uses (evaluation aside).
+
+    A setting an older config.json lacks is the default it was made with.
+    """
+    from dataclasses import fields  # noqa: PLC0415
+
+    from droneoffline.train import RunConfig  # noqa: PLC0415
+
+    defaults = {f.name: f.default for f in fields(RunConfig)}
+    return {k: cfg.get(k, defaults[k]) for k in _SETTINGS.get(cfg["algo"], ("steps", "preset"))}
+
+
+def format_setting(value: Any) -> str:
+    """A setting as a flag takes it: floats in their shortest form (``0.0001``, ``1``)."""
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def find_runs(root: Path) -> list[Run]:
@@ -55,6 +95,7 @@ def find_runs(root: Path) -> list[Run]:
                 np.array([float(r["success_rate"]) for r in rows]),
                 done,
                 int(cfg.get("steps") or done),
+                algo_settings(cfg),
             )
         )
     return runs
@@ -87,13 +128,29 @@ def bootstrap_ci(values: np.ndarray, stat: object = iqm, n: int = 2000, seed: in
     return float(np.percentile(samples, 2.5)), float(np.percentile(samples, 97.5))
 
 
-def results_table(runs: list[Run]) -> list[dict[str, object]]:
-    """Per dataset and algorithm: final normalised score mean, std, IQM and its 95% CI, success, seeds."""
-    groups: dict[tuple[str, str, str], list[Run]] = {}
+def _groups(runs: list[Run]) -> dict[tuple[str, str, str, str], list[Run]]:
+    """Runs by task, dataset, algorithm and settings label, in sorted order.
+
+    The label names the settings in which runs of one dataset and algorithm differ (e.g.
+    ``steps=20000``), and is empty where they all share their settings.
+    """
+    variants: dict[tuple[str, str, str], set[tuple]] = {}
     for r in runs:
-        groups.setdefault((r.task, r.dataset, r.algo), []).append(r)
+        variants.setdefault((r.task, r.dataset, r.algo), set()).add(tuple(r.settings.items()))
+    groups: dict[tuple[str, str, str, str], list[Run]] = {}
+    for r in runs:
+        seen = [dict(v) for v in variants[(r.task, r.dataset, r.algo)]]
+        varying = [k for k in r.settings if len({repr(v.get(k)) for v in seen}) > 1]
+        label = ", ".join(f"{k}={format_setting(r.settings[k])}" for k in varying)
+        groups.setdefault((r.task, r.dataset, r.algo, label), []).append(r)
+    return dict(sorted(groups.items()))
+
+
+def results_table(runs: list[Run]) -> list[dict[str, object]]:
+    """Per dataset, algorithm and settings: final normalised score mean, std, IQM and its 95% CI,
+    success, seeds."""
     rows = []
-    for (task, dataset, algo), group in sorted(groups.items()):
+    for (task, dataset, algo, label), group in _groups(runs).items():
         final = np.array([r.scores[-1] for r in group])
         lo, hi = bootstrap_ci(final)
         rows.append(
@@ -101,6 +158,7 @@ def results_table(runs: list[Run]) -> list[dict[str, object]]:
                 "task": task,
                 "dataset": dataset,
                 "algo": algo,
+                "settings": label,
                 "seeds": len(group),
                 "mean": float(final.mean()),
                 "std": float(final.std()),
@@ -113,11 +171,55 @@ def results_table(runs: list[Run]) -> list[dict[str, object]]:
     return rows
 
 
+def paired_table(runs: list[Run], baseline: str) -> list[dict[str, Any]]:
+    """Each algorithm minus ``baseline`` on the seeds both ran: the paired differences of the final
+    normalised score, their mean with a 95% bootstrap interval, and the seeds won.
+
+    A group is paired with the baseline runs of the same dataset, preset and number of updates;
+    seeds that only one of them ran are left out.
+    """
+    groups = _groups(runs)
+    rows = []
+    for (task, dataset, algo, label), group in groups.items():
+        if algo == baseline:
+            continue
+        budget = (group[0].settings.get("preset"), group[0].settings.get("steps"))
+        base = {
+            r.seed: r
+            for key, members in groups.items()
+            if key[:3] == (task, dataset, baseline)
+            for r in members
+            if (r.settings.get("preset"), r.settings.get("steps")) == budget
+        }
+        pairs = sorted((r.seed, r.scores[-1] - base[r.seed].scores[-1]) for r in group if r.seed in base)
+        if not pairs:
+            continue
+        diffs = np.array([d for _, d in pairs])
+        lo, hi = bootstrap_ci(diffs, stat=np.mean)
+        rows.append(
+            {
+                "task": task,
+                "dataset": dataset,
+                "algo": algo,
+                "settings": label,
+                "baseline": baseline,
+                "seeds": [s for s, _ in pairs],
+                "differences": [float(d) for d in diffs],
+                "mean_difference": float(diffs.mean()),
+                "ci_low": lo,
+                "ci_high": hi,
+                "wins": int((diffs > 0).sum()),
+            }
+        )
+    return rows
+
+
 ALGO_COLOURS = {"bc": "tab:grey", "cql": "tab:blue", "exp-cql": "tab:green", "adv-cql": "tab:red"}
 
 
 def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
-    """One PNG per dataset: normalised score against updates, mean +- std over seeds, a line per algo.
+    """One PNG per dataset: normalised score against updates, mean +- std over seeds, a line per
+    algorithm and settings (see :func:`results_table`).
 
     EXP-CQL trains on the task's expert data whatever the others get; its runs join every
     figure of their task, as the paper's ablation (figure 4) compares them.
@@ -133,16 +235,19 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
         task = next(r.task for r in runs if r.dataset == dataset)
         members = [r for r in runs if r.dataset == dataset or (r.algo == "exp-cql" and r.task == task)]
         fig, ax = plt.subplots(figsize=(6, 4))
-        for algo in sorted({r.algo for r in members}):
-            group = [r for r in members if r.algo == algo]
+        styles = ("-", "--", "-.", ":")
+        drawn: dict[str, int] = {}
+        for (_, group_dataset, algo, settings), group in _groups(members).items():
             n = min(len(r.steps) for r in group)
             steps = group[0].steps[:n]
             scores = np.array([r.scores[:n] for r in group])
             colour = ALGO_COLOURS.get(algo)
-            label = f"{algo} ({len(group)} seed{'s' if len(group) > 1 else ''})"
-            if group[0].dataset != dataset:
-                label = f"{algo} on {group[0].dataset} ({len(group)} seed{'s' if len(group) > 1 else ''})"
-            ax.plot(steps, scores.mean(0), color=colour, label=label)
+            style = styles[drawn.get(algo, 0) % len(styles)]
+            drawn[algo] = drawn.get(algo, 0) + 1
+            name = algo if group_dataset == dataset else f"{algo} on {group_dataset}"
+            extra = f", {settings}" if settings else ""
+            label = f"{name} ({len(group)} seed{'s' if len(group) > 1 else ''}{extra})"
+            ax.plot(steps, scores.mean(0), color=colour, ls=style, label=label)
             ax.fill_between(
                 steps, scores.mean(0) - scores.std(0), scores.mean(0) + scores.std(0), color=colour, alpha=0.2
             )

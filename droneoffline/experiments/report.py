@@ -11,8 +11,11 @@ from pathlib import Path
 
 from droneoffline.experiments.plots import (
     Run,
+    algo_settings,
     describe_unfinished,
     find_runs,
+    format_setting,
+    paired_table,
     plot_learning_curves,
     results_table,
     split_finished,
@@ -32,25 +35,18 @@ def versions() -> dict[str, str]:
 
 
 def command_of(run: Run) -> str:
-    """The ``droneoffline train`` command that reproduces a run, from its config.json."""
+    """The ``droneoffline train`` command that reproduces a run, from its config.json: every
+    setting its algorithm uses (see :func:`~droneoffline.experiments.plots.algo_settings`)."""
     cfg = json.loads((run.path / "config.json").read_text())
     parts = [
         "droneoffline train",
         f"--algo {cfg['algo']}",
         f"--dataset {cfg['dataset']}",
         f"--seed {cfg['seed']}",
-        f"--steps {cfg['steps']}",
-        f"--preset {cfg['preset']}",
-        f"--eval-every {cfg['eval_every']}",
-        f"--eval-episodes {cfg['eval_episodes']}",
     ]
-    if cfg["algo"] == "adv-cql":
-        parts += [
-            f"--teacher {cfg['teacher']}",
-            f"--advice-weight {cfg['advice_weight']:g}",
-            f"--aggregate-every {cfg['aggregate_every']}",
-            f"--aggregate-episodes {cfg['aggregate_episodes']}",
-        ]
+    for key, value in algo_settings(cfg).items():
+        parts.append(f"--{key.replace('_', '-')} {format_setting(value)}")
+    parts += [f"--eval-every {cfg['eval_every']}", f"--eval-episodes {cfg['eval_episodes']}"]
     return " ".join(parts)
 
 
@@ -71,14 +67,34 @@ def write_report(runs_dir: Path, out: Path) -> Path:
         "Final normalised score (100 = the expert teacher, 0 = random actions) over seeds; IQM with a "
         "95% percentile-bootstrap interval.",
         "",
-        "| dataset | algo | seeds | mean | std | IQM | IQM 95% CI | success |",
-        "|---|---|---|---|---|---|---|---|",
+        "| dataset | algo | settings | seeds | mean | std | IQM | IQM 95% CI | success |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results_table(runs):
         lines.append(
-            f"| {r['dataset']} | {r['algo']} | {r['seeds']} | {r['mean']:.1f} | {r['std']:.1f} | "
-            f"{r['iqm']:.1f} | [{r['iqm_ci_low']:.1f}, {r['iqm_ci_high']:.1f}] | {r['success_rate']:.0%} |"
+            f"| {r['dataset']} | {r['algo']} | {r['settings']} | {r['seeds']} | {r['mean']:.1f} | "
+            f"{r['std']:.1f} | {r['iqm']:.1f} | [{r['iqm_ci_low']:.1f}, {r['iqm_ci_high']:.1f}] | "
+            f"{r['success_rate']:.0%} |"
         )
+    paired = paired_table(runs, "bc")
+    if paired:
+        lines += [
+            "",
+            "### Paired with BC",
+            "",
+            "Each algorithm's final normalised score minus BC's on the same seed (same dataset, "
+            "preset and updates); the mean with a 95% percentile-bootstrap interval, and the seeds won.",
+            "",
+            "| dataset | algo | settings | seeds | minus BC | 95% CI | wins | differences |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for p in paired:
+            diffs = ", ".join(f"{d:+.1f}" for d in p["differences"])
+            lines.append(
+                f"| {p['dataset']} | {p['algo']} | {p['settings']} | {len(p['seeds'])} | "
+                f"{p['mean_difference']:+.1f} | [{p['ci_low']:+.1f}, {p['ci_high']:+.1f}] | "
+                f"{p['wins']}/{len(p['seeds'])} | {diffs} |"
+            )
     lines += ["", "## Learning curves", ""]
     for fig in figures:
         lines += [f"![{fig.stem}]({fig.relative_to(out.parent)})", ""]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -78,13 +78,54 @@ def finished(run_dir: Path, steps: int) -> bool:
     return state.exists() and int(json.loads(state.read_text())["step"]) >= steps
 
 
+#: The run settings a sweep passes to each run and checks against the runs already in its folder.
+CHECKED_FIELDS = (
+    "algo",
+    "dataset",
+    "seed",
+    "preset",
+    "steps",
+    "teacher",
+    "advice_weight",
+    "initial_temperature",
+    "temp_learning_rate",
+    "aggregate_every",
+    "aggregate_episodes",
+    "aggregate_from",
+    "eval_every",
+    "eval_episodes",
+)
+
+
+def resolve_configs(runs: list[PlannedRun], options: dict[str, Any], steps: int | None) -> list[Any]:
+    """Each run's full :class:`~droneoffline.train.RunConfig`, resolved before any run starts.
+
+    This is where a bad option (an unknown aggregation source, a dataset without reference
+    scores, a teacher that does not load) stops the sweep, rather than inside a Ray task.
+    """
+    from droneoffline.train import RunConfig  # noqa: PLC0415
+
+    given = {k: v for k, v in options.items() if v is not None}
+    cache: dict[tuple[str, str], Any] = {}
+    configs = []
+    for run in runs:
+        key = (run.algo, run.dataset)
+        if key not in cache:
+            cache[key] = RunConfig.resolve(run.algo, run.dataset, steps=steps, **given)
+        configs.append(replace(cache[key], seed=run.seed))
+    return configs
+
+
 def check_existing(runs: list[PlannedRun], options: dict[str, Any], steps: int | None) -> None:
     """Refuse a sweep whose out folder holds a run of the same name made with other settings.
 
-    Resuming such a run would train it to its own settings and mix it into the results.
+    Resuming such a run would train it to its own settings and mix it into the results. A
+    setting an older config.json lacks counts as that setting's default.
     """
-    preset = str(options.get("preset") or "cpu")
-    for run in runs:
+    from droneoffline.train import RunConfig  # noqa: PLC0415
+
+    defaults = {f.name: f.default for f in fields(RunConfig)}
+    for run, cfg in zip(runs, resolve_configs(runs, options, steps), strict=True):
         path = run.run_dir / "config.json"
         if not path.exists():
             continue
@@ -94,15 +135,11 @@ def check_existing(runs: list[PlannedRun], options: dict[str, Any], steps: int |
             raise SweepError(
                 f"{path} is not a run config: remove {run.run_dir} or use another --out"
             ) from None
-        want: dict[str, Any] = {
-            "algo": run.algo,
-            "dataset": run.dataset,
-            "seed": run.seed,
-            "preset": preset,
-            "steps": run_steps(run, steps, preset),
-        }
-        want.update({k: options[k] for k in ("eval_every", "eval_episodes") if options.get(k) is not None})
-        diff = [f"{k}={saved.get(k)!r} (this sweep: {v!r})" for k, v in want.items() if saved.get(k) != v]
+        diff = [
+            f"{k}={saved.get(k, defaults[k])!r} (this sweep: {getattr(cfg, k)!r})"
+            for k in CHECKED_FIELDS
+            if saved.get(k, defaults[k]) != getattr(cfg, k)
+        ]
         if diff:
             raise SweepError(f"{run.run_dir} was made with {', '.join(diff)}: remove it or use another --out")
 
@@ -116,7 +153,8 @@ def _train_one(run: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
     if resume:
         cfg = load_config(run_dir)
     else:
-        cfg = RunConfig.resolve(run["algo"], run["dataset"], seed=run["seed"], **options)
+        given = {k: v for k, v in options.items() if v is not None}
+        cfg = RunConfig.resolve(run["algo"], run["dataset"], seed=run["seed"], **given)
     result = train(cfg, run_dir, resume=resume)
     return {
         "run_dir": str(run_dir),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -76,6 +77,10 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
                 ],
             )
             assert result.exit_code == 0, result.output
+    # one CQL run with another starting temperature: a variant of its own, not a third cql seed
+    variant = ["train", "--algo", "cql", "--dataset", hover_expert, "--steps", "6", "--eval-every", "3"]
+    variant += ["--eval-episodes", "1", "--initial-temperature", "0.5", "--out", str(runs / "cql-t")]
+    assert runner.invoke(app, variant).exit_code == 0
 
     def stop(step: int, _last: dict[str, float]) -> None:
         if step == 6:
@@ -86,9 +91,33 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
         train(interrupted, runs / "bc-2", on_step=stop)
     table = runner.invoke(app, ["results", str(runs), "--json"])
     rows = [json.loads(line) for line in table.stdout.splitlines()]
-    assert [(r["algo"], r["seeds"]) for r in rows] == [("bc", 2), ("cql", 2)]  # bc-2 is left out
+    assert [(r["algo"], r["settings"], r["seeds"]) for r in rows] == [
+        ("bc", "", 2),  # bc-2 is left out
+        ("cql", "initial_temperature=0.5", 1),
+        ("cql", "initial_temperature=1", 2),
+    ]
     assert "left out 1 unfinished run" in table.stderr and "bc-2 (6 of 12 updates)" in table.stderr
     assert all(r["iqm_ci_low"] <= r["iqm"] <= r["iqm_ci_high"] for r in rows)
+
+    def final(run: str) -> float:
+        with (runs / run / "metrics.csv").open() as f:
+            return float(list(csv.DictReader(f))[-1]["normalized_score"])
+
+    vs_bc = runner.invoke(app, ["results", str(runs), "--json", "--baseline", "bc"])
+    paired = {r["settings"]: r for r in map(json.loads, vs_bc.stdout.splitlines()) if r["algo"] == "cql"}
+    want = [final(f"cql-{s}") - final(f"bc-{s}") for s in (0, 1)]
+    assert paired["initial_temperature=1"]["paired_seeds"] == [0, 1]
+    assert paired["initial_temperature=1"]["mean_difference"] == pytest.approx(np.mean(want))
+    assert paired["initial_temperature=1"]["wins"] == sum(d > 0 for d in want)
+    assert paired["initial_temperature=0.5"]["paired_seeds"] == [0]  # cql-t ran seed 0 only
+    shown = runner.invoke(app, ["results", str(runs), "--baseline", "bc"])
+    assert shown.exit_code == 0 and "minus bc" in shown.stdout and "initial_temperature=0.5" in shown.stdout
+    for bad, message in (
+        (["--baseline", "dqn"], "unknown algo 'dqn'"),
+        (["--baseline", "adv-cql"], "no finished adv-cql"),
+    ):
+        refused = runner.invoke(app, ["results", str(runs), *bad])
+        assert refused.exit_code == 2 and message in refused.stderr
     plotted = runner.invoke(app, ["plot", str(runs)])
     assert plotted.exit_code == 0, plotted.output
     assert (runs / "plots" / "curves_hover-expert-v0.png").stat().st_size > 5000
@@ -100,10 +129,15 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     assert written.exit_code == 0, written.output
     text = report.read_text()
     assert "left out 1 unfinished run" in text
-    assert "| hover-expert-v0 | bc | 2 |" in text and "| hover-expert-v0 | cql | 2 |" in text
+    assert (
+        "| hover-expert-v0 | bc |  | 2 |" in text
+        and "| hover-expert-v0 | cql | initial_temperature=1 | 2 |" in text
+    )
+    assert "### Paired with BC" in text and "| hover-expert-v0 | cql | initial_temperature=0.5 | 1 |" in text
     assert "![curves_hover-expert-v0](figures/curves_hover-expert-v0.png)" in text
     assert (report.parent / "figures" / "curves_hover-expert-v0.png").exists()
     assert "droneoffline train --algo cql --dataset hover-expert-v0 --seed 1 --steps 6" in text
+    assert "--seed 0 --steps 6 --preset cpu --initial-temperature 0.5 --temp-learning-rate 0.0001" in text
     assert "| d3rlpy | 2.8.1 |" in text
     missing = runner.invoke(app, ["report", str(tmp_path / "nothing")])
     assert missing.exit_code == 2 and "no finished runs" in missing.stderr

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import json
 import sys
 from pathlib import Path
 
@@ -63,6 +65,34 @@ def test_a_two_task_two_algo_two_seed_sweep_on_local_ray_and_its_resumption(tmp_
     longer = runner.invoke(app, [*args[:8], "6", *args[9:]])  # the same out folder, --steps 6
     assert longer.exit_code == 2
     assert "was made with steps=4 (this sweep: 6): remove it or use another --out" in longer.stderr
+
+
+def test_a_sweep_passes_the_algorithm_settings_to_every_run_and_checks_them(tmp_path: Path) -> None:
+    make_dataset("hover-medium-v0", episodes=2)
+    out = tmp_path / "sweep"
+    base = ["sweep", "--tasks", "hover", "--algos", "cql,adv-cql", "--seeds", "0", "--steps", "2"]
+    base += ["--eval-every", "2", "--eval-episodes", "1", "--num-cpus", "1", "--out", str(out)]
+    typo = runner.invoke(app, [*base, "--aggregate-from", "teachr"])
+    assert typo.exit_code == 2 and "unknown aggregation source 'teachr'" in typo.stderr
+    assert not out.exists()  # refused before any run started
+    settings = ["--initial-temperature", "0.5", "--temp-learning-rate", "0", "--advice-weight", "0.2"]
+    settings += ["--aggregate-every", "0", "--aggregate-from", "dataset"]
+    result = runner.invoke(app, [*base, *settings])
+    assert result.exit_code == 0, result.output
+    for algo in ("cql", "adv-cql"):
+        cfg = json.loads((out / "hover" / algo / "seed-0" / "config.json").read_text())
+        assert (cfg["initial_temperature"], cfg["temp_learning_rate"], cfg["advice_weight"]) == (
+            0.5,
+            0.0,
+            0.2,
+        )
+        assert (cfg["aggregate_every"], cfg["aggregate_from"]) == (0, "dataset")
+        with (out / "hover" / algo / "seed-0" / "metrics.csv").open() as f:
+            assert [float(row["temp"]) for row in csv.DictReader(f)] == [pytest.approx(0.5)]  # rate 0
+    plain = runner.invoke(app, base)  # the same folder without the settings: refused, not mixed in
+    assert plain.exit_code == 2
+    assert "initial_temperature=0.5 (this sweep: 1.0)" in plain.stderr
+    assert "temp_learning_rate=0.0 (this sweep: 0.0001)" in plain.stderr
 
 
 def test_a_sweep_checks_every_dataset_before_it_starts(tmp_path: Path) -> None:
