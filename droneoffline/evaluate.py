@@ -2,14 +2,49 @@
 
 from __future__ import annotations
 
+import json
+import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from droneoffline.train import EVAL_SEED, evaluate_policy, load_run
 
+#: Where ``evaluate`` keeps a run's evaluations, beside its model.
+EVALUATIONS = "evaluations.json"
 
-def evaluate_run(run_dir: Path, episodes: int = 10, seed: int = EVAL_SEED) -> dict[str, float | str | int]:
+
+def saved_evaluations(run_dir: Path) -> list[dict[str, Any]]:
+    """The evaluations ``evaluate`` saved in a run directory (none: an empty list)."""
+    path = run_dir / EVALUATIONS
+    if not path.exists():
+        return []
+    try:
+        entries = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return []
+    return entries if isinstance(entries, list) else []
+
+
+def _model_step(run_dir: Path) -> int | None:
+    state = run_dir / "state.json"
+    return int(json.loads(state.read_text())["step"]) if state.exists() else None
+
+
+def save_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:
+    """Add ``result`` to the run's evaluations.json, replacing only an evaluation of the same
+    model step, episodes and seed (the same evaluation again); the write is atomic."""
+    key = ("step", "episodes", "seed")
+    kept = [e for e in saved_evaluations(run_dir) if any(e.get(k) != result.get(k) for k in key)]
+    path = run_dir / EVALUATIONS
+    tmp = path.with_suffix(".json.part")
+    tmp.write_text(json.dumps([*kept, result], indent=1))
+    os.replace(tmp, path)
+    return path
+
+
+def evaluate_run(run_dir: Path, episodes: int = 10, seed: int = EVAL_SEED) -> dict[str, Any]:
     """Mean and std of return, normalised score, success and crash rates of a run's model."""
     cfg, algo = load_run(run_dir)
     result = evaluate_policy(algo, cfg, episodes, seed=seed)
@@ -18,7 +53,9 @@ def evaluate_run(run_dir: Path, episodes: int = 10, seed: int = EVAL_SEED) -> di
         "task": cfg.task,
         "algo": cfg.algo,
         "dataset": cfg.dataset,
+        "step": _model_step(run_dir),
         "episodes": episodes,
+        "seed": seed,
         **result,
     }
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -86,48 +86,7 @@ def plot(
         typer.echo(f"wrote {path}")
 
 
-def results(
-    runs_dir: Annotated[Path, typer.Argument(help="A folder of runs (searched recursively).")],
-    as_json: Annotated[
-        bool, typer.Option("--json", help="One JSON object per dataset, algorithm and settings.")
-    ] = False,
-    baseline: Annotated[
-        str | None,
-        typer.Option(
-            help="Also each algorithm minus this one (e.g. bc), paired by seed: mean, 95% CI, wins."
-        ),
-    ] = None,
-) -> None:
-    """Final normalised score per dataset, algorithm and settings: mean, std, IQM (bootstrap 95% CI),
-    success, seeds; with --baseline, the paired difference from that algorithm."""
-    from droneoffline.algos.presets import check_algo  # noqa: PLC0415
-    from droneoffline.experiments.plots import paired_table, results_table  # noqa: PLC0415
-
-    with user_errors():
-        if baseline is not None:
-            check_algo(baseline)
-    runs = _finished_runs(runs_dir)
-    rows = results_table(runs)
-    if baseline is not None:
-        if not any(r.algo == baseline for r in runs):
-            typer.echo(f"error: no finished {baseline} runs under {runs_dir} to compare with", err=True)
-            raise typer.Exit(2)
-        paired = {(p["dataset"], p["algo"], p["settings"]): p for p in paired_table(runs, baseline)}
-        for row in rows:
-            p = paired.get((row["dataset"], row["algo"], row["settings"]))
-            if p is not None:
-                row.update(
-                    baseline=baseline,
-                    paired_seeds=p["seeds"],
-                    mean_difference=p["mean_difference"],
-                    difference_ci_low=p["ci_low"],
-                    difference_ci_high=p["ci_high"],
-                    wins=p["wins"],
-                )
-    if as_json:
-        for row in rows:
-            typer.echo(json.dumps(row))
-        return
+def _print_results(rows: list[dict[str, Any]], baseline: str | None) -> None:
     head = (
         f"{'dataset':<26}{'algo':<10}{'seeds':>6}{'mean':>8}{'std':>7}{'IQM':>8}{'95% CI':>17}{'success':>9}"
     )
@@ -141,14 +100,63 @@ def results(
             f"{r['dataset']:<26}{r['algo']:<10}{r['seeds']:>6}{r['mean']:>8.1f}{r['std']:>7.1f}"
             f"{r['iqm']:>8.1f}{ci:>17}{r['success_rate']:>9.0%}"
         )
-        if baseline is not None:
-            if "mean_difference" in r:
-                dci = f"[{r['difference_ci_low']:+.1f}, {r['difference_ci_high']:+.1f}]"
-                wins = f"{r['wins']}/{len(r['paired_seeds'])}"  # type: ignore[arg-type]
-                line += f"{r['mean_difference']:>+12.1f}{dci:>17}{wins:>7}"
-            else:
-                line += f"{'':>12}{'':>17}{'':>7}"
+        if "mean_difference" in r:
+            dci = f"[{r['difference_ci_low']:+.1f}, {r['difference_ci_high']:+.1f}]"
+            wins = f"{r['wins']}/{len(r['paired_seeds'])}"
+            line += f"{r['mean_difference']:>+12.1f}{dci:>17}{wins:>7}"
+        elif baseline is not None:
+            line += " " * 36
         typer.echo(line + (f"  {r['settings']}" if with_settings else ""))
+
+
+def results(
+    runs_dir: Annotated[Path, typer.Argument(help="A folder of runs (searched recursively).")],
+    as_json: Annotated[
+        bool, typer.Option("--json", help="One JSON object per dataset, algorithm and settings.")
+    ] = False,
+    baseline: Annotated[
+        str | None,
+        typer.Option(
+            help="Also each algorithm minus this one (e.g. bc), paired by seed: mean, 95% CI, wins."
+        ),
+    ] = None,
+    evaluation: Annotated[
+        int | None,
+        typer.Option(min=1, help="Final scores from each run's saved `evaluate --episodes N`."),
+    ] = None,
+) -> None:
+    """Final normalised score per dataset, algorithm and settings: mean, std, IQM (bootstrap 95% CI),
+    success, seeds; with --baseline, the paired difference from that algorithm.
+
+    The final score is each run's last periodic evaluation (metrics.csv), or with
+    --evaluation N its saved `droneoffline evaluate RUN --episodes N` of the final model.
+    """
+    from droneoffline.algos.presets import check_algo  # noqa: PLC0415
+    from droneoffline.experiments.plots import (  # noqa: PLC0415
+        MissingEvaluationError,
+        add_paired,
+        results_table,
+        use_saved_evaluations,
+    )
+
+    with user_errors():
+        if baseline is not None:
+            check_algo(baseline)
+    runs = _finished_runs(runs_dir)
+    try:
+        if evaluation is not None:
+            use_saved_evaluations(runs, evaluation)
+        rows = results_table(runs)
+        if baseline is not None:
+            add_paired(rows, runs, baseline)
+    except MissingEvaluationError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    if as_json:
+        for row in rows:
+            typer.echo(json.dumps(row))
+        return
+    _print_results(rows, baseline)
 
 
 def sweep(
@@ -233,13 +241,18 @@ def report(
     out: Annotated[Path, typer.Option(help="Markdown file to write; figures go beside it.")] = Path(
         "report.md"
     ),
+    evaluation: Annotated[
+        int | None,
+        typer.Option(min=1, help="Final scores from each run's saved `evaluate --episodes N`."),
+    ] = None,
 ) -> None:
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
+    from droneoffline.experiments.plots import MissingEvaluationError  # noqa: PLC0415
     from droneoffline.experiments.report import write_report  # noqa: PLC0415
 
     try:
-        path = write_report(runs_dir, out)
-    except FileNotFoundError as err:
+        path = write_report(runs_dir, out, evaluation)
+    except (FileNotFoundError, MissingEvaluationError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     typer.echo(f"wrote {path}")

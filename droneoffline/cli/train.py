@@ -110,13 +110,21 @@ def evaluate(
     run: Annotated[Path, typer.Argument(help="A run directory made by `droneoffline train`.")],
     episodes: Annotated[int, typer.Option(min=1, help="Seeded evaluation episodes.")] = 10,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    save: Annotated[
+        bool, typer.Option(help="Keep the result in RUN/evaluations.json (for `results --evaluation N`).")
+    ] = True,
 ) -> None:
     """Mean and std of return, normalised score, success and crash rates of a trained run."""
-    from droneoffline.evaluate import evaluate_run  # noqa: PLC0415
+    from droneoffline.evaluate import evaluate_run, save_evaluation  # noqa: PLC0415
 
     quiet_d3rlpy()
     with user_errors():
         result = evaluate_run(run, episodes)
+    if save:
+        try:
+            save_evaluation(run, result)
+        except OSError as err:
+            typer.echo(f"note: the evaluation was not saved in {run}: {err.strerror}", err=True)
     if as_json:
         typer.echo(json.dumps(result))
         return

@@ -27,9 +27,54 @@ class Run:
     #: the settings that make the algorithm's result (see :func:`algo_settings`)
     settings: dict[str, Any] = field(default_factory=dict)
 
+    #: the final score and success rate tables use: the last periodic evaluation, unless
+    #: :func:`use_saved_evaluations` put a saved ``evaluate`` result here
+    final: tuple[float, float] | None = None
+
     @property
     def finished(self) -> bool:
         return self.done >= self.total
+
+    @property
+    def final_score(self) -> float:
+        return self.final[0] if self.final is not None else float(self.scores[-1])
+
+    @property
+    def final_success(self) -> float:
+        return self.final[1] if self.final is not None else float(self.success[-1])
+
+
+class MissingEvaluationError(ValueError):
+    """A table that cannot be made: runs without the saved evaluation it was asked to use, or no
+    runs of the baseline it was asked to compare with."""
+
+
+def use_saved_evaluations(runs: list[Run], episodes: int) -> None:
+    """Make each run's final score its saved ``evaluate --episodes N`` of the final model.
+
+    Raises :class:`MissingEvaluationError` naming the runs that have none.
+    """
+    from droneoffline.evaluate import saved_evaluations  # noqa: PLC0415
+
+    missing = []
+    for run in runs:
+        found = [
+            e
+            for e in saved_evaluations(run.path)
+            if e.get("episodes") == episodes and e.get("step") == run.done
+        ]
+        if not found:
+            missing.append(run)
+            continue
+        run.final = (float(found[-1]["normalized_score"]), float(found[-1]["success_rate"]))
+    if missing:
+        shown = ", ".join(str(r.path) for r in missing[:3]) + (
+            f" and {len(missing) - 3} more" if len(missing) > 3 else ""
+        )
+        raise MissingEvaluationError(
+            f"{len(missing)} run{'s' if len(missing) > 1 else ''} without a {episodes}-episode evaluation of "
+            f"the final model: {shown}; run `droneoffline evaluate RUN --episodes {episodes}` on each"
+        )
 
 
 #: The settings each algorithm's result depends on, beside its dataset and seed, in flag order.
@@ -146,12 +191,12 @@ def _groups(runs: list[Run]) -> dict[tuple[str, str, str, str], list[Run]]:
     return dict(sorted(groups.items()))
 
 
-def results_table(runs: list[Run]) -> list[dict[str, object]]:
+def results_table(runs: list[Run]) -> list[dict[str, Any]]:
     """Per dataset, algorithm and settings: final normalised score mean, std, IQM and its 95% CI,
     success, seeds."""
     rows = []
     for (task, dataset, algo, label), group in _groups(runs).items():
-        final = np.array([r.scores[-1] for r in group])
+        final = np.array([r.final_score for r in group])
         lo, hi = bootstrap_ci(final)
         rows.append(
             {
@@ -165,7 +210,7 @@ def results_table(runs: list[Run]) -> list[dict[str, object]]:
                 "iqm": iqm(final),
                 "iqm_ci_low": lo,
                 "iqm_ci_high": hi,
-                "success_rate": float(np.mean([r.success[-1] for r in group])),
+                "success_rate": float(np.mean([r.final_success for r in group])),
             }
         )
     return rows
@@ -191,7 +236,7 @@ def paired_table(runs: list[Run], baseline: str) -> list[dict[str, Any]]:
             for r in members
             if (r.settings.get("preset"), r.settings.get("steps")) == budget
         }
-        pairs = sorted((r.seed, r.scores[-1] - base[r.seed].scores[-1]) for r in group if r.seed in base)
+        pairs = sorted((r.seed, r.final_score - base[r.seed].final_score) for r in group if r.seed in base)
         if not pairs:
             continue
         diffs = np.array([d for _, d in pairs])
@@ -212,6 +257,29 @@ def paired_table(runs: list[Run], baseline: str) -> list[dict[str, Any]]:
             }
         )
     return rows
+
+
+def add_paired(rows: list[dict[str, Any]], runs: list[Run], baseline: str) -> None:
+    """Add :func:`paired_table`'s comparison with ``baseline`` to the matching rows of
+    :func:`results_table` (keys ``baseline``, ``paired_seeds``, ``mean_difference``,
+    ``difference_ci_low``, ``difference_ci_high``, ``wins``).
+
+    Raises :class:`MissingEvaluationError` where there are no ``baseline`` runs at all.
+    """
+    if not any(r.algo == baseline for r in runs):
+        raise MissingEvaluationError(f"no finished {baseline} runs to compare with")
+    paired = {(p["dataset"], p["algo"], p["settings"]): p for p in paired_table(runs, baseline)}
+    for row in rows:
+        p = paired.get((row["dataset"], row["algo"], row["settings"]))
+        if p is not None:
+            row.update(
+                baseline=baseline,
+                paired_seeds=p["seeds"],
+                mean_difference=p["mean_difference"],
+                difference_ci_low=p["ci_low"],
+                difference_ci_high=p["ci_high"],
+                wins=p["wins"],
+            )
 
 
 ALGO_COLOURS = {"bc": "tab:grey", "cql": "tab:blue", "exp-cql": "tab:green", "adv-cql": "tab:red"}

@@ -19,6 +19,7 @@ from droneoffline.experiments.plots import (
     plot_learning_curves,
     results_table,
     split_finished,
+    use_saved_evaluations,
 )
 
 PACKAGES = ("droneoffline", "d3rlpy", "torch", "gymnasium", "minari", "pybullet", "numpy", "ray")
@@ -50,11 +51,22 @@ def command_of(run: Run) -> str:
     return " ".join(parts)
 
 
-def write_report(runs_dir: Path, out: Path) -> Path:
-    """Results table, learning curves (drawn into ``<out dir>/figures``) and reproduction details."""
+def write_report(runs_dir: Path, out: Path, evaluation: int | None = None) -> Path:
+    """Results table, learning curves (drawn into ``<out dir>/figures``) and reproduction details.
+
+    ``evaluation``: take final scores from each run's saved ``evaluate --episodes N``
+    (:class:`~droneoffline.experiments.plots.MissingEvaluationError` where a run has none).
+    """
     runs, unfinished = split_finished(find_runs(runs_dir))
     if not runs:
         raise FileNotFoundError(f"no finished runs with evaluations under {runs_dir}")
+    if evaluation is not None:
+        use_saved_evaluations(runs, evaluation)
+    source = (
+        f"`droneoffline evaluate RUN --episodes {evaluation}` of each final model"
+        if evaluation is not None
+        else "each run's last periodic evaluation"
+    )
     figures = plot_learning_curves(runs, out.parent / "figures")
     lines = [
         f"# droneoffline report: {runs_dir}",
@@ -64,8 +76,8 @@ def write_report(runs_dir: Path, out: Path) -> Path:
         "",
         "## Results",
         "",
-        "Final normalised score (100 = the expert teacher, 0 = random actions) over seeds; IQM with a "
-        "95% percentile-bootstrap interval.",
+        "Final normalised score (100 = the expert teacher, 0 = random actions; from "
+        f"{source}) over seeds; IQM with a 95% percentile-bootstrap interval.",
         "",
         "| dataset | algo | settings | seeds | mean | std | IQM | IQM 95% CI | success |",
         "|---|---|---|---|---|---|---|---|---|",

@@ -110,6 +110,24 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     assert paired["initial_temperature=1"]["mean_difference"] == pytest.approx(np.mean(want))
     assert paired["initial_temperature=1"]["wins"] == sum(d > 0 for d in want)
     assert paired["initial_temperature=0.5"]["paired_seeds"] == [0]  # cql-t ran seed 0 only
+    # --evaluation N: final scores from `evaluate --episodes N`, saved in each run directory
+    lacking = runner.invoke(app, ["results", str(runs), "--evaluation", "2"])
+    assert lacking.exit_code == 2 and "5 runs without a 2-episode evaluation" in lacking.stderr
+    saved = {}
+    for name in ("bc-0", "bc-1", "cql-0", "cql-1", "cql-t"):
+        for episodes in (2, 1, 2):  # another episode count is kept; the same one again replaces
+            out = runner.invoke(app, ["evaluate", str(runs / name), "--episodes", str(episodes), "--json"])
+            assert out.exit_code == 0, out.output
+        saved[name] = json.loads(out.stdout)["normalized_score"]
+        kept = json.loads((runs / name / "evaluations.json").read_text())
+        assert [(e["episodes"], e["step"]) for e in kept] == [(1, 6), (2, 6)]
+    from_saved = runner.invoke(app, ["results", str(runs), "--evaluation", "2", "--json", "--baseline", "bc"])
+    assert from_saved.exit_code == 0, from_saved.output
+    by = {r["algo"] + r["settings"]: r for r in map(json.loads, from_saved.stdout.splitlines())}
+    assert by["bc"]["mean"] == pytest.approx(np.mean([saved["bc-0"], saved["bc-1"]]))
+    assert by["cqlinitial_temperature=1"]["mean_difference"] == pytest.approx(
+        np.mean([saved["cql-0"] - saved["bc-0"], saved["cql-1"] - saved["bc-1"]])
+    )
     shown = runner.invoke(app, ["results", str(runs), "--baseline", "bc"])
     assert shown.exit_code == 0 and "minus bc" in shown.stdout and "initial_temperature=0.5" in shown.stdout
     for bad, message in (
@@ -139,5 +157,10 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     assert "droneoffline train --algo cql --dataset hover-expert-v0 --seed 1 --steps 6" in text
     assert "--seed 0 --steps 6 --preset cpu --initial-temperature 0.5 --temp-learning-rate 0.0001" in text
     assert "| d3rlpy | 2.8.1 |" in text
+    from_saved = runner.invoke(app, ["report", str(runs), "--out", str(report), "--evaluation", "2"])
+    assert from_saved.exit_code == 0, from_saved.output
+    assert "from `droneoffline evaluate RUN --episodes 2` of each final model" in report.read_text()
+    lacking = runner.invoke(app, ["report", str(runs), "--out", str(report), "--evaluation", "3"])
+    assert lacking.exit_code == 2 and "5 runs without a 3-episode evaluation" in lacking.stderr
     missing = runner.invoke(app, ["report", str(tmp_path / "nothing")])
     assert missing.exit_code == 2 and "no finished runs" in missing.stderr
