@@ -11,7 +11,8 @@ The same runs, by hand (datasets from
     droneoffline evaluate RUN --episodes 20
 
 Each run takes under 20 minutes on the 2-core development machine (cpu preset, 10,000 updates);
-the 20,000-update comparison adds `--steps 20000` (about 20 minutes for CQL and ADV-CQL each).
+the 20,000-update comparison adds `--steps 20000` (about 20 minutes for CQL and ADV-CQL each,
+two runs sharing the two cores).
 """
 
 from __future__ import annotations
@@ -75,27 +76,39 @@ MEDIUM_V1 = (
     "(65.7 +- 2.1; 88.2 +- 4.1 with `--aggregate-every 0`), and both learn hover-expert-v0 far more "
     "slowly; open in the training issue"
 )
-#: Twice the cpu preset's updates. This budget was tried after the 10,000-update tie, on seed 0
-#: (the seed this test runs), and then run on seeds 1-2 (README, Measured).
-MEDIUM_V1_20K = pytest.mark.xfail(
-    strict=False,
-    reason="measured 2026-12-15, seeds 0-4, final models over 20 episodes: BC 74.7 +- 3.6, "
-    "CQL 78.7 +- 4.8, ADV-CQL 87.3 +- 6.6; paired with BC, CQL +5.4, -3.0, +5.4, +11.6, +0.7 "
-    "and ADV-CQL +21.4, +13.4, -0.9, +18.5, +10.6, so both win on this seed but not on every "
-    "seed; BC drifts down after 10,000 updates; open in the training issue",
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("hover_datasets")
+@pytest.mark.parametrize(
+    "dataset",
+    [
+        pytest.param("hover-medium-v0", marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V0)),
+        pytest.param("hover-medium-v1", marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V1)),
+    ],
+)
+def test_cql_and_adv_cql_beat_bc_on_hover_medium(dataset: str, tmp_path: Path) -> None:
+    scores = {algo: _score(algo, dataset, tmp_path) for algo in ("bc", "cql", "adv-cql")}
+    assert scores["cql"] > scores["bc"] and scores["adv-cql"] > scores["bc"], scores
+
+
+#: Twice the cpu preset's updates, tried after the 10,000-update tie on seed 0 (the seed this
+#: test runs) and then run on seeds 1-9 (README, Measured).
+MEDIUM_V1_20K_CQL = (
+    "measured 2026-12-15, seeds 0-9, final models over 20 episodes: BC 77.2 +- 3.9, CQL 78.8 +- 4.1; "
+    "CQL minus BC by seed +5.4, -3.0, +5.4, +11.6, +0.7, -0.5, -4.2, -2.2, +4.0, -0.6 (mean +1.6, "
+    "95% bootstrap interval [-0.9, +4.7], 5 wins of 10): CQL ties BC; it wins on this seed, so "
+    "this case should show as an unexpected pass; open in the training issue"
 )
 
 
 @pytest.mark.slow
 @pytest.mark.usefixtures("hover_datasets")
 @pytest.mark.parametrize(
-    ("dataset", "steps"),
-    [
-        pytest.param("hover-medium-v0", None, marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V0)),
-        pytest.param("hover-medium-v1", None, marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V1)),
-        pytest.param("hover-medium-v1", 20_000, id="hover-medium-v1-20000-updates", marks=MEDIUM_V1_20K),
-    ],
+    "algo", [pytest.param("cql", marks=pytest.mark.xfail(strict=False, reason=MEDIUM_V1_20K_CQL)), "adv-cql"]
 )
-def test_cql_and_adv_cql_beat_bc_on_hover_medium(dataset: str, steps: int | None, tmp_path: Path) -> None:
-    scores = {algo: _score(algo, dataset, tmp_path, steps) for algo in ("bc", "cql", "adv-cql")}
-    assert scores["cql"] > scores["bc"] and scores["adv-cql"] > scores["bc"], scores
+def test_beats_bc_on_hover_medium_v1_at_20000_updates(algo: str, tmp_path: Path) -> None:
+    """ADV-CQL measured over seeds 0-9: 88.3 +- 5.1 against BC's 77.2 +- 3.9, ahead on 9 seeds
+    of 10 (+21.4 on this one; mean +11.2, 95% bootstrap interval [+7.4, +14.9])."""
+    scores = {a: _score(a, "hover-medium-v1", tmp_path, 20_000) for a in ("bc", algo)}
+    assert scores[algo] > scores["bc"], scores

@@ -261,7 +261,7 @@ def paired_table(runs: list[Run], baseline: str) -> list[dict[str, Any]]:
 
 def add_paired(rows: list[dict[str, Any]], runs: list[Run], baseline: str) -> None:
     """Add :func:`paired_table`'s comparison with ``baseline`` to the matching rows of
-    :func:`results_table` (keys ``baseline``, ``paired_seeds``, ``mean_difference``,
+    :func:`results_table` (keys ``baseline``, ``paired_seeds``, ``differences``, ``mean_difference``,
     ``difference_ci_low``, ``difference_ci_high``, ``wins``).
 
     Raises :class:`MissingEvaluationError` where there are no ``baseline`` runs at all.
@@ -275,6 +275,7 @@ def add_paired(rows: list[dict[str, Any]], runs: list[Run], baseline: str) -> No
             row.update(
                 baseline=baseline,
                 paired_seeds=p["seeds"],
+                differences=p["differences"],
                 mean_difference=p["mean_difference"],
                 difference_ci_low=p["ci_low"],
                 difference_ci_high=p["ci_high"],

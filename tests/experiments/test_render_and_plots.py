@@ -107,6 +107,7 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     paired = {r["settings"]: r for r in map(json.loads, vs_bc.stdout.splitlines()) if r["algo"] == "cql"}
     want = [final(f"cql-{s}") - final(f"bc-{s}") for s in (0, 1)]
     assert paired["initial_temperature=1"]["paired_seeds"] == [0, 1]
+    assert paired["initial_temperature=1"]["differences"] == pytest.approx(want)
     assert paired["initial_temperature=1"]["mean_difference"] == pytest.approx(np.mean(want))
     assert paired["initial_temperature=1"]["wins"] == sum(d > 0 for d in want)
     assert paired["initial_temperature=0.5"]["paired_seeds"] == [0]  # cql-t ran seed 0 only
