@@ -105,7 +105,7 @@ class RunConfig:
         temp_learning_rate: float | None = None,
         aggregate_every: int | None = None,
         aggregate_episodes: int | None = None,
-        aggregate_from: str = "teacher",
+        aggregate_from: str | None = None,
         eval_every: int | None = None,
         eval_episodes: int | None = None,
         device: str = "cpu",
@@ -114,6 +114,7 @@ class RunConfig:
         """Fill every default from the preset and the dataset; check every name."""
         check_algo(algo)
         p = get_preset(preset)
+        aggregate_from = aggregate_from if aggregate_from is not None else "teacher"
         if aggregate_from not in AGGREGATE_FROM:
             raise TrainingError(
                 f"unknown aggregation source {aggregate_from!r}; valid: {', '.join(AGGREGATE_FROM)}"

@@ -132,26 +132,17 @@ def results(
     --evaluation N its saved `droneoffline evaluate RUN --episodes N` of the final model.
     """
     from droneoffline.algos.presets import check_algo  # noqa: PLC0415
-    from droneoffline.experiments.plots import (  # noqa: PLC0415
-        MissingEvaluationError,
-        add_paired,
-        results_table,
-        use_saved_evaluations,
-    )
+    from droneoffline.experiments.plots import add_paired, results_table, use_saved_evaluations  # noqa: PLC0415
 
     with user_errors():
         if baseline is not None:
             check_algo(baseline)
-    runs = _finished_runs(runs_dir)
-    try:
+        runs = _finished_runs(runs_dir)
         if evaluation is not None:
             use_saved_evaluations(runs, evaluation)
         rows = results_table(runs)
         if baseline is not None:
             add_paired(rows, runs, baseline)
-    except MissingEvaluationError as err:
-        typer.echo(f"error: {err}", err=True)
-        raise typer.Exit(2) from None
     if as_json:
         for row in rows:
             typer.echo(json.dumps(row))
@@ -247,12 +238,12 @@ def report(
     ] = None,
 ) -> None:
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
-    from droneoffline.experiments.plots import MissingEvaluationError  # noqa: PLC0415
     from droneoffline.experiments.report import write_report  # noqa: PLC0415
 
     try:
-        path = write_report(runs_dir, out, evaluation)
-    except (FileNotFoundError, MissingEvaluationError) as err:
+        with user_errors():
+            path = write_report(runs_dir, out, evaluation)
+    except FileNotFoundError as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(2) from None
     typer.echo(f"wrote {path}")

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from droneoffline.errors import DroneOfflineError
+
 
 @dataclass
 class Run:
@@ -44,7 +46,7 @@ class Run:
         return self.final[1] if self.final is not None else float(self.success[-1])
 
 
-class MissingEvaluationError(ValueError):
+class ResultsError(DroneOfflineError):
     """A table that cannot be made: runs without the saved evaluation it was asked to use, or no
     runs of the baseline it was asked to compare with."""
 
@@ -52,7 +54,7 @@ class MissingEvaluationError(ValueError):
 def use_saved_evaluations(runs: list[Run], episodes: int) -> None:
     """Make each run's final score its saved ``evaluate --episodes N`` of the final model.
 
-    Raises :class:`MissingEvaluationError` naming the runs that have none.
+    Raises :class:`ResultsError` naming the runs that have none.
     """
     from droneoffline.evaluate import saved_evaluations  # noqa: PLC0415
 
@@ -71,7 +73,7 @@ def use_saved_evaluations(runs: list[Run], episodes: int) -> None:
         shown = ", ".join(str(r.path) for r in missing[:3]) + (
             f" and {len(missing) - 3} more" if len(missing) > 3 else ""
         )
-        raise MissingEvaluationError(
+        raise ResultsError(
             f"{len(missing)} run{'s' if len(missing) > 1 else ''} without a {episodes}-episode evaluation of "
             f"the final model: {shown}; run `droneoffline evaluate RUN --episodes {episodes}` on each"
         )
@@ -101,12 +103,10 @@ def algo_settings(cfg: dict[str, Any]) -> dict[str, Any]:
 
     A setting an older config.json lacks is the default it was made with.
     """
-    from dataclasses import fields  # noqa: PLC0415
-
     from droneoffline.train import RunConfig  # noqa: PLC0415
 
-    defaults = {f.name: f.default for f in fields(RunConfig)}
-    return {k: cfg.get(k, defaults[k]) for k in _SETTINGS.get(cfg["algo"], ("steps", "preset"))}
+    full = RunConfig(**cfg)
+    return {k: getattr(full, k) for k in _SETTINGS.get(cfg["algo"], ("steps", "preset"))}
 
 
 def format_setting(value: Any) -> str:
@@ -264,10 +264,10 @@ def add_paired(rows: list[dict[str, Any]], runs: list[Run], baseline: str) -> No
     :func:`results_table` (keys ``baseline``, ``paired_seeds``, ``differences``, ``mean_difference``,
     ``difference_ci_low``, ``difference_ci_high``, ``wins``).
 
-    Raises :class:`MissingEvaluationError` where there are no ``baseline`` runs at all.
+    Raises :class:`ResultsError` where there are no ``baseline`` runs at all.
     """
     if not any(r.algo == baseline for r in runs):
-        raise MissingEvaluationError(f"no finished {baseline} runs to compare with")
+        raise ResultsError(f"no finished {baseline} runs to compare with")
     paired = {(p["dataset"], p["algo"], p["settings"]): p for p in paired_table(runs, baseline)}
     for row in rows:
         p = paired.get((row["dataset"], row["algo"], row["settings"]))

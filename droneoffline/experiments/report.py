@@ -11,7 +11,6 @@ from pathlib import Path
 
 from droneoffline.experiments.plots import (
     Run,
-    algo_settings,
     describe_unfinished,
     find_runs,
     format_setting,
@@ -37,7 +36,7 @@ def versions() -> dict[str, str]:
 
 def command_of(run: Run) -> str:
     """The ``droneoffline train`` command that reproduces a run, from its config.json: every
-    setting its algorithm uses (see :func:`~droneoffline.experiments.plots.algo_settings`)."""
+    setting its algorithm uses (``run.settings``: :func:`~droneoffline.experiments.plots.algo_settings`)."""
     cfg = json.loads((run.path / "config.json").read_text())
     parts = [
         "droneoffline train",
@@ -45,7 +44,7 @@ def command_of(run: Run) -> str:
         f"--dataset {cfg['dataset']}",
         f"--seed {cfg['seed']}",
     ]
-    for key, value in algo_settings(cfg).items():
+    for key, value in run.settings.items():
         parts.append(f"--{key.replace('_', '-')} {format_setting(value)}")
     parts += [f"--eval-every {cfg['eval_every']}", f"--eval-episodes {cfg['eval_episodes']}"]
     return " ".join(parts)
@@ -55,7 +54,7 @@ def write_report(runs_dir: Path, out: Path, evaluation: int | None = None) -> Pa
     """Results table, learning curves (drawn into ``<out dir>/figures``) and reproduction details.
 
     ``evaluation``: take final scores from each run's saved ``evaluate --episodes N``
-    (:class:`~droneoffline.experiments.plots.MissingEvaluationError` where a run has none).
+    (:class:`~droneoffline.experiments.plots.ResultsError` where a run has none).
     """
     runs, unfinished = split_finished(find_runs(runs_dir))
     if not runs:

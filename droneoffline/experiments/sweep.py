@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -105,13 +105,12 @@ def resolve_configs(runs: list[PlannedRun], options: dict[str, Any], steps: int 
     """
     from droneoffline.train import RunConfig  # noqa: PLC0415
 
-    given = {k: v for k, v in options.items() if v is not None}
     cache: dict[tuple[str, str], Any] = {}
     configs = []
     for run in runs:
         key = (run.algo, run.dataset)
         if key not in cache:
-            cache[key] = RunConfig.resolve(run.algo, run.dataset, steps=steps, **given)
+            cache[key] = RunConfig.resolve(run.algo, run.dataset, steps=steps, **options)
         configs.append(replace(cache[key], seed=run.seed))
     return configs
 
@@ -124,21 +123,20 @@ def check_existing(runs: list[PlannedRun], options: dict[str, Any], steps: int |
     """
     from droneoffline.train import RunConfig  # noqa: PLC0415
 
-    defaults = {f.name: f.default for f in fields(RunConfig)}
     for run, cfg in zip(runs, resolve_configs(runs, options, steps), strict=True):
         path = run.run_dir / "config.json"
         if not path.exists():
             continue
         try:
-            saved = json.loads(path.read_text())
-        except (OSError, ValueError):
+            saved = RunConfig(**json.loads(path.read_text()))  # missing fields: their defaults
+        except (OSError, ValueError, TypeError):
             raise SweepError(
                 f"{path} is not a run config: remove {run.run_dir} or use another --out"
             ) from None
         diff = [
-            f"{k}={saved.get(k, defaults[k])!r} (this sweep: {getattr(cfg, k)!r})"
+            f"{k}={getattr(saved, k)!r} (this sweep: {getattr(cfg, k)!r})"
             for k in CHECKED_FIELDS
-            if saved.get(k, defaults[k]) != getattr(cfg, k)
+            if getattr(saved, k) != getattr(cfg, k)
         ]
         if diff:
             raise SweepError(f"{run.run_dir} was made with {', '.join(diff)}: remove it or use another --out")
@@ -153,8 +151,7 @@ def _train_one(run: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
     if resume:
         cfg = load_config(run_dir)
     else:
-        given = {k: v for k, v in options.items() if v is not None}
-        cfg = RunConfig.resolve(run["algo"], run["dataset"], seed=run["seed"], **given)
+        cfg = RunConfig.resolve(run["algo"], run["dataset"], seed=run["seed"], **options)
     result = train(cfg, run_dir, resume=resume)
     return {
         "run_dir": str(run_dir),
