@@ -77,6 +77,9 @@ class RunConfig:
     initial_temperature: float = 1.0
     #: Adam's learning rate for that temperature (both presets: 1e-4, d3rlpy's default)
     temp_learning_rate: float = 1e-4
+    #: CQL's and ADV-CQL's sampled actions per state in the conservative log-sum-exp
+    #: (None: the preset's, which is what a config.json older than this field was made with)
+    action_samples: int | None = None
     aggregate_every: int = 0
     aggregate_episodes: int = 0
     #: ADV-CQL's aggregated episodes: "teacher" (its own sampling, the paper's) or "dataset"
@@ -89,6 +92,10 @@ class RunConfig:
     ref_max_score: float = 1.0
     #: a run whose last model starts this one (fine-tuning, the transfer study)
     init_from: str = ""
+
+    def __post_init__(self) -> None:
+        if self.action_samples is None:
+            self.action_samples = get_preset(self.preset).n_action_samples
 
     @classmethod
     def resolve(
@@ -103,6 +110,7 @@ class RunConfig:
         advice_weight: float | None = None,
         initial_temperature: float | None = None,
         temp_learning_rate: float | None = None,
+        action_samples: int | None = None,
         aggregate_every: int | None = None,
         aggregate_episodes: int | None = None,
         aggregate_from: str | None = None,
@@ -119,6 +127,8 @@ class RunConfig:
             raise TrainingError(
                 f"unknown aggregation source {aggregate_from!r}; valid: {', '.join(AGGREGATE_FROM)}"
             )
+        if action_samples is not None and action_samples < 1:
+            raise TrainingError(f"action samples must be at least 1, got {action_samples}")
         did = resolve(dataset)
         if algo == "exp-cql" and did.kind != "expert":
             # EXP-CQL is CQL on the task's expert data, whatever data the others get: the
@@ -144,6 +154,7 @@ class RunConfig:
             advice_weight=advice_weight if advice_weight is not None else 0.1,
             initial_temperature=initial_temperature if initial_temperature is not None else 1.0,
             temp_learning_rate=temp_learning_rate if temp_learning_rate is not None else p.temp_lr,
+            action_samples=action_samples if action_samples is not None else p.n_action_samples,
             aggregate_every=aggregate_every if aggregate_every is not None else p.aggregate_every,
             aggregate_episodes=aggregate_episodes if aggregate_episodes is not None else p.aggregate_episodes,
             aggregate_from=aggregate_from,
@@ -179,6 +190,7 @@ def build_algo(cfg: RunConfig) -> Any:
         get_preset(cfg.preset),
         initial_temperature=cfg.initial_temperature,
         temp_learning_rate=cfg.temp_learning_rate,
+        n_action_samples=cfg.action_samples,
         **overrides,
     ).create(device=cfg.device)
     if cfg.algo == "adv-cql":

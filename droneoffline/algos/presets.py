@@ -114,12 +114,15 @@ def algo_config(
     *,
     initial_temperature: float = 1.0,
     temp_learning_rate: float | None = None,
+    n_action_samples: int | None = None,
     **overrides: Any,
 ) -> d3rlpy.base.LearnableConfig:
     """The d3rlpy config of ``algo`` under ``preset``; ``overrides`` set config fields (ADV-CQL's).
 
     ``initial_temperature`` is where the CQL family's learned entropy temperature starts and
-    ``temp_learning_rate`` (default: the preset's ``temp_lr``) how fast Adam moves it.
+    ``temp_learning_rate`` (default: the preset's ``temp_lr``) how fast Adam moves it;
+    ``n_action_samples`` (default: the preset's) is how many actions per state, from the
+    policy and uniform, enter the conservative log-sum-exp.
     """
     check_algo(algo)
     encoder = VectorEncoderFactory(hidden_units=list(preset.hidden_units))
@@ -136,7 +139,7 @@ def algo_config(
         critic_learning_rate=preset.cql_critic_lr,
         actor_encoder_factory=encoder,
         critic_encoder_factory=encoder,
-        n_action_samples=preset.n_action_samples,
+        n_action_samples=preset.n_action_samples if n_action_samples is None else n_action_samples,
         # CQL's own entropy temperature is learned (by default from 1.0, d3rlpy's default):
         # with the SAC teacher's fixed 0.001 the CQL policy collapses onto full throttle on
         # hover-medium-v0 (normalised score 7.2 after 3000 updates, against 23.5 learned).

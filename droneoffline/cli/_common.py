@@ -78,6 +78,14 @@ TempLearningRate = Annotated[
     float | None,
     typer.Option(min=0.0, help="Adam's learning rate for that temperature (the preset's: 1e-4)."),
 ]
+ActionSamples = Annotated[
+    int | None,
+    typer.Option(
+        min=1,
+        help="CQL's and ADV-CQL's sampled actions per state in the conservative log-sum-exp "
+        "(the preset's: cpu 4, paper 10).",
+    ),
+]
 AggregateEvery = Annotated[
     int | None, typer.Option(min=0, help="ADV-CQL: updates between aggregations (0: none).")
 ]

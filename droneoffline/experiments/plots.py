@@ -82,12 +82,13 @@ def use_saved_evaluations(runs: list[Run], episodes: int) -> None:
 #: The settings each algorithm's result depends on, beside its dataset and seed, in flag order.
 _SETTINGS = {
     "bc": ("steps", "preset"),
-    "cql": ("steps", "preset", "initial_temperature", "temp_learning_rate"),
+    "cql": ("steps", "preset", "initial_temperature", "temp_learning_rate", "action_samples"),
     "adv-cql": (
         "steps",
         "preset",
         "initial_temperature",
         "temp_learning_rate",
+        "action_samples",
         "teacher",
         "advice_weight",
         "aggregate_every",

@@ -89,6 +89,7 @@ CHECKED_FIELDS = (
     "advice_weight",
     "initial_temperature",
     "temp_learning_rate",
+    "action_samples",
     "aggregate_every",
     "aggregate_episodes",
     "aggregate_from",

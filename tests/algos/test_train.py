@@ -309,6 +309,30 @@ def test_temp_learning_rate_reaches_the_cql_family_and_the_run_config(
     assert {float(r["temp"]) for r in _rows(run)} == {1.0}  # a rate of 0 holds the temperature
 
 
+def test_action_samples_reach_the_cql_family_and_the_run_config(hover_expert: str, tmp_path: Path) -> None:
+    assert RunConfig.resolve("cql", hover_expert).action_samples == 4  # the cpu preset's
+    assert RunConfig.resolve("cql", hover_expert, preset="paper").action_samples == 10
+    for algo in ("cql", "exp-cql", "adv-cql"):
+        cfg = RunConfig.resolve(algo, hover_expert, action_samples=10)
+        assert build_algo(cfg).config.n_action_samples == 10
+    assert build_algo(RunConfig.resolve("cql", hover_expert)).config.n_action_samples == 4
+    with pytest.raises(TrainingError, match="action samples must be at least 1, got 0"):
+        RunConfig.resolve("cql", hover_expert, action_samples=0)
+    run = tmp_path / "run"
+    args = ["train", "--algo", "cql", "--dataset", hover_expert, "--steps", "2", "--eval-every", "0"]
+    result = runner.invoke(app, [*args, "--action-samples", "7", "--out", str(run)])
+    assert result.exit_code == 0, result.output
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["action_samples"] == 7
+    assert load_run(run)[1].config.n_action_samples == 7
+    bad = runner.invoke(app, [*args, "--action-samples", "0", "--out", str(tmp_path / "bad")])
+    assert bad.exit_code == 2 and not (tmp_path / "bad").exists()
+    # a config.json from before the option was made with the preset's count
+    del saved["action_samples"]
+    assert RunConfig(**saved).action_samples == 4
+    assert RunConfig(**{**saved, "preset": "paper"}).action_samples == 10
+
+
 def test_aggregating_from_the_dataset_rolls_out_its_recorded_noise(tmp_path: Path) -> None:
     from droneoffline.train import AGGREGATE_SEED, _Aggregator  # noqa: PLC0415
 

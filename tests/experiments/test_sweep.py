@@ -76,7 +76,7 @@ def test_a_sweep_passes_the_algorithm_settings_to_every_run_and_checks_them(tmp_
     assert typo.exit_code == 2 and "unknown aggregation source 'teachr'" in typo.stderr
     assert not out.exists()  # refused before any run started
     settings = ["--initial-temperature", "0.5", "--temp-learning-rate", "0", "--advice-weight", "0.2"]
-    settings += ["--aggregate-every", "0", "--aggregate-from", "dataset"]
+    settings += ["--aggregate-every", "0", "--aggregate-from", "dataset", "--action-samples", "3"]
     result = runner.invoke(app, [*base, *settings])
     assert result.exit_code == 0, result.output
     for algo in ("cql", "adv-cql"):
@@ -86,13 +86,14 @@ def test_a_sweep_passes_the_algorithm_settings_to_every_run_and_checks_them(tmp_
             0.0,
             0.2,
         )
-        assert (cfg["aggregate_every"], cfg["aggregate_from"]) == (0, "dataset")
+        assert (cfg["aggregate_every"], cfg["aggregate_from"], cfg["action_samples"]) == (0, "dataset", 3)
         with (out / "hover" / algo / "seed-0" / "metrics.csv").open() as f:
             assert [float(row["temp"]) for row in csv.DictReader(f)] == [pytest.approx(0.5)]  # rate 0
     plain = runner.invoke(app, base)  # the same folder without the settings: refused, not mixed in
     assert plain.exit_code == 2
     assert "initial_temperature=0.5 (this sweep: 1.0)" in plain.stderr
     assert "temp_learning_rate=0.0 (this sweep: 0.0001)" in plain.stderr
+    assert "action_samples=3 (this sweep: 4)" in plain.stderr
 
 
 def test_a_sweep_checks_every_dataset_before_it_starts(tmp_path: Path) -> None:
