@@ -30,7 +30,8 @@ class Preset:
     with Adam at ``temp_lr`` (1e-4, d3rlpy's default, in both presets).
     ``cpu`` keeps the method and shrinks the cost for a 2-core machine without a GPU:
     2 x 256 networks, batch 256, 4 sampled actions in CQL's log-sum-exp instead of 10
-    (that sum is most of CQL's update time) and fewer steps.
+    (that sum is most of CQL's update time; with 10, ``--action-samples 10``, CQL did no
+    better on hover-medium-v1: README, Measured) and fewer steps.
     """
 
     name: str
