@@ -255,7 +255,9 @@ def test_sigterm_during_train_keeps_a_loadable_checkpoint_like_ctrl_c(
             "--steps",
             "100000",
             "--eval-every",
-            "0",
+            "20",
+            "--eval-episodes",
+            "1",
             "--out",
             str(run),
         ],
@@ -263,17 +265,21 @@ def test_sigterm_during_train_keeps_a_loadable_checkpoint_like_ctrl_c(
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.monotonic() + 120
-    while not (run / "config.json").exists() and time.monotonic() < deadline:
+
+    # updating once the first evaluation is written (on a loaded machine that takes a while)
+    def evaluated() -> bool:
+        return (run / "metrics.csv").exists() and len(_rows(run)) > 0
+
+    deadline = time.monotonic() + 240
+    while not evaluated() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.2)
-    time.sleep(2.0)  # updating by now: 100,000 updates take over an hour
-    assert proc.poll() is None
+    assert proc.poll() is None and evaluated(), "no evaluation within 240 s"
     proc.terminate()
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "interrupted; the last checkpoint is in" in err and "Traceback" not in err
     step = json.loads((run / "state.json").read_text())["step"]
-    assert 0 < step < 100_000
+    assert 20 <= step < 100_000
     load_run(run)
 
 
