@@ -154,7 +154,7 @@ class RunConfig:
             advice_weight=advice_weight if advice_weight is not None else 0.1,
             initial_temperature=initial_temperature if initial_temperature is not None else 1.0,
             temp_learning_rate=temp_learning_rate if temp_learning_rate is not None else p.temp_lr,
-            action_samples=action_samples if action_samples is not None else p.n_action_samples,
+            action_samples=action_samples,  # None: the preset's (__post_init__)
             aggregate_every=aggregate_every if aggregate_every is not None else p.aggregate_every,
             aggregate_episodes=aggregate_episodes if aggregate_episodes is not None else p.aggregate_episodes,
             aggregate_from=aggregate_from,

@@ -242,12 +242,8 @@ def report(
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
     from droneoffline.experiments.report import write_report  # noqa: PLC0415
 
-    try:
-        with user_errors():
-            path = write_report(runs_dir, out, evaluation)
-    except FileNotFoundError as err:
-        typer.echo(f"error: {err}", err=True)
-        raise typer.Exit(2) from None
+    with user_errors():
+        path = write_report(runs_dir, out, evaluation)
     typer.echo(f"wrote {path}")
 
 

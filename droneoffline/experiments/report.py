@@ -10,6 +10,7 @@ from importlib import metadata
 from pathlib import Path
 
 from droneoffline.experiments.plots import (
+    ResultsError,
     Run,
     describe_unfinished,
     find_runs,
@@ -53,12 +54,13 @@ def command_of(run: Run) -> str:
 def write_report(runs_dir: Path, out: Path, evaluation: int | None = None) -> Path:
     """Results table, learning curves (drawn into ``<out dir>/figures``) and reproduction details.
 
-    ``evaluation``: take final scores from each run's saved ``evaluate --episodes N``
-    (:class:`~droneoffline.experiments.plots.ResultsError` where a run has none).
+    ``evaluation``: take final scores from each run's saved ``evaluate --episodes N``.
+    Raises :class:`~droneoffline.experiments.plots.ResultsError` where there are no finished
+    runs, or a run has no such evaluation.
     """
     runs, unfinished = split_finished(find_runs(runs_dir))
     if not runs:
-        raise FileNotFoundError(f"no finished runs with evaluations under {runs_dir}")
+        raise ResultsError(f"no finished runs with evaluations under {runs_dir}")
     if evaluation is not None:
         use_saved_evaluations(runs, evaluation)
     source = (
