@@ -243,7 +243,8 @@ def bench_sweep(runs: int = 4, steps: int = 800, workers: int = 2) -> dict[str, 
     from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset  # noqa: PLC0415
     from droneoffline.data.storage import minari_root  # noqa: PLC0415
     from droneoffline.experiments.sweep import plan, run_sweep  # noqa: PLC0415
-    from droneoffline.train import RunConfig, train  # noqa: PLC0415
+    from droneoffline.runs import RunConfig  # noqa: PLC0415
+    from droneoffline.train import train  # noqa: PLC0415
 
     with tempfile.TemporaryDirectory() as tmp, minari_root(Path(tmp) / "datasets"):
         did = parse_dataset_id("hover-medium-v0")

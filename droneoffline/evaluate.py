@@ -9,10 +9,40 @@ from typing import Any
 
 import numpy as np
 
-from droneoffline.train import EVAL_SEED, evaluate_policy, load_run
+from droneoffline import envs
+from droneoffline.data.reference import ReferenceScores, normalized_score
+from droneoffline.envs.rollout import run_episodes, summarise
+from droneoffline.runs import RunConfig, TrainingError, load_run
+
+#: Seeds of evaluation episodes, far from those of every dataset.
+EVAL_SEED = 5_000_000
 
 #: Where ``evaluate`` keeps a run's evaluations, beside its model.
 EVALUATIONS = "evaluations.json"
+
+
+def evaluate_policy(algo: Any, cfg: RunConfig, episodes: int, seed: int = EVAL_SEED) -> dict[str, float]:
+    """Mean and std of return, normalised score, success and crash rates over seeded episodes."""
+    return evaluate_algo(algo, cfg.task, cfg.reference, episodes, seed)
+
+
+def evaluate_algo(
+    algo: Any, task: str, reference: ReferenceScores, episodes: int, seed: int
+) -> dict[str, float]:
+    """:func:`evaluate_policy` for any d3rlpy algorithm on ``task`` (the SAC teacher's too)."""
+    env = envs.make(task, disable_env_checker=True)
+    try:
+        results = run_episodes(env, lambda obs: algo.predict(obs[None])[0], range(seed, seed + episodes))
+    finally:
+        env.close()
+    s = summarise(results)
+    return {
+        "mean_return": s.mean_return,
+        "std_return": s.std_return,
+        "normalized_score": float(normalized_score(s.mean_return, reference)),
+        "success_rate": s.success_rate,
+        "crash_rate": s.crash_rate,
+    }
 
 
 def saved_evaluations(run_dir: Path) -> list[dict[str, Any]]:
@@ -80,7 +110,6 @@ def probe_critic(
     from droneoffline.data.convert import to_arrays  # noqa: PLC0415
     from droneoffline.data.storage import metadata, recorded_teacher  # noqa: PLC0415
     from droneoffline.teachers import make_teacher  # noqa: PLC0415
-    from droneoffline.train import TrainingError  # noqa: PLC0415
 
     cfg, algo = load_run(run_dir)
     if cfg.algo == "bc":

@@ -21,158 +21,22 @@ from typing import Any
 import numpy as np
 
 from droneoffline import envs
-from droneoffline.algos.presets import algo_config, check_algo, get_preset
+from droneoffline.algos.presets import algo_config, get_preset
 from droneoffline.data import collect_episodes, load, parse_dataset_id, resolve, to_replay_buffer
-from droneoffline.data.ids import DatasetId
-from droneoffline.data.reference import ReferenceScores, normalized_score
-from droneoffline.data.storage import metadata, recorded_noise, recorded_teacher
-from droneoffline.envs.rollout import run_episodes, summarise
-from droneoffline.errors import DroneOfflineError
+from droneoffline.data.storage import metadata, recorded_noise
+from droneoffline.evaluate import evaluate_policy
+from droneoffline.runs import (
+    METRICS_FIELDS,
+    RunConfig,
+    TrainingError,
+    load_model,
+)
 from droneoffline.teachers import make_teacher
 
 logger = logging.getLogger(__name__)
 
-METRICS_FIELDS = (
-    "step",
-    "seconds",
-    "critic_loss",
-    "actor_loss",
-    "loss",
-    "r_int",
-    "posterior_loss",
-    "eval_return",
-    "normalized_score",
-    "success_rate",
-    "crash_rate",
-    "transitions",
-    "conservative_loss",
-    "alpha",
-    "temp",
-)
-#: Seeds of evaluation episodes, far from those of every dataset.
-EVAL_SEED = 5_000_000
-#: Where ADV-CQL's aggregated episodes come from (RunConfig.aggregate_from).
-AGGREGATE_FROM: tuple[str, ...] = ("teacher", "dataset")
 #: Seeds of the teacher episodes aggregated during training.
 AGGREGATE_SEED = 7_000_000
-
-
-class TrainingError(DroneOfflineError):
-    """Training stopped: a loss or an observation is not finite, or the run cannot resume."""
-
-
-@dataclasses.dataclass
-class RunConfig:
-    """Everything that defines a run; saved as ``config.json`` beside the model."""
-
-    task: str
-    algo: str
-    dataset: str
-    preset: str = "cpu"
-    steps: int = 0
-    seed: int = 0
-    teacher: str = ""
-    advice_weight: float = 0.1
-    #: where CQL's and ADV-CQL's learned entropy temperature starts (d3rlpy's default 1.0)
-    initial_temperature: float = 1.0
-    #: Adam's learning rate for that temperature (both presets: 1e-4, d3rlpy's default)
-    temp_learning_rate: float = 1e-4
-    #: CQL's and ADV-CQL's sampled actions per state in the conservative log-sum-exp
-    #: (None: the preset's, which is what a config.json older than this field was made with)
-    action_samples: int | None = None
-    aggregate_every: int = 0
-    aggregate_episodes: int = 0
-    #: ADV-CQL's aggregated episodes: "teacher" (its own sampling, the paper's) or "dataset"
-    #: (the teacher with the dataset's recorded action noise, as `datasets aggregate` does)
-    aggregate_from: str = "teacher"
-    eval_every: int = 0
-    eval_episodes: int = 0
-    device: str = "cpu"
-    ref_min_score: float = 0.0
-    ref_max_score: float = 1.0
-    #: a run whose last model starts this one (fine-tuning, the transfer study)
-    init_from: str = ""
-
-    def __post_init__(self) -> None:
-        if self.action_samples is None:
-            self.action_samples = get_preset(self.preset).n_action_samples
-
-    @classmethod
-    def resolve(
-        cls,
-        algo: str,
-        dataset: str,
-        *,
-        preset: str = "cpu",
-        steps: int | None = None,
-        seed: int = 0,
-        teacher: str | None = None,
-        advice_weight: float | None = None,
-        initial_temperature: float | None = None,
-        temp_learning_rate: float | None = None,
-        action_samples: int | None = None,
-        aggregate_every: int | None = None,
-        aggregate_episodes: int | None = None,
-        aggregate_from: str | None = None,
-        eval_every: int | None = None,
-        eval_episodes: int | None = None,
-        device: str = "cpu",
-        init_from: str = "",
-    ) -> RunConfig:
-        """Fill every default from the preset and the dataset; check every name."""
-        check_algo(algo)
-        p = get_preset(preset)
-        aggregate_from = aggregate_from if aggregate_from is not None else "teacher"
-        if aggregate_from not in AGGREGATE_FROM:
-            raise TrainingError(
-                f"unknown aggregation source {aggregate_from!r}; valid: {', '.join(AGGREGATE_FROM)}"
-            )
-        if action_samples is not None and action_samples < 1:
-            raise TrainingError(f"action samples must be at least 1, got {action_samples}")
-        did = resolve(dataset)
-        if algo == "exp-cql" and did.kind != "expert":
-            # EXP-CQL is CQL on the task's expert data, whatever data the others get: the
-            # suite's expert-v0 (there is one expert recipe per task; medium has a v1 too)
-            did = resolve(DatasetId(did.task, "expert", 0).alias)
-        meta = metadata(did)
-        if meta.get("ref_min_score") is None or meta.get("ref_max_score") is None:
-            raise TrainingError(f"dataset {did.alias} has no reference scores (ref_min_score, ref_max_score)")
-        recorded = recorded_teacher(meta)
-        teacher_spec = teacher if teacher is not None else (recorded if algo == "adv-cql" else "")
-        if algo == "adv-cql":
-            if not teacher_spec:
-                raise TrainingError(f"{did.alias} records no teacher; pass --teacher SPEC")
-            make_teacher(teacher_spec)
-        return cls(
-            task=did.task,
-            algo=algo,
-            dataset=did.alias,
-            preset=preset,
-            steps=steps if steps is not None else p.steps_for(did.task),
-            seed=seed,
-            teacher=teacher_spec,
-            advice_weight=advice_weight if advice_weight is not None else 0.1,
-            initial_temperature=initial_temperature if initial_temperature is not None else 1.0,
-            temp_learning_rate=temp_learning_rate if temp_learning_rate is not None else p.temp_lr,
-            action_samples=action_samples,  # None: the preset's (__post_init__)
-            aggregate_every=aggregate_every if aggregate_every is not None else p.aggregate_every,
-            aggregate_episodes=aggregate_episodes if aggregate_episodes is not None else p.aggregate_episodes,
-            aggregate_from=aggregate_from,
-            eval_every=eval_every if eval_every is not None else p.eval_every,
-            eval_episodes=eval_episodes if eval_episodes is not None else p.eval_episodes,
-            device=device,
-            ref_min_score=float(meta["ref_min_score"]),
-            ref_max_score=float(meta["ref_max_score"]),
-            init_from=init_from,
-        )
-
-    @property
-    def reference(self) -> ReferenceScores:
-        return ReferenceScores(self.ref_min_score, self.ref_max_score)
-
-
-def default_run_dir(cfg: RunConfig, root: Path = Path("runs")) -> Path:
-    return root / cfg.task / cfg.algo / f"{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 def build_algo(cfg: RunConfig) -> Any:
@@ -196,30 +60,6 @@ def build_algo(cfg: RunConfig) -> Any:
     if cfg.algo == "adv-cql":
         algo.attach_teacher(make_teacher(cfg.teacher))
     return algo
-
-
-def evaluate_policy(algo: Any, cfg: RunConfig, episodes: int, seed: int = EVAL_SEED) -> dict[str, float]:
-    """Mean and std of return, normalised score, success and crash rates over seeded episodes."""
-    return evaluate_algo(algo, cfg.task, cfg.reference, episodes, seed)
-
-
-def evaluate_algo(
-    algo: Any, task: str, reference: ReferenceScores, episodes: int, seed: int
-) -> dict[str, float]:
-    """:func:`evaluate_policy` for any d3rlpy algorithm on ``task`` (the SAC teacher's too)."""
-    env = envs.make(task, disable_env_checker=True)
-    try:
-        results = run_episodes(env, lambda obs: algo.predict(obs[None])[0], range(seed, seed + episodes))
-    finally:
-        env.close()
-    s = summarise(results)
-    return {
-        "mean_return": s.mean_return,
-        "std_return": s.std_return,
-        "normalized_score": float(normalized_score(s.mean_return, reference)),
-        "success_rate": s.success_rate,
-        "crash_rate": s.crash_rate,
-    }
 
 
 class _Aggregator:
@@ -258,16 +98,6 @@ class _Aggregator:
         logger.info("aggregated %d teacher episodes (%d in all)", n, self.done)
 
 
-def _load_model(path: Path, cfg: RunConfig) -> Any:
-    """A saved model, with the run's teacher attached again (ADV-CQL: it is not pickled)."""
-    import d3rlpy  # noqa: PLC0415
-
-    algo = d3rlpy.load_learnable(str(path), device=cfg.device)
-    if cfg.algo == "adv-cql":
-        algo.attach_teacher(make_teacher(cfg.teacher))
-    return algo
-
-
 def _save_checkpoint(algo: Any, run_dir: Path, step: int, aggregated: int) -> None:
     tmp = run_dir / "model.d3.part"
     algo.save(str(tmp))
@@ -303,7 +133,7 @@ def _prepare(cfg: RunConfig, run_dir: Path, resume: bool) -> tuple[Any, Any, int
             raise TrainingError(f"no checkpoint to resume in {run_dir}")
         state = json.loads(state_path.read_text())
         start_step, aggregated = int(state["step"]), int(state.get("aggregated_episodes", 0))
-        algo = _load_model(run_dir / "model.d3", cfg)
+        algo = load_model(run_dir / "model.d3", cfg)
     else:
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
@@ -312,7 +142,7 @@ def _prepare(cfg: RunConfig, run_dir: Path, resume: bool) -> tuple[Any, Any, int
             source = Path(cfg.init_from) / "model.d3"
             if not source.exists():
                 raise TrainingError(f"no model to start from at {source}")
-            algo = _load_model(source, cfg)
+            algo = load_model(source, cfg)
         else:
             algo = build_algo(cfg)
             algo.build_with_dataset(buffer)
@@ -400,19 +230,3 @@ def train(
             raise
     checkpoint()
     return last
-
-
-def load_config(run_dir: Path) -> RunConfig:
-    """A run's config (``config.json``)."""
-    cfg_path = run_dir / "config.json"
-    if not cfg_path.exists():
-        raise TrainingError(f"{run_dir} is not a run directory (no config.json)")
-    return RunConfig(**json.loads(cfg_path.read_text()))
-
-
-def load_run(run_dir: Path) -> tuple[RunConfig, Any]:
-    """A run's config and its model, with the teacher reattached (ADV-CQL)."""
-    cfg = load_config(run_dir)
-    if not (run_dir / "model.d3").exists():
-        raise TrainingError(f"{run_dir} has no model.d3 yet")
-    return cfg, _load_model(run_dir / "model.d3", cfg)

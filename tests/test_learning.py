@@ -25,7 +25,8 @@ from typer.testing import CliRunner
 
 from droneoffline.cli import app
 from droneoffline.evaluate import evaluate_run
-from droneoffline.train import RunConfig, train
+from droneoffline.runs import RunConfig
+from droneoffline.train import train
 
 REPO = Path(__file__).resolve().parents[1]
 

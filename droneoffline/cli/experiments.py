@@ -36,7 +36,7 @@ def render(
         if out is None and plot is None:
             raise DroneOfflineError("nothing to write: pass --out FLIGHT.gif and/or --plot TRAJECTORY.png")
         if run is not None:
-            from droneoffline.train import load_run  # noqa: PLC0415
+            from droneoffline.runs import load_run  # noqa: PLC0415
 
             cfg, algo = load_run(run)
             name = envs.task_name(task or cfg.task)

@@ -48,17 +48,18 @@ def train(
     ] = None,
 ) -> None:
     """Train an offline agent on a dataset; metrics.csv, config.json and model.d3 go to the run directory."""
+    from droneoffline import runs  # noqa: PLC0415
     from droneoffline import train as training  # noqa: PLC0415
 
     quiet_d3rlpy()
     with user_errors("interrupted"), terminate_as_interrupt():
         if resume is not None:
-            cfg = training.load_config(resume)
+            cfg = runs.load_config(resume)
             run_dir = resume
         else:
             if not dataset:
-                raise training.TrainingError("--dataset is required (or --resume RUN)")
-            cfg = training.RunConfig.resolve(
+                raise runs.TrainingError("--dataset is required (or --resume RUN)")
+            cfg = runs.RunConfig.resolve(
                 algo,
                 dataset,
                 preset=preset,
@@ -76,7 +77,7 @@ def train(
                 eval_episodes=eval_episodes,
                 device=device or _default_device(),
             )
-            run_dir = out or training.default_run_dir(cfg)
+            run_dir = out or runs.default_run_dir(cfg)
         typer.echo(f"run {run_dir}: {cfg.algo} on {cfg.dataset}, {cfg.steps} steps, preset {cfg.preset}")
         with tqdm(total=cfg.steps, desc=f"{cfg.algo} {cfg.task}", unit="step", disable=None) as bar:
             shown = {"step": 0}
@@ -173,26 +174,53 @@ def probe(
 
 
 def teach(
-    task: Annotated[str, typer.Option(help="Task name or env id.")],
-    steps: Annotated[int, typer.Option(min=100, help="Environment steps (one SAC update each).")] = 50_000,
-    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    task: Annotated[str, typer.Option(help="Task name or env id.")] = "",
+    steps: Annotated[
+        int | None, typer.Option(min=100, help="Environment steps (default: the paper's, 2e5; gate 5e5).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of networks, exploration and episodes.")] = 0,
     preset: Annotated[str, typer.Option(help="Network sizes and learning rates: cpu or paper.")] = "cpu",
-    eval_every: Annotated[int, typer.Option(min=1, help="Steps between evaluations.")] = 5000,
+    eval_every: Annotated[int, typer.Option(min=1, help="Steps between evaluations.")] = 1000,
     eval_episodes: Annotated[int, typer.Option(min=1, help="Episodes per evaluation.")] = 5,
-    out: Annotated[Path | None, typer.Option(help="Folder (default: teachers/<task>-sac-<seed>).")] = None,
+    early_stop: Annotated[
+        bool,
+        typer.Option(help="Stop after 3 evaluations in a row within 2 points of the PID expert."),
+    ] = True,
+    out: Annotated[
+        Path | None, typer.Option(help="Run folder (default: teachers/<task>-sac-<seed>).")
+    ] = None,
+    resume: Annotated[Path | None, typer.Option(help="Continue this teach run from its checkpoint.")] = None,
     device: Annotated[str | None, typer.Option(help="cpu or cuda:N.")] = None,
 ) -> None:
     """Train a SAC teacher online; use it with --teacher sac:PATH in collect and train."""
-    from droneoffline import envs  # noqa: PLC0415
-    from droneoffline.algos import get_preset  # noqa: PLC0415
+    from droneoffline.runs import TrainingError  # noqa: PLC0415
+    from droneoffline.teach import TeachConfig  # noqa: PLC0415
     from droneoffline.teach import teach as run_teach  # noqa: PLC0415
 
     quiet_d3rlpy()
-    with user_errors("interrupted: the last evaluated teacher is kept"):
-        name = envs.task_name(task)
-        get_preset(preset)
-        folder = out or Path("teachers") / f"{name}-sac-{seed}"
-        with tqdm(total=steps, desc=f"teach {name}", unit="step", disable=None) as bar:
+    with user_errors("interrupted"):
+        if resume is not None:
+            config = resume / "config.json"
+            if not config.is_file():
+                raise TrainingError(f"{resume} is not a teach run (no config.json)")
+            cfg = TeachConfig(**json.loads(config.read_text()))
+            folder = resume
+        else:
+            if not task:
+                raise TrainingError("--task is required (or --resume RUN)")
+            cfg = TeachConfig.resolve(
+                task,
+                steps,
+                seed=seed,
+                preset=preset,
+                eval_every=eval_every,
+                eval_episodes=eval_episodes,
+                early_stop=early_stop,
+                device=device or _default_device(),
+            )
+            folder = out or Path("teachers") / f"{cfg.task}-sac-{seed}"
+        typer.echo(f"teach {folder}: SAC on {cfg.task}, up to {cfg.steps} steps, preset {cfg.preset}")
+        with tqdm(total=cfg.steps, desc=f"teach {cfg.task}", unit="step", disable=None) as bar:
 
             def report(step: int, row: dict[str, float]) -> None:
                 tqdm.write(
@@ -200,16 +228,16 @@ def teach(
                     f"{row['normalized_score']:6.1f}  success {row['success_rate']:.0%}"
                 )
 
-            path = run_teach(
-                name,
-                steps,
-                folder,
-                seed=seed,
-                preset=preset,
-                eval_every=eval_every,
-                eval_episodes=eval_episodes,
-                device=device or _default_device(),
-                on_eval=report,
-                on_step=lambda _step: bar.update(1),
-            )
+            def progress(step: int) -> None:
+                bar.update(step - bar.n)
+
+            try:
+                path = run_teach(cfg, folder, resume=resume is not None, on_eval=report, on_step=progress)
+            except KeyboardInterrupt:
+                typer.echo(
+                    f"interrupted; the last checkpoint is in {folder}; continue with "
+                    f"`droneoffline teach --resume {folder}`",
+                    err=True,
+                )
+                raise typer.Exit(130) from None
     typer.echo(f"teacher saved: {path}  (use --teacher sac:{path})")

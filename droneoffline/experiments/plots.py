@@ -104,7 +104,7 @@ def algo_settings(cfg: dict[str, Any]) -> dict[str, Any]:
 
     A setting an older config.json lacks is the default it was made with.
     """
-    from droneoffline.train import RunConfig  # noqa: PLC0415
+    from droneoffline.runs import RunConfig  # noqa: PLC0415
 
     full = RunConfig(**cfg)
     return {k: getattr(full, k) for k in _SETTINGS.get(cfg["algo"], ("steps", "preset"))}

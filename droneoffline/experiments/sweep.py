@@ -104,7 +104,7 @@ def resolve_configs(runs: list[PlannedRun], options: dict[str, Any], steps: int 
     This is where a bad option (an unknown aggregation source, a dataset without reference
     scores, a teacher that does not load) stops the sweep, rather than inside a Ray task.
     """
-    from droneoffline.train import RunConfig  # noqa: PLC0415
+    from droneoffline.runs import RunConfig  # noqa: PLC0415
 
     cache: dict[tuple[str, str], Any] = {}
     configs = []
@@ -122,7 +122,7 @@ def check_existing(runs: list[PlannedRun], options: dict[str, Any], steps: int |
     Resuming such a run would train it to its own settings and mix it into the results. A
     setting an older config.json lacks counts as that setting's default.
     """
-    from droneoffline.train import RunConfig  # noqa: PLC0415
+    from droneoffline.runs import RunConfig  # noqa: PLC0415
 
     for run, cfg in zip(runs, resolve_configs(runs, options, steps), strict=True):
         path = run.run_dir / "config.json"
@@ -145,7 +145,8 @@ def check_existing(runs: list[PlannedRun], options: dict[str, Any], steps: int |
 
 def _train_one(run: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
     """The body of one Ray task: train (or resume) one run and evaluate it."""
-    from droneoffline.train import RunConfig, load_config, train  # noqa: PLC0415
+    from droneoffline.runs import RunConfig, load_config  # noqa: PLC0415
+    from droneoffline.train import train  # noqa: PLC0415
 
     run_dir = Path(run["run_dir"])
     resume = (run_dir / "state.json").exists()

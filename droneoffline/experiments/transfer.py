@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from droneoffline.experiments.sweep import finished
-from droneoffline.train import RunConfig, train
+from droneoffline.runs import RunConfig
+from droneoffline.train import train
 
 
 def run_transfer(

@@ -10,8 +10,9 @@ import pytest
 
 from droneoffline.algos import ALGOS
 from droneoffline.data import load, to_replay_buffer
+from droneoffline.runs import RunConfig
 from droneoffline.teachers import make_teacher
-from droneoffline.train import RunConfig, build_algo
+from droneoffline.train import build_algo
 
 
 @pytest.mark.parametrize("algo_name", ALGOS)

@@ -1,21 +1,78 @@
-"""The online SAC teacher: ``droneoffline teach`` and the ``sac:PATH`` spec."""
+"""Online SAC (``droneoffline teach``): exact resume, the replay record, the ``sac:PATH`` teacher."""
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
+from droneoffline.runs import METRICS_FIELDS
+from droneoffline.teach import TeachConfig, episode_seed, teach
 from droneoffline.teachers import TeacherSpecError, make_teacher
+from droneoffline.teachers.sac import squashed_sample
 
 runner = CliRunner()
 
 
-def test_teach_saves_an_evaluated_checkpoint_that_sac_specs_load(tmp_path: Path) -> None:
+def _small(**kwargs: object) -> TeachConfig:
+    base: dict[str, object] = dict(
+        steps=700, eval_every=300, eval_episodes=1, checkpoint_every=300, random_steps=200, update_start=200
+    )
+    return TeachConfig.resolve("hover", **{**base, **kwargs})  # type: ignore[arg-type]
+
+
+def _rows(run: Path) -> list[dict[str, str]]:
+    with (run / "metrics.csv").open(newline="") as f:
+        return [{k: v for k, v in r.items() if k != "seconds"} for r in csv.DictReader(f)]
+
+
+def test_a_run_interrupted_mid_episode_resumes_to_the_unbroken_runs_weights_buffer_and_metrics(
+    tmp_path: Path,
+) -> None:
+    cfg = _small()
+    whole = tmp_path / "whole"
+    teach(cfg, whole)
+
+    broken = tmp_path / "broken"
+
+    def stop(step: int) -> None:
+        if step == 450:  # mid-episode (240-step episodes), between two checkpoints
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        teach(cfg, broken, on_step=stop)
+    assert json.loads((broken / "state.json").read_text())["step"] == 450
+    assert not (broken / "teacher.d3").exists()
+    teach(cfg, broken, resume=True)
+
+    a = torch.load(whole / "policies" / "step-0000600.pt", weights_only=True)
+    b = torch.load(broken / "policies" / "step-0000600.pt", weights_only=True)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    with (
+        np.load(whole / "checkpoint" / "buffer.npz") as x,
+        np.load(broken / "checkpoint" / "buffer.npz") as y,
+    ):
+        assert set(x.files) == set(y.files)
+        for name in x.files:
+            np.testing.assert_array_equal(x[name], y[name], err_msg=name)
+        assert x["seeds"].tolist() == [episode_seed(0, k) for k in range(len(x["seeds"]))]
+        assert int(x["lengths"].sum()) + len(x["current_actions"]) == 700
+    assert _rows(whole) == _rows(broken)
+    assert [r["step"] for r in _rows(whole)] == ["300", "600"]
+    teachers = [make_teacher(f"sac:{run / 'teacher.d3'}") for run in (whole, broken)]
+    obs = np.random.default_rng(0).uniform(-0.5, 0.5, (5, 24)).astype(np.float32)
+    np.testing.assert_array_equal(
+        teachers[0].act(obs, deterministic=True), teachers[1].act(obs, deterministic=True)
+    )
+
+
+def test_teach_writes_offline_metrics_columns_and_refuses_a_folder_that_holds_a_run(tmp_path: Path) -> None:
     out = tmp_path / "teacher"
     result = runner.invoke(
         app,
@@ -35,36 +92,34 @@ def test_teach_saves_an_evaluated_checkpoint_that_sac_specs_load(tmp_path: Path)
     )
     assert result.exit_code == 0, result.output
     assert "use --teacher sac:" in result.stdout
-    record = json.loads((out / "teacher.json").read_text())
-    assert [e["step"] for e in record["evaluations"]] == [150, 300]
-    assert {"mean_return", "success_rate", "normalized_score"} <= set(record["evaluations"][-1])
+    with (out / "metrics.csv").open(newline="") as f:
+        reader = csv.DictReader(f)
+        assert tuple(reader.fieldnames or ()) == METRICS_FIELDS
+        assert [r["step"] for r in reader] == ["150", "300"]
+    config = json.loads((out / "config.json").read_text())
+    assert config["algo"] == "sac" and config["dataset"] == "droneoffline/Hover-v0"
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    again = runner.invoke(app, ["teach", "--task", "hover", "--steps", "300", "--out", str(out)])
+    assert again.exit_code == 2 and "already holds a run" in again.output
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
 
-    teacher = make_teacher(f"sac:{out / 'teacher.d3'}")
-    obs = np.zeros((7, 24), np.float32)
+
+def test_sac_teacher_samples_its_own_squashed_gaussian_from_a_policy_snapshot(tmp_path: Path) -> None:
+    cfg = _small(steps=300, eval_every=0, checkpoint_every=300)
+    run = tmp_path / "run"
+    teach(cfg, run)
+    whole = make_teacher(f"sac:{run / 'teacher.d3'}")
+    snap = make_teacher(f"sac:{run / 'policies' / 'step-0000300.pt'}")
+    obs = np.zeros((6, 24), np.float32)
     obs[:, 6] = 1.0
-    mean, std = teacher.distribution(obs)
-    assert mean.shape == std.shape == (7, 4) and (np.abs(mean) <= 1).all() and (std > 0).all()
-    np.testing.assert_array_equal(teacher.act(obs, deterministic=True), mean.astype(np.float32))
-
-    collected = runner.invoke(
-        app,
-        [
-            "collect",
-            "--task",
-            "hover",
-            "--episodes",
-            "2",
-            "--workers",
-            "1",
-            "--teacher",
-            f"sac:{out / 'teacher.d3'}",
-            "--dataset-id",
-            "hover-sac-v0",
-        ],
-    )
-    assert collected.exit_code == 0, collected.output
-    shown = json.loads(runner.invoke(app, ["datasets", "show", "hover-sac-v0", "--json"]).stdout)
-    assert shown["teacher"] == f"sac:{out / 'teacher.d3'}"
+    mean, std = snap.distribution(obs)
+    np.testing.assert_array_equal(mean, whole.distribution(obs)[0])
+    assert (np.abs(mean) < 1).all() and (std > 0).all()
+    sampled = snap.act(obs, rng=np.random.default_rng(3))
+    # tanh(mu + sigma * eps): inside the open box, never clipped onto a bound
+    assert (np.abs(sampled) < 1).all()
+    expected = squashed_sample(np.arctanh(mean), np.log(std), np.random.default_rng(3))
+    np.testing.assert_allclose(sampled, expected, atol=1e-5)
 
 
 @pytest.mark.parametrize(

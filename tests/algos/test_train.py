@@ -22,7 +22,8 @@ from droneoffline.cli import app
 from droneoffline.data import collect_episodes, load, parse_dataset_id, write_dataset
 from droneoffline.data.convert import to_arrays, to_replay_buffer
 from droneoffline.data.storage import datasets_root, minari_root
-from droneoffline.train import RunConfig, TrainingError, build_algo, load_run, train
+from droneoffline.runs import RunConfig, TrainingError, load_run
+from droneoffline.train import build_algo, train
 
 runner = CliRunner()
 

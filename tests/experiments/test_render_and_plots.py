@@ -13,7 +13,8 @@ from typer.testing import CliRunner
 
 from droneoffline.cli import app
 from droneoffline.experiments.plots import bootstrap_ci, iqm
-from droneoffline.train import RunConfig, train
+from droneoffline.runs import RunConfig
+from droneoffline.train import train
 
 runner = CliRunner()
 
