@@ -172,12 +172,13 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
     sampled before timing, so the figures are the updates alone, and the algorithms are
     timed in turns (four rounds) so that their ratios come from the same conditions.
     """
-    import d3rlpy  # noqa: PLC0415
     import torch  # noqa: PLC0415
     from d3rlpy.models.encoders import VectorEncoderFactory  # noqa: PLC0415
 
-    from droneoffline.algos import algo_config, get_preset  # noqa: PLC0415
-    from droneoffline.algos.presets import sac_config  # noqa: PLC0415
+    from droneoffline.algos import load_d3rlpy, registry  # noqa: PLC0415
+    from droneoffline.algos.networks import BATCH_SIZE, HIDDEN_UNITS  # noqa: PLC0415
+
+    d3rlpy = load_d3rlpy()
 
     torch.set_num_threads(1)
     buffer = _bench_buffer()
@@ -187,21 +188,18 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
         "paper": {"bc": 30, "cql": 4, "adv-cql": 4, "sac": 6, "stock-cql": 4},
     }
     for name in presets:
-        preset = get_preset(name)
         algos: dict[str, Any] = {}
         for algo_name in ("bc", "cql", "adv-cql", "sac", "stock-cql"):
             d3rlpy.seed(0)
-            if algo_name == "sac":
-                algo = sac_config(preset).create()
-            elif algo_name == "stock-cql":
-                encoder = VectorEncoderFactory(hidden_units=list(preset.hidden_units))
+            if algo_name == "stock-cql":
+                encoder = VectorEncoderFactory(hidden_units=list(HIDDEN_UNITS[name]))
                 algo = d3rlpy.algos.CQLConfig(
-                    batch_size=preset.batch_size,
+                    batch_size=BATCH_SIZE[name],
                     actor_encoder_factory=encoder,
                     critic_encoder_factory=encoder,
                 ).create()
             else:
-                algo = algo_config(algo_name, preset).create()
+                algo = registry.get(algo_name).make_config(name, {}, {}).create()
             algo.build_with_dataset(buffer)
             if algo_name == "adv-cql":
                 algo.attach_teacher(PIDTeacher())
@@ -215,7 +213,7 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
                     "algo": algo_name,
                     "preset": name,
                     "batch_size": algos[algo_name].config.batch_size,
-                    "hidden_units": list(preset.hidden_units),
+                    "hidden_units": list(HIDDEN_UNITS[name]),
                     "updates": n[algo_name],
                     "updates_per_s": round(speeds[algo_name], 2),
                 }
@@ -242,7 +240,7 @@ def bench_sweep(runs: int = 4, steps: int = 800, workers: int = 2) -> dict[str, 
 
     from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset  # noqa: PLC0415
     from droneoffline.data.storage import minari_root  # noqa: PLC0415
-    from droneoffline.experiments.sweep import plan, run_sweep  # noqa: PLC0415
+    from droneoffline.experiments.sweep import SweepOptions, plan, run_sweep  # noqa: PLC0415
     from droneoffline.runs import RunConfig  # noqa: PLC0415
     from droneoffline.train import train  # noqa: PLC0415
 
@@ -256,15 +254,17 @@ def bench_sweep(runs: int = 4, steps: int = 800, workers: int = 2) -> dict[str, 
             ref_min_score=8.0,
             ref_max_score=194.0,
         )
-        options = {"eval_every": steps, "eval_episodes": 2}
+        options = SweepOptions(steps=steps, eval_every=steps, eval_episodes=2)
         start = time.perf_counter()
         for seed in range(runs):
-            cfg = RunConfig.resolve("cql", did.alias, seed=seed, steps=steps, **options)  # type: ignore[arg-type]
+            cfg = RunConfig.resolve(
+                "cql", did.alias, seed=seed, steps=steps, eval_every=steps, eval_episodes=2
+            )
             train(cfg, Path(tmp) / "sequential" / str(seed))
         sequential = time.perf_counter() - start
         planned = plan(["hover"], ["cql"], list(range(runs)), "medium", Path(tmp) / "sweep")
         start = time.perf_counter()
-        run_sweep(planned, options, steps, num_cpus=workers)
+        run_sweep(planned, options, num_cpus=workers)
         swept = time.perf_counter() - start
     return {
         "bench": "sweep",

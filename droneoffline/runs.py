@@ -23,17 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from droneoffline.algos.presets import check_algo, get_preset
+from droneoffline.algos import load_d3rlpy, registry
+from droneoffline.algos.registry import Algorithm
 from droneoffline.data import resolve
 from droneoffline.data.ids import DatasetId
 from droneoffline.data.reference import ReferenceScores
-from droneoffline.data.storage import metadata, recorded_teacher
+from droneoffline.data.storage import metadata
 from droneoffline.errors import DroneOfflineError
 from droneoffline.files import existing_dir, write_text, write_with
-from droneoffline.teachers import make_teacher
-
-#: Where ADV-CQL's aggregated episodes come from (RunConfig.aggregate_from).
-AGGREGATE_FROM: tuple[str, ...] = ("teacher", "dataset")
 
 METRICS_FIELDS = (
     "step",
@@ -58,9 +55,31 @@ class TrainingError(DroneOfflineError):
     """A run cannot start, go on or load: a bad setting, a missing checkpoint, a non-finite loss."""
 
 
+#: The keys of config.json that every run has; the rest are its algorithm's settings and ``set``.
+COMMON_FIELDS = (
+    "task",
+    "algo",
+    "dataset",
+    "preset",
+    "steps",
+    "seed",
+    "eval_every",
+    "eval_episodes",
+    "ref_min_score",
+    "ref_max_score",
+    "init_from",
+)
+
+
 @dataclasses.dataclass
 class RunConfig:
-    """Everything that defines a run; saved as ``config.json`` beside the model."""
+    """Everything that defines a run; saved as ``config.json`` beside the model.
+
+    ``settings`` holds the run settings its algorithm declares (every one filled) and
+    ``overrides`` the ``--set FIELD=VALUE`` config fields. config.json is flat: the common
+    fields, the settings, and ``set``. The device is not part of a run: it is chosen when a
+    run is trained, resumed or loaded.
+    """
 
     task: str
     algo: str
@@ -68,31 +87,44 @@ class RunConfig:
     preset: str = "cpu"
     steps: int = 0
     seed: int = 0
-    teacher: str = ""
-    advice_weight: float = 0.1
-    #: where CQL's and ADV-CQL's learned entropy temperature starts (d3rlpy's default 1.0)
-    initial_temperature: float = 1.0
-    #: Adam's learning rate for that temperature (both presets: 1e-4, d3rlpy's default)
-    temp_learning_rate: float = 1e-4
-    #: CQL's and ADV-CQL's sampled actions per state in the conservative log-sum-exp
-    #: (None: the preset's, which is what a config.json older than this field was made with)
-    action_samples: int | None = None
-    aggregate_every: int = 0
-    aggregate_episodes: int = 0
-    #: ADV-CQL's aggregated episodes: "teacher" (its own sampling, the paper's) or "dataset"
-    #: (the teacher with the dataset's recorded action noise, as `datasets aggregate` does)
-    aggregate_from: str = "teacher"
     eval_every: int = 0
     eval_episodes: int = 0
-    device: str = "cpu"
     ref_min_score: float = 0.0
     ref_max_score: float = 1.0
-    #: a run whose last model starts this one (fine-tuning, the transfer study)
+    #: a run whose last model's weights start this one (fine-tuning, the transfer study)
     init_from: str = ""
+    settings: dict[str, Any] = dataclasses.field(default_factory=dict)
+    overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
 
-    def __post_init__(self) -> None:
-        if self.action_samples is None:
-            self.action_samples = get_preset(self.preset).n_action_samples
+    @property
+    def algorithm(self) -> Algorithm:
+        return registry.get(self.algo)
+
+    @property
+    def reference(self) -> ReferenceScores:
+        return ReferenceScores(self.ref_min_score, self.ref_max_score)
+
+    def to_json(self) -> dict[str, Any]:
+        out = {k: getattr(self, k) for k in COMMON_FIELDS}
+        out.update(self.settings)
+        if self.overrides:
+            out["set"] = dict(self.overrides)
+        return out
+
+    @classmethod
+    def from_json(cls, values: dict[str, Any]) -> RunConfig:
+        """A config.json, of this version or an older one (flat, every setting of every algorithm,
+        a device): the settings the algorithm does not use are dropped, missing ones take the
+        defaults they were made with."""
+        algorithm = registry.get(str(values["algo"]))
+        common = {k: values[k] for k in COMMON_FIELDS if k in values}
+        preset = str(common.get("preset", "cpu"))
+        defaults = algorithm.defaults(preset)
+        settings = {
+            name: values[name] if values.get(name) is not None else default
+            for name, default in defaults.items()
+        }
+        return cls(**common, settings=settings, overrides=dict(values.get("set") or {}))
 
     @classmethod
     def resolve(
@@ -103,69 +135,67 @@ class RunConfig:
         preset: str = "cpu",
         steps: int | None = None,
         seed: int = 0,
-        teacher: str | None = None,
-        advice_weight: float | None = None,
-        initial_temperature: float | None = None,
-        temp_learning_rate: float | None = None,
-        action_samples: int | None = None,
-        aggregate_every: int | None = None,
-        aggregate_episodes: int | None = None,
-        aggregate_from: str | None = None,
         eval_every: int | None = None,
         eval_episodes: int | None = None,
-        device: str = "cpu",
         init_from: str = "",
+        settings: dict[str, Any] | None = None,
+        overrides: dict[str, Any] | None = None,
     ) -> RunConfig:
-        """Fill every default from the preset and the dataset; check every name."""
-        check_algo(algo)
-        p = get_preset(preset)
-        aggregate_from = aggregate_from if aggregate_from is not None else "teacher"
-        if aggregate_from not in AGGREGATE_FROM:
-            raise TrainingError(
-                f"unknown aggregation source {aggregate_from!r}; valid: {', '.join(AGGREGATE_FROM)}"
-            )
-        if action_samples is not None and action_samples < 1:
-            raise TrainingError(f"action samples must be at least 1, got {action_samples}")
+        """Fill every default from the registry, the preset and the dataset; check every value.
+
+        ``settings`` maps setting names to values (None: the default); a name the algorithm
+        does not use is ignored, as ``sweep`` passes one set of options to every algorithm.
+        """
+        algorithm = registry.get(algo, offline=True)
+        run = registry.run_preset(preset)
+        algorithm.preset_kwargs(preset)
         did = resolve(dataset)
-        if algo == "exp-cql" and did.kind != "expert":
-            # EXP-CQL is CQL on the task's expert data, whatever data the others get: the
-            # suite's expert-v0 (there is one expert recipe per task; medium has a v1 too)
-            did = resolve(DatasetId(did.task, "expert", 0).alias)
+        if algorithm.dataset_kind and did.kind != algorithm.dataset_kind:
+            # EXP-CQL: CQL on the task's expert data, whatever data the others get: the suite's
+            # expert-v0 (there is one expert recipe per task; medium has a v1 too)
+            did = resolve(DatasetId(did.task, algorithm.dataset_kind, 0).alias)
         meta = metadata(did)
         if meta.get("ref_min_score") is None or meta.get("ref_max_score") is None:
             raise TrainingError(f"dataset {did.alias} has no reference scores (ref_min_score, ref_max_score)")
-        recorded = recorded_teacher(meta)
-        teacher_spec = teacher if teacher is not None else (recorded if algo == "adv-cql" else "")
-        if algo == "adv-cql":
-            if not teacher_spec:
-                raise TrainingError(f"{did.alias} records no teacher; pass --teacher SPEC")
-            make_teacher(teacher_spec)
-        return cls(
+        given = settings or {}
+        values: dict[str, Any] = {}
+        for setting in algorithm.settings:
+            value = given.get(setting.name)
+            values[setting.name] = (
+                algorithm.default(setting, preset) if value is None else setting.check(value)
+            )
+        if algorithm.prepare is not None:
+            values = algorithm.prepare(values, did.alias)
+        cfg = cls(
             task=did.task,
             algo=algo,
             dataset=did.alias,
             preset=preset,
-            steps=steps if steps is not None else p.steps_for(did.task),
+            steps=steps if steps is not None else run.steps_for(did.task),
             seed=seed,
-            teacher=teacher_spec,
-            advice_weight=advice_weight if advice_weight is not None else 0.1,
-            initial_temperature=initial_temperature if initial_temperature is not None else 1.0,
-            temp_learning_rate=temp_learning_rate if temp_learning_rate is not None else p.temp_lr,
-            action_samples=action_samples,  # None: the preset's (__post_init__)
-            aggregate_every=aggregate_every if aggregate_every is not None else p.aggregate_every,
-            aggregate_episodes=aggregate_episodes if aggregate_episodes is not None else p.aggregate_episodes,
-            aggregate_from=aggregate_from,
-            eval_every=eval_every if eval_every is not None else p.eval_every,
-            eval_episodes=eval_episodes if eval_episodes is not None else p.eval_episodes,
-            device=device,
+            eval_every=eval_every if eval_every is not None else run.eval_every,
+            eval_episodes=eval_episodes if eval_episodes is not None else run.eval_episodes,
             ref_min_score=float(meta["ref_min_score"]),
             ref_max_score=float(meta["ref_max_score"]),
             init_from=init_from,
+            settings=values,
+            overrides=dict(overrides or {}),
         )
+        try:
+            cfg.algo_config()
+        except (TypeError, ValueError) as err:
+            raise TrainingError(f"{algo} cannot be configured so: {err}") from None
+        return cfg
 
-    @property
-    def reference(self) -> ReferenceScores:
-        return ReferenceScores(self.ref_min_score, self.ref_max_score)
+    def algo_config(self) -> Any:
+        """The d3rlpy config this run trains with."""
+        return self.algorithm.make_config(self.preset, self.settings, self.overrides, self)
+
+    def describe(self) -> dict[str, Any]:
+        """The values that make this run's result, beside its dataset and seed (results grouping)."""
+        out: dict[str, Any] = {"steps": self.steps, "preset": self.preset, **self.settings}
+        out.update({f"set.{k}": v for k, v in sorted(self.overrides.items())})
+        return out
 
 
 def default_run_dir(cfg: RunConfig, root: Path = Path("runs")) -> Path:
@@ -177,17 +207,15 @@ def load_config(run_dir: Path) -> RunConfig:
     cfg_path = run_dir / "config.json"
     if not cfg_path.exists():
         raise TrainingError(f"{run_dir} is not a run directory (no config.json)")
-    return RunConfig(**json.loads(cfg_path.read_text()))
+    try:
+        return RunConfig.from_json(json.loads(cfg_path.read_text()))
+    except (ValueError, KeyError, TypeError) as err:
+        raise TrainingError(f"{cfg_path} is not a run config: {err}") from None
 
 
-def load_model(path: Path, cfg: RunConfig, device: str = "cpu:0") -> Any:
-    """A saved model, with the run's teacher attached again (ADV-CQL: it is not pickled)."""
-    import d3rlpy  # noqa: PLC0415  (torch: heavy)
-
-    algo = d3rlpy.load_learnable(str(path), device=device)
-    if cfg.algo == "adv-cql":
-        algo.attach_teacher(make_teacher(cfg.teacher))
-    return algo
+def load_model(path: Path, device: str = "cpu:0") -> Any:
+    """A saved model on ``device`` (ADV-CQL makes its teacher again from the spec its config keeps)."""
+    return load_d3rlpy().load_learnable(str(path), device=device)
 
 
 def load_run(run_dir: Path, device: str = "cpu:0") -> tuple[RunConfig, Any]:
@@ -195,7 +223,7 @@ def load_run(run_dir: Path, device: str = "cpu:0") -> tuple[RunConfig, Any]:
     cfg = load_config(run_dir)
     if not (run_dir / "model.d3").exists():
         raise TrainingError(f"{run_dir} has no model.d3 yet")
-    return cfg, load_model(run_dir / "model.d3", cfg, device)
+    return cfg, load_model(run_dir / "model.d3", device)
 
 
 # -- random states: everything a resumed run needs to draw what the unbroken run drew --

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from droneoffline import envs
-from droneoffline.algos.presets import get_preset, sac_config
+from droneoffline.algos import load_d3rlpy, registry
 from droneoffline.data.reference import ReferenceScores, reference_scores
 from droneoffline.evaluate import EVAL_SEED, evaluate_algo
 from droneoffline.files import replace_dir, write_text, write_with
@@ -98,7 +98,7 @@ class TeachConfig:
     @classmethod
     def resolve(cls, task: str, steps: int | None = None, **kwargs: Any) -> TeachConfig:
         name = envs.task_name(task)
-        get_preset(kwargs.get("preset", "cpu"))
+        registry.get("sac").preset_kwargs(kwargs.get("preset", "cpu"))
         refs = reference_scores(name)
         return cls(
             task=name,
@@ -194,12 +194,12 @@ class _TeachRun:
     """The state of one teach run between two steps: what a checkpoint saves and restores."""
 
     def __init__(self, cfg: TeachConfig, out: Path) -> None:
-        import d3rlpy  # noqa: PLC0415  (torch: heavy)
-        import torch  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (heavy)
 
+        d3rlpy = load_d3rlpy()
         self.cfg, self.out, self.torch = cfg, out, torch
         self.env = envs.make(cfg.task, disable_env_checker=True)
-        self.sac: Any = sac_config(get_preset(cfg.preset)).create(device=cfg.device)
+        self.sac: Any = registry.get("sac").make_config(cfg.preset, {}, {}).create(device=cfg.device)
         self.rng = np.random.default_rng([cfg.seed, 1])  # exploration: random steps, policy noise
         self.buffer = d3rlpy.dataset.create_infinite_replay_buffer(env=self.env)
         self.record = _Episodes()
@@ -208,19 +208,15 @@ class _TeachRun:
         self.obs = np.zeros(0, np.float32)
 
     def start(self) -> None:
-        import d3rlpy  # noqa: PLC0415
-
-        d3rlpy.seed(self.cfg.seed)
+        load_d3rlpy().seed(self.cfg.seed)
         self.sac.build_with_env(self.env)
         self._reset()
 
     def restore(self) -> None:
-        import d3rlpy  # noqa: PLC0415
-
         ckpt = checkpoint_dir(self.out)
         if ckpt is None:
             raise TrainingError(f"no checkpoint to resume in {self.out}")
-        self.sac = d3rlpy.load_learnable(str(ckpt / "model.d3"), device=self.cfg.device)
+        self.sac = load_d3rlpy().load_learnable(str(ckpt / "model.d3"), device=self.cfg.device)
         state = load_pickle(ckpt / "state.pkl")
         for key in ("step", "episode", "sums", "counted", "streak"):
             setattr(self, key, state[key])

@@ -1,110 +1,82 @@
-"""Train one offline agent on one dataset, top to bottom: build, fit, evaluate, checkpoint, resume.
+"""The training loop of an offline run: build from the registry, fit, evaluate, checkpoint, resume.
 
-A run lives in ``runs/<task>/<algo>/<seed>-<time>/`` (or under ``--out``):
-``config.json`` (the resolved run config), ``model.d3`` (the last checkpoint, loadable with
-``d3rlpy.load_learnable``), ``state.json`` (the step it was taken at) and ``metrics.csv``.
+A run folder appears only once its algorithm and replay buffer have been built, so a run
+that cannot start leaves nothing behind. Every ``eval_every`` updates the loop writes a row
+of ``metrics.csv`` and a checkpoint; the checkpoint holds every random state (torch, numpy,
+the batch sampler's generator, the algorithm's own), the running loss sums and the
+algorithm's counters, so that a run stopped at any update and resumed ends with the same
+weights and the same metrics as one never stopped.
 """
 
 from __future__ import annotations
 
-import csv
-import dataclasses
 import json
-import logging
 import math
-import os
+import shutil
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from droneoffline import envs
-from droneoffline.algos.presets import algo_config, get_preset
-from droneoffline.data import collect_episodes, load, parse_dataset_id, resolve, to_replay_buffer
-from droneoffline.data.storage import metadata, recorded_noise
+from droneoffline.algos import load_d3rlpy
+from droneoffline.data import load, parse_dataset_id, to_replay_buffer
 from droneoffline.evaluate import evaluate_policy
+from droneoffline.files import replace_dir, write_text, write_with
 from droneoffline.runs import (
-    METRICS_FIELDS,
+    Interrupts,
+    MetricsLog,
     RunConfig,
     TrainingError,
+    capture_random_state,
+    checkpoint_dir,
+    load_config,
     load_model,
+    load_pickle,
+    restore_random_state,
+    save_pickle,
+    write_config,
 )
-from droneoffline.teachers import make_teacher
-
-logger = logging.getLogger(__name__)
-
-#: Seeds of the teacher episodes aggregated during training.
-AGGREGATE_SEED = 7_000_000
 
 
-def build_algo(cfg: RunConfig) -> Any:
-    """The d3rlpy algorithm of a run, with its teacher attached (ADV-CQL)."""
-    overrides: dict[str, Any] = {}
-    if cfg.algo == "adv-cql":
-        overrides = dict(
-            advice_weight=cfg.advice_weight,
-            aggregate_every=cfg.aggregate_every,
-            aggregate_episodes=cfg.aggregate_episodes,
-            advice_seed=cfg.seed,
-        )
-    algo = algo_config(
-        cfg.algo,
-        get_preset(cfg.preset),
-        initial_temperature=cfg.initial_temperature,
-        temp_learning_rate=cfg.temp_learning_rate,
-        n_action_samples=cfg.action_samples,
-        **overrides,
-    ).create(device=cfg.device)
-    if cfg.algo == "adv-cql":
-        algo.attach_teacher(make_teacher(cfg.teacher))
-    return algo
+def check_device(device: str) -> str:
+    """``device`` if torch can use it here, else a :class:`TrainingError` in one line."""
+    import torch  # noqa: PLC0415  (heavy)
+
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise TrainingError(f"device {device!r}: this torch has no CUDA (use --device cpu)")
+        index = int(device.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            raise TrainingError(f"device {device!r}: only {torch.cuda.device_count()} CUDA device(s) here")
+    elif device.partition(":")[0] != "cpu":
+        raise TrainingError(f"unknown device {device!r}; valid: cpu, cuda:N")
+    return device
 
 
-class _Aggregator:
-    """Rolls teacher episodes into the replay buffer (ADV-CQL's step 5), seeded by their index."""
+def default_device() -> str:
+    """The best device here: the first GPU, else the CPU."""
+    import torch  # noqa: PLC0415  (heavy)
 
-    def __init__(self, cfg: RunConfig, buffer: Any) -> None:
-        self.cfg, self.buffer, self.done = cfg, buffer, 0
-        self.noise: float | None = None
-        self.noise_mode = "clip"
-        if cfg.aggregate_from == "dataset":
-            self.noise, self.noise_mode = recorded_noise(metadata(resolve(cfg.dataset)))
-
-    def __call__(self, n: int) -> None:
-        import d3rlpy  # noqa: PLC0415
-
-        first = AGGREGATE_SEED + 1000 * self.cfg.seed + self.done
-        episodes = collect_episodes(
-            self.cfg.task,
-            self.cfg.teacher,
-            n,
-            first,
-            noise=self.noise,
-            noise_mode=self.noise_mode,
-            workers=1,
-        )
-        for ep in episodes:
-            self.buffer.append_episode(
-                d3rlpy.dataset.components.Episode(
-                    observations=ep.observations[:-1],
-                    actions=ep.actions,
-                    rewards=ep.rewards[:, None].astype(np.float32),
-                    terminated=bool(ep.terminations[-1]),
-                )
-            )
-        self.done += n
-        logger.info("aggregated %d teacher episodes (%d in all)", n, self.done)
+    return "cuda:0" if torch.cuda.is_available() else "cpu:0"
 
 
-def _save_checkpoint(algo: Any, run_dir: Path, step: int, aggregated: int) -> None:
-    tmp = run_dir / "model.d3.part"
-    algo.save(str(tmp))
-    os.replace(tmp, run_dir / "model.d3")
-    state = run_dir / "state.json.part"
-    state.write_text(json.dumps({"step": step, "aggregated_episodes": aggregated}))
-    os.replace(state, run_dir / "state.json")
+def build_algo(cfg: RunConfig, device: str = "cpu:0") -> Any:
+    """The d3rlpy algorithm of a run (ADV-CQL makes its teacher from the config's spec)."""
+    return cfg.algo_config().create(device=check_device(device))
+
+
+def _copy_weights(source: Any, target: Any) -> None:
+    """Every network of ``source`` into ``target``'s, by name (the optimisers stay fresh)."""
+    import torch  # noqa: PLC0415  (heavy)
+
+    src, dst = source.impl.modules, target.impl.modules
+    for name in vars(dst):
+        module = getattr(dst, name)
+        if isinstance(module, torch.nn.Module) and isinstance(getattr(src, name, None), torch.nn.Module):
+            module.load_state_dict(getattr(src, name).state_dict())
 
 
 def _check_spaces(cfg: RunConfig, buffer: Any) -> None:
@@ -120,40 +92,82 @@ def _check_spaces(cfg: RunConfig, buffer: Any) -> None:
         )
 
 
-def _prepare(cfg: RunConfig, run_dir: Path, resume: bool) -> tuple[Any, Any, int, _Aggregator | None]:
-    """The algorithm, the replay buffer, the step to start at and the aggregator of a run."""
-    import d3rlpy  # noqa: PLC0415
+class _Run:
+    """What a checkpoint saves of a run between two updates, and how it comes back."""
 
-    buffer = to_replay_buffer(load(parse_dataset_id(cfg.dataset)))
-    _check_spaces(cfg, buffer)
-    start_step, aggregated = 0, 0
-    if resume:
-        state_path = run_dir / "state.json"
-        if not state_path.exists() or not (run_dir / "model.d3").exists():
-            raise TrainingError(f"no checkpoint to resume in {run_dir}")
-        state = json.loads(state_path.read_text())
-        start_step, aggregated = int(state["step"]), int(state.get("aggregated_episodes", 0))
-        algo = load_model(run_dir / "model.d3", cfg)
-    else:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
-        d3rlpy.seed(cfg.seed)
-        if cfg.init_from:
-            source = Path(cfg.init_from) / "model.d3"
+    def __init__(self, cfg: RunConfig, run_dir: Path, device: str) -> None:
+        self.cfg, self.run_dir, self.device = cfg, run_dir, check_device(device)
+        self.buffer = to_replay_buffer(load(parse_dataset_id(cfg.dataset)))
+        _check_spaces(cfg, self.buffer)
+        self.step = 0
+        self.sums: dict[str, float] = {}
+        self.counted = 0
+        self.batches = np.random.default_rng([cfg.seed, 0])
+        self.algo: Any = None
+
+    def build(self) -> None:
+        load_d3rlpy().seed(self.cfg.seed)
+        self.algo = build_algo(self.cfg, self.device)
+        self.algo.build_with_dataset(self.buffer)
+        if self.cfg.init_from:
+            source = Path(self.cfg.init_from) / "model.d3"
             if not source.exists():
                 raise TrainingError(f"no model to start from at {source}")
-            algo = load_model(source, cfg)
-        else:
-            algo = build_algo(cfg)
-            algo.build_with_dataset(buffer)
-    aggregator = None
-    if cfg.algo == "adv-cql":
-        aggregator = _Aggregator(cfg, buffer)
-        if aggregated:  # put back the teacher episodes the run had added: they are seeded
-            aggregator(aggregated)
-        algo.attach_aggregator(aggregator)
-        algo.updates = start_step
-    return algo, buffer, start_step, aggregator
+            _copy_weights(load_model(source, self.device), self.algo)
+        self._attach()
+
+    def restore(self) -> None:
+        ckpt = checkpoint_dir(self.run_dir)
+        if ckpt is None:
+            raise TrainingError(f"no checkpoint to resume in {self.run_dir}")
+        self.algo = load_model(ckpt / "model.d3", self.device)
+        self._attach()
+        state = load_pickle(ckpt / "state.pkl")
+        self.step, self.sums, self.counted = state["step"], state["sums"], state["counted"]
+        if hasattr(self.algo, "set_run_state"):
+            self.algo.set_run_state(state["algo"])
+        restore_random_state(state["random"], {"batches": self.batches})
+
+    def _attach(self) -> None:
+        if hasattr(self.algo, "attach_buffer"):
+            self.algo.attach_buffer(self.buffer)
+
+    def update(self) -> dict[str, float]:
+        # d3rlpy samples batches with numpy's global RNG; seed it from the run's own
+        np.random.seed(int(self.batches.integers(2**31)))  # noqa: NPY002
+        batch = self.buffer.sample_transition_batch(self.algo.config.batch_size)
+        losses: dict[str, float] = self.algo.update(batch)
+        bad = [k for k, v in losses.items() if not math.isfinite(v)]
+        if bad:
+            raise TrainingError(
+                f"{bad[0]} is {losses[bad[0]]} at step {self.step + 1}; "
+                f"the last checkpoint in {self.run_dir} is from before it"
+            )
+        self.step += 1
+        for key, value in losses.items():
+            self.sums[key] = self.sums.get(key, 0.0) + value
+        self.counted += 1
+        return losses
+
+    def checkpoint(self) -> None:
+        out = self.run_dir
+        staged = out / "checkpoint.part"
+        if staged.exists():
+            shutil.rmtree(staged)
+        staged.mkdir()
+        self.algo.save(str(staged / "model.d3"))
+        state = {
+            "step": self.step,
+            "sums": self.sums,
+            "counted": self.counted,
+            "algo": self.algo.run_state() if hasattr(self.algo, "run_state") else None,
+            "random": capture_random_state({"batches": self.batches}),
+        }
+        save_pickle(staged / "state.pkl", state)
+        replace_dir(staged, out / "checkpoint")
+        write_with(out / "model.d3", lambda tmp: self.algo.save(str(tmp)))
+        aggregated = getattr(self.algo, "aggregated", 0)
+        write_text(out / "state.json", json.dumps({"step": self.step, "aggregated_episodes": aggregated}))
 
 
 def train(
@@ -161,72 +175,73 @@ def train(
     run_dir: Path,
     resume: bool = False,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
+    device: str = "cpu:0",
 ) -> dict[str, float]:
     """Fit ``cfg.algo`` for ``cfg.steps`` updates, evaluating every ``eval_every`` and checkpointing.
 
-    Ctrl-C (KeyboardInterrupt) saves a checkpoint at the last completed step before it
-    propagates; ``resume=True`` continues a run from its checkpoint to the same final step.
+    A new run refuses a ``run_dir`` that holds a run. Ctrl-C and SIGTERM are held until the
+    update in progress ends; then a checkpoint is saved and KeyboardInterrupt propagates.
+    ``resume=True`` continues a run from its checkpoint to the same final step.
     """
-    import torch  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (heavy)
 
     torch.set_num_threads(1)  # small MLPs run several times slower with two threads contending
-    algo, buffer, step, aggregator = _prepare(cfg, run_dir, resume)
-
-    def checkpoint() -> None:
-        _save_checkpoint(algo, run_dir, step, aggregator.done if aggregator else 0)
-
-    rng = np.random.default_rng([cfg.seed, step])
-    metrics_path = run_dir / "metrics.csv"
-    new_file = not metrics_path.exists()
+    if not resume and (run_dir / "config.json").exists():
+        raise TrainingError(
+            f"{run_dir} already holds a run: continue it with `droneoffline train --resume {run_dir}` "
+            "or choose another --out"
+        )
+    run = _Run(cfg, run_dir, device)
+    if resume:
+        run.restore()
+    else:
+        run.build()  # everything that can fail is built before the run folder appears
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_config(run_dir, cfg.to_json())
+    metrics = MetricsLog(run_dir / "metrics.csv", resume_step=run.step if resume else None)
     last: dict[str, float] = {}
-    # losses in metrics.csv are means over the updates since the previous row, not one update's
-    sums: dict[str, float] = {}
-    counted = 0
     started = time.perf_counter()
-    fields: Sequence[str] = METRICS_FIELDS
-    if not new_file:  # a resumed run keeps the columns its file started with
-        with metrics_path.open(newline="") as f:
-            fields = next(csv.reader(f), []) or METRICS_FIELDS
-    with metrics_path.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-        if new_file:
-            writer.writeheader()
-        try:
-            while step < cfg.steps:
-                # d3rlpy samples batches with numpy's global RNG; seed it from the run's own
-                np.random.seed(int(rng.integers(2**31)))  # noqa: NPY002
-                losses = algo.update(buffer.sample_transition_batch(algo.config.batch_size))
-                bad = [k for k, v in losses.items() if not math.isfinite(v)]
-                if bad:
-                    raise TrainingError(
-                        f"{bad[0]} is {losses[bad[0]]} at step {step + 1}; "
-                        f"the last checkpoint in {run_dir} is from before it"
-                    )
-                step += 1
-                last.update(losses)
-                for key, value in losses.items():
-                    sums[key] = sums.get(key, 0.0) + value
-                counted += 1
+    interrupts = Interrupts()
+    try:
+        with interrupts:
+            while run.step < cfg.steps:
+                interrupts.check()
+                last.update(run.update())
+                step = run.step
                 if cfg.eval_every and (step % cfg.eval_every == 0 or step == cfg.steps):
-                    last.update(evaluate_policy(algo, cfg, cfg.eval_episodes))
-                    means = {key: total / counted for key, total in sums.items()}
-                    sums, counted = {}, 0
-                    writer.writerow(
+                    last.update(evaluate_policy(run.algo, cfg, cfg.eval_episodes))
+                    means = {key: total / run.counted for key, total in run.sums.items()}
+                    run.sums, run.counted = {}, 0
+                    metrics.write(
                         {
                             **last,
                             **means,
                             "step": step,
                             "seconds": round(time.perf_counter() - started, 2),
                             "eval_return": last["mean_return"],
-                            "transitions": buffer.transition_count,
+                            "transitions": run.buffer.transition_count,
                         }
                     )
-                    f.flush()
-                    checkpoint()
+                    run.checkpoint()
                 if on_step:
                     on_step(step, last)
-        except KeyboardInterrupt:
-            checkpoint()
-            raise
-    checkpoint()
+    except KeyboardInterrupt:
+        run.checkpoint()
+        raise
+    finally:
+        metrics.close()
+    run.checkpoint()
     return last
+
+
+def train_or_resume(cfg: RunConfig, run_dir: Path, device: str = "cpu:0") -> dict[str, float]:
+    """Resume ``run_dir`` where it has a checkpoint, else start it (sweeps, the transfer study).
+
+    A folder that a run left before its first checkpoint holds nothing to keep: it is removed
+    and the run starts again.
+    """
+    if checkpoint_dir(run_dir) is not None:
+        return train(load_config(run_dir), run_dir, resume=True, device=device)
+    if (run_dir / "config.json").exists():
+        shutil.rmtree(run_dir)
+    return train(cfg, run_dir, device=device)

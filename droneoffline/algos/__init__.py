@@ -1,23 +1,64 @@
-"""Algorithms on d3rlpy 2.8.1: BC, CQL, EXP-CQL (CQL on expert data) and ADV-CQL, with presets."""
+"""Algorithms on d3rlpy 2.8.1, one registry entry each: BC, CQL, EXP-CQL, ADV-CQL and online SAC.
 
-import contextlib
-import io
+Importing this package registers them all (:mod:`droneoffline.algos.registry`) without
+importing torch; ``ADVCQL`` and ``ADVCQLConfig`` are loaded (with d3rlpy) when first used.
+"""
 
-# d3rlpy imports the old gym, which prints a deprecation banner to stderr on import; it
-# would be the first line of every training command's output. droneoffline uses Gymnasium.
-with contextlib.redirect_stderr(io.StringIO()):
-    import gym  # noqa: F401
+from __future__ import annotations
 
-from droneoffline.algos.adv_cql import ADVCQL, ADVCQLConfig
-from droneoffline.algos.presets import ALGOS, PRESETS, Preset, UnknownAlgoError, algo_config, get_preset
+from typing import Any
+
+from droneoffline import heavy
+
+# each module registers its algorithms, in the order `algos list` and the errors name them
+# isort: off
+from droneoffline.algos import bc  # noqa: F401
+from droneoffline.algos import cql  # noqa: F401
+from droneoffline.algos import adv_cql  # noqa: F401
+from droneoffline.algos import sac  # noqa: F401
+
+# isort: on
+from droneoffline.algos.registry import (
+    PRESETS,
+    Algorithm,
+    Setting,
+    SettingError,
+    UnknownAlgoError,
+    get,
+    names,
+    parse_overrides,
+    register,
+    run_preset,
+)
+
+
+def load_d3rlpy() -> Any:
+    """Import d3rlpy (quietly) and register ADV-CQL with it, so that ``load_learnable`` knows it."""
+    module = heavy.d3rlpy()
+    import droneoffline.algos.torch.adv_cql  # noqa: F401, PLC0415  (torch; register_learnable)
+
+    return module
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("ADVCQL", "ADVCQLConfig"):
+        load_d3rlpy()
+        from droneoffline.algos.torch import adv_cql as model  # noqa: PLC0415
+
+        return getattr(model, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
-    "ADVCQL",
-    "ALGOS",
     "PRESETS",
-    "ADVCQLConfig",
-    "Preset",
+    "Algorithm",
+    "Setting",
+    "SettingError",
     "UnknownAlgoError",
-    "algo_config",
-    "get_preset",
+    "get",
+    "load_d3rlpy",
+    "names",
+    "parse_overrides",
+    "register",
+    "run_preset",
 ]

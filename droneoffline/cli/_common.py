@@ -2,17 +2,24 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from droneoffline.data.collect import default_workers
 from droneoffline.errors import DroneOfflineError
+
+if TYPE_CHECKING:
+    from droneoffline.algos.registry import Algorithm, Setting
+
+PRESETS = ("cpu", "paper")
 
 EXIT_USER_ERROR = 2
 #: Worker processes of collecting commands when --workers is not given: every core (at most 8).
@@ -68,36 +75,81 @@ def quiet_d3rlpy() -> None:
     structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
 
 
-# Options that `train` and `sweep` share. None means: the preset's value, or the default named.
-AdviceWeight = Annotated[float | None, typer.Option(help="ADV-CQL: weight of the intrinsic reward (0.1).")]
-InitialTemperature = Annotated[
-    float | None,
-    typer.Option(min=1e-6, help="Start of CQL's and ADV-CQL's learned entropy temperature (1.0)."),
+def _setting_help(setting: Setting, algos: list[Algorithm]) -> str:
+    from droneoffline.algos.registry import format_value  # noqa: PLC0415
+
+    users = [a for a in algos if a.setting(setting.name) is not None]
+    defaults = {p: users[0].default(setting, p) for p in PRESETS if p in users[0].presets} if users else {}
+    shown = {format_value(v) for v in defaults.values()}
+    if not shown or shown == {""}:
+        default = ""
+    elif len(shown) == 1:
+        default = f"; default {shown.pop()}"
+    else:
+        default = "; default " + ", ".join(f"{p} {format_value(v)}" for p, v in defaults.items())
+    choices = f" ({', '.join(setting.choices)})" if setting.choices else ""
+    return f"{setting.help}{choices} ({', '.join(a.name for a in users)}{default})"
+
+
+def with_settings(func: Callable[..., Any]) -> Callable[..., Any]:
+    """Give a command one option per run setting of the registry's algorithms.
+
+    ``func`` takes ``settings`` (a dict: setting name -> the value given, or None) in place of
+    the options; the options, their types, bounds and help come from each setting's one
+    declaration in ``droneoffline.algos``. Made when the app is built, so an algorithm
+    registered before that gets its options too.
+    """
+    from droneoffline.algos import registry  # noqa: PLC0415  (the algorithms register on import)
+
+    own = inspect.signature(func, eval_str=True)
+    params = [p for p in own.parameters.values() if p.name != "settings"]
+    algos = [a for a in registry.algorithms() if not a.online]
+    declared = registry.all_settings(algos)
+    taken = {p.name for p in params}
+    extra = [
+        inspect.Parameter(
+            s.name,
+            inspect.Parameter.KEYWORD_ONLY,
+            default=None,
+            annotation=Annotated[
+                s.kind | None,
+                typer.Option(s.option, help=_setting_help(s, algos), min=s.min, show_default=False),
+            ],
+        )
+        for s in declared
+        if s.name not in taken
+    ]
+
+    @functools.wraps(func)
+    def command(**kwargs: Any) -> Any:
+        settings = {s.name: kwargs.pop(s.name, None) for s in declared}
+        return func(settings=settings, **kwargs)
+
+    signature = own.replace(parameters=[*params, *extra], return_annotation=None)
+    command.__signature__ = signature  # type: ignore[attr-defined]
+    command.__annotations__ = {p.name: p.annotation for p in signature.parameters.values()}
+    del command.__wrapped__  # typer would read func's signature through it
+    return command
+
+
+Overrides = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        metavar="FIELD=VALUE",
+        help="Set any scalar field of the algorithm's d3rlpy config (repeatable); "
+        "`droneoffline algos show NAME` lists them.",
+        show_default=False,
+    ),
 ]
-TempLearningRate = Annotated[
-    float | None,
-    typer.Option(min=0.0, help="Adam's learning rate for that temperature (the preset's: 1e-4)."),
-]
-ActionSamples = Annotated[
+EvalEvery = Annotated[
     int | None,
     typer.Option(
-        min=1,
-        help="CQL's and ADV-CQL's sampled actions per state in the conservative log-sum-exp "
-        "(the preset's: cpu 4, paper 10).",
+        min=0, help="Updates between evaluations (default: the preset's, 1000).", show_default=False
     ),
 ]
-AggregateEvery = Annotated[
-    int | None, typer.Option(min=0, help="ADV-CQL: updates between aggregations (0: none).")
+EvalEpisodes = Annotated[
+    int | None,
+    typer.Option(min=1, help="Episodes per evaluation (default: the preset's, 5)."),
 ]
-AggregateEpisodes = Annotated[
-    int | None, typer.Option(min=0, help="ADV-CQL: teacher episodes per aggregation.")
-]
-AggregateFrom = Annotated[
-    str,
-    typer.Option(
-        help="ADV-CQL's aggregated episodes: teacher (its own sampling) or dataset "
-        "(with the dataset's recorded action noise)."
-    ),
-]
-EvalEvery = Annotated[int | None, typer.Option(min=0, help="Updates between evaluations.")]
-EvalEpisodes = Annotated[int | None, typer.Option(min=1, help="Episodes per evaluation.")]
+Device = Annotated[str | None, typer.Option(help="cpu or cuda:N (default: cuda:0 if there is one).")]

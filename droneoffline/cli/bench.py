@@ -46,13 +46,13 @@ def train(
     scale: Annotated[float, typer.Option(min=0.01, help="Multiply the number of timed updates.")] = 1.0,
 ) -> None:
     """Updates per second of BC, CQL, ADV-CQL and SAC, one torch thread; ADV-CQL and CQL time ratios."""
-    from droneoffline.algos import get_preset  # noqa: PLC0415
+    from droneoffline.algos import run_preset  # noqa: PLC0415
 
     quiet_d3rlpy()
     with user_errors():
         names = tuple(preset or ("cpu", "paper"))
         for name in names:
-            get_preset(name)
+            run_preset(name)
         rows = bench_train(names, scale=scale)
     for row in rows:
         typer.echo(json.dumps(row))

@@ -131,12 +131,12 @@ def results(
     The final score is each run's last periodic evaluation (metrics.csv), or with
     --evaluation N its saved `droneoffline evaluate RUN --episodes N` of the final model.
     """
-    from droneoffline.algos.presets import check_algo  # noqa: PLC0415
+    from droneoffline.algos import registry  # noqa: PLC0415
     from droneoffline.experiments.plots import add_paired, results_table, use_saved_evaluations  # noqa: PLC0415
 
     with user_errors():
         if baseline is not None:
-            check_algo(baseline)
+            registry.get(baseline)
         runs = _finished_runs(runs_dir)
         if evaluation is not None:
             use_saved_evaluations(runs, evaluation)
@@ -165,26 +165,25 @@ def sweep(
         int, typer.Option(min=0, help="Version of the --dataset-kind datasets (EXP-CQL: expert-v0).")
     ] = 0,
     preset: Annotated[str, typer.Option(help="cpu or paper.")] = "cpu",
-    advice_weight: opt.AdviceWeight = None,
-    initial_temperature: opt.InitialTemperature = None,
-    temp_learning_rate: opt.TempLearningRate = None,
-    action_samples: opt.ActionSamples = None,
-    aggregate_every: opt.AggregateEvery = None,
-    aggregate_episodes: opt.AggregateEpisodes = None,
-    aggregate_from: opt.AggregateFrom = "teacher",
     eval_every: opt.EvalEvery = None,
     eval_episodes: opt.EvalEpisodes = None,
+    overrides: opt.Overrides = None,
     address: Annotated[
         str | None, typer.Option(help="An existing Ray cluster (default: a local instance).")
     ] = None,
     num_cpus: Annotated[
         int | None, typer.Option(min=1, help="CPUs of the local instance (default: all).")
     ] = None,
+    settings: dict[str, Any] | None = None,
 ) -> None:
-    """Every (task, algo, seed) as a Ray task; finished runs are skipped, interrupted ones resumed."""
-    from droneoffline.algos import get_preset  # noqa: PLC0415
+    """Every (task, algo, seed) as a Ray task; finished runs are skipped, interrupted ones resumed.
+
+    Each algorithm takes the settings it uses and ignores the others; --set applies to every
+    algorithm whose config has the field.
+    """
+    from droneoffline.algos import run_preset  # noqa: PLC0415
     from droneoffline.data import resolve  # noqa: PLC0415
-    from droneoffline.experiments.sweep import parse_seeds, plan, run_sweep  # noqa: PLC0415
+    from droneoffline.experiments.sweep import SweepOptions, parse_seeds, plan, run_sweep  # noqa: PLC0415
 
     quiet_d3rlpy()
     with user_errors("interrupted: finished runs are kept; start the same sweep again to go on"):
@@ -198,19 +197,15 @@ def sweep(
         )
         for dataset in sorted({r.dataset for r in runs}):
             resolve(dataset)  # every dataset exists before a single run starts
-        get_preset(preset)
-        options = {
-            "preset": preset,
-            "advice_weight": advice_weight,
-            "initial_temperature": initial_temperature,
-            "temp_learning_rate": temp_learning_rate,
-            "action_samples": action_samples,
-            "aggregate_every": aggregate_every,
-            "aggregate_episodes": aggregate_episodes,
-            "aggregate_from": aggregate_from,
-            "eval_every": eval_every,
-            "eval_episodes": eval_episodes,
-        }
+        run_preset(preset)
+        options = SweepOptions(
+            preset=preset,
+            steps=steps,
+            eval_every=eval_every,
+            eval_episodes=eval_episodes,
+            settings=dict(settings or {}),
+            overrides=list(overrides or []),
+        )
         typer.echo(f"sweep: {len(runs)} runs ({tasks} x {algos} x seeds {seeds}) into {out}")
         count = {"done": 0}
 
@@ -222,7 +217,7 @@ def sweep(
                 f"normalised score {score if score is None else f'{score:.1f}'}"
             )
 
-        results = run_sweep(runs, options, steps, address=address, num_cpus=num_cpus, on_result=report)
+        results = run_sweep(runs, options, address=address, num_cpus=num_cpus, on_result=report)
     typer.echo(
         f"done: {len(results)} runs trained, {len(runs) - len(results)} already finished; "
         f"`droneoffline results {out}` for the table"

@@ -4,97 +4,125 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from tqdm import tqdm
 
 from droneoffline.cli import _common as opt
 from droneoffline.cli._common import quiet_d3rlpy, terminate_as_interrupt, user_errors
+from droneoffline.runs import TrainingError
 
 
-def _default_device() -> str:
-    import torch  # noqa: PLC0415
+def _check_resume(cfg: Any, given: dict[str, Any]) -> None:
+    """Refuse options given with --resume that differ from the run's own (it keeps its own)."""
+    differ = [
+        f"--{name.replace('_', '-')} {value} (the run's: {ours})"
+        for name, value in given.items()
+        if value is not None and value != (ours := _run_value(cfg, name))
+    ]
+    if differ:
+        raise TrainingError(f"--resume continues a run with its own settings; drop {', '.join(differ)}")
 
-    return "cuda:0" if torch.cuda.is_available() else "cpu"
+
+def _run_value(cfg: Any, name: str) -> Any:
+    if name in cfg.settings:
+        return cfg.settings[name]
+    if name == "overrides":
+        return [f"{k}={v}" for k, v in cfg.overrides.items()] or None
+    return getattr(cfg, name, None)
 
 
 def train(
-    algo: Annotated[str, typer.Option(help="bc, cql, exp-cql (CQL on the task's expert data) or adv-cql.")],
-    dataset: Annotated[str, typer.Option(help="Dataset id or alias, e.g. hover-expert-v0.")] = "",
-    steps: Annotated[int | None, typer.Option(min=1, help="Updates (default: the preset's).")] = None,
-    seed: Annotated[int, typer.Option(help="Seed of networks, batches and advice.")] = 0,
-    preset: Annotated[
-        str, typer.Option(help="cpu (2 x 256, batch 256) or paper (2 x 1024, batch 1024).")
-    ] = "cpu",
-    teacher: Annotated[
-        str | None, typer.Option(help="ADV-CQL's teacher spec (default: the dataset's).")
+    algo: Annotated[str | None, typer.Option(help="The algorithm: `droneoffline algos list`.")] = None,
+    dataset: Annotated[str | None, typer.Option(help="Dataset id or alias, e.g. hover-expert-v0.")] = None,
+    steps: Annotated[
+        int | None,
+        typer.Option(
+            min=1, help="Updates (default: the preset's, cpu 10000, paper 200000; the gate twice that)."
+        ),
     ] = None,
-    advice_weight: opt.AdviceWeight = None,
-    initial_temperature: opt.InitialTemperature = None,
-    temp_learning_rate: opt.TempLearningRate = None,
-    action_samples: opt.ActionSamples = None,
-    aggregate_every: opt.AggregateEvery = None,
-    aggregate_episodes: opt.AggregateEpisodes = None,
-    aggregate_from: opt.AggregateFrom = "teacher",
+    seed: Annotated[
+        int | None, typer.Option(help="Seed of networks, batches and advice (default 0).")
+    ] = None,
+    preset: Annotated[
+        str | None,
+        typer.Option(help="cpu (2 x 256, batch 256; the default) or paper (2 x 1024, batch 1024)."),
+    ] = None,
     eval_every: opt.EvalEvery = None,
     eval_episodes: opt.EvalEpisodes = None,
-    device: Annotated[str | None, typer.Option(help="cpu or cuda:N (default: cuda:0 if present).")] = None,
+    overrides: opt.Overrides = None,
+    device: Annotated[
+        str | None, typer.Option(help="cpu or cuda:N (default: cuda:0 if there is one).")
+    ] = None,
     out: Annotated[
         Path | None, typer.Option(help="Run directory (default: runs/<task>/<algo>/<seed>-<time>).")
     ] = None,
     resume: Annotated[
-        Path | None, typer.Option(help="Continue this run directory from its checkpoint.")
+        Path | None, typer.Option(help="Continue this run from its checkpoint, with its own settings.")
     ] = None,
+    settings: dict[str, Any] | None = None,
 ) -> None:
     """Train an offline agent on a dataset; metrics.csv, config.json and model.d3 go to the run directory."""
     from droneoffline import runs  # noqa: PLC0415
     from droneoffline import train as training  # noqa: PLC0415
+    from droneoffline.algos import registry  # noqa: PLC0415
 
     quiet_d3rlpy()
+    settings = settings or {}
     with user_errors("interrupted"), terminate_as_interrupt():
+        where = training.check_device(device or training.default_device())
         if resume is not None:
             cfg = runs.load_config(resume)
+            given = dict(
+                algo=algo,
+                steps=steps,
+                seed=seed,
+                preset=preset,
+                eval_every=eval_every,
+                eval_episodes=eval_episodes,
+                overrides=overrides,
+                **settings,
+            )
+            if dataset is not None and resolve_alias(dataset) != cfg.dataset:
+                given["dataset"] = dataset
+            _check_resume(cfg, given)
+            if out is not None and out != resume:
+                raise runs.TrainingError("--out with --resume: a run resumes in its own folder")
             run_dir = resume
         else:
-            if not dataset:
-                raise runs.TrainingError("--dataset is required (or --resume RUN)")
+            if not algo or not dataset:
+                raise runs.TrainingError("--algo and --dataset are required (or --resume RUN)")
+            algorithm = registry.get(algo, offline=True)
             cfg = runs.RunConfig.resolve(
                 algo,
                 dataset,
-                preset=preset,
+                preset=preset or "cpu",
                 steps=steps,
-                seed=seed,
-                teacher=teacher,
-                advice_weight=advice_weight,
-                initial_temperature=initial_temperature,
-                temp_learning_rate=temp_learning_rate,
-                action_samples=action_samples,
-                aggregate_every=aggregate_every,
-                aggregate_episodes=aggregate_episodes,
-                aggregate_from=aggregate_from,
+                seed=seed or 0,
                 eval_every=eval_every,
                 eval_episodes=eval_episodes,
-                device=device or _default_device(),
+                settings=settings,
+                overrides=registry.parse_overrides(algorithm, overrides or []),
             )
             run_dir = out or runs.default_run_dir(cfg)
         typer.echo(f"run {run_dir}: {cfg.algo} on {cfg.dataset}, {cfg.steps} steps, preset {cfg.preset}")
         with tqdm(total=cfg.steps, desc=f"{cfg.algo} {cfg.task}", unit="step", disable=None) as bar:
-            shown = {"step": 0}
 
             def progress(step: int, last: dict[str, float]) -> None:
-                bar.update(step - shown["step"])
-                shown["step"] = step
+                bar.update(step - bar.n)
                 if step % 50 == 0:
                     keys = ("critic_loss", "actor_loss", "loss", "r_int", "normalized_score")
                     bar.set_postfix({k: f"{last[k]:.3g}" for k in keys if k in last})
 
             try:
-                result = training.train(cfg, run_dir, resume=resume is not None, on_step=progress)
+                result = training.train(
+                    cfg, run_dir, resume=resume is not None, on_step=progress, device=where
+                )
             except KeyboardInterrupt:
                 typer.echo(
                     f"interrupted; the last checkpoint is in {run_dir}; continue with "
-                    f"`droneoffline train --algo {cfg.algo} --resume {run_dir}`",
+                    f"`droneoffline train --resume {run_dir}`",
                     err=True,
                 )
                 raise typer.Exit(130) from None
@@ -109,6 +137,12 @@ def train(
     )
 
 
+def resolve_alias(dataset: str) -> str:
+    from droneoffline.data import resolve  # noqa: PLC0415  (minari)
+
+    return resolve(dataset).alias
+
+
 def evaluate(
     run: Annotated[Path, typer.Argument(help="A run directory made by `droneoffline train`.")],
     episodes: Annotated[int, typer.Option(min=1, help="Seeded evaluation episodes.")] = 10,
@@ -116,13 +150,17 @@ def evaluate(
     save: Annotated[
         bool, typer.Option(help="Keep the result in RUN/evaluations.json (for `results --evaluation N`).")
     ] = True,
+    device: Annotated[
+        str | None, typer.Option(help="cpu or cuda:N (default: cuda:0 if there is one).")
+    ] = None,
 ) -> None:
     """Mean and std of return, normalised score, success and crash rates of a trained run."""
     from droneoffline.evaluate import evaluate_run, save_evaluation  # noqa: PLC0415
+    from droneoffline.train import check_device, default_device  # noqa: PLC0415
 
     quiet_d3rlpy()
     with user_errors():
-        result = evaluate_run(run, episodes)
+        result = evaluate_run(run, episodes, device=check_device(device or default_device()))
     if save:
         try:
             save_evaluation(run, result)
@@ -147,13 +185,17 @@ def probe(
     ] = None,
     samples: Annotated[int, typer.Option(min=1, help="Dataset states to probe.")] = 2048,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    device: Annotated[
+        str | None, typer.Option(help="cpu or cuda:N (default: cuda:0 if there is one).")
+    ] = None,
 ) -> None:
     """The critic's Q at the data's, the teacher's, the policy's, uniform and bound actions."""
-    from droneoffline.evaluate import probe_critic  # noqa: PLC0415
+    from droneoffline.experiments.diagnostics import probe_critic  # noqa: PLC0415
+    from droneoffline.train import check_device, default_device  # noqa: PLC0415
 
     quiet_d3rlpy()
     with user_errors():
-        result = probe_critic(run, teacher, samples)
+        result = probe_critic(run, teacher, samples, device=check_device(device or default_device()))
     if as_json:
         typer.echo(json.dumps(result))
         return
@@ -196,6 +238,7 @@ def teach(
     from droneoffline.runs import TrainingError  # noqa: PLC0415
     from droneoffline.teach import TeachConfig  # noqa: PLC0415
     from droneoffline.teach import teach as run_teach  # noqa: PLC0415
+    from droneoffline.train import default_device  # noqa: PLC0415
 
     quiet_d3rlpy()
     with user_errors("interrupted"):
@@ -216,7 +259,7 @@ def teach(
                 eval_every=eval_every,
                 eval_episodes=eval_episodes,
                 early_stop=early_stop,
-                device=device or _default_device(),
+                device=device or default_device(),
             )
             folder = out or Path("teachers") / f"{cfg.task}-sac-{seed}"
         typer.echo(f"teach {folder}: SAC on {cfg.task}, up to {cfg.steps} steps, preset {cfg.preset}")

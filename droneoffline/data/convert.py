@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from droneoffline import heavy
 from droneoffline.errors import DroneOfflineError
 
 
@@ -76,8 +77,7 @@ def to_replay_buffer(dataset: Any, observation_slice: slice | None = None) -> An
 
 def arrays_to_replay_buffer(arrays: dict[str, np.ndarray], observation_slice: slice | None = None) -> Any:
     """A d3rlpy ``ReplayBuffer`` from :func:`episodes_to_arrays`'s arrays."""
-    import d3rlpy  # noqa: PLC0415  (torch is slow to import)
-
+    d3rlpy = heavy.d3rlpy()
     observations = arrays["observations"]
     if observation_slice is not None:
         observations = np.ascontiguousarray(observations[:, observation_slice])

@@ -10,7 +10,10 @@ from typing import Any
 
 import numpy as np
 
+from droneoffline.algos.registry import format_value
 from droneoffline.errors import DroneOfflineError
+from droneoffline.evaluate import saved_evaluations
+from droneoffline.runs import RunConfig
 
 
 @dataclass
@@ -56,8 +59,6 @@ def use_saved_evaluations(runs: list[Run], episodes: int) -> None:
 
     Raises :class:`ResultsError` naming the runs that have none.
     """
-    from droneoffline.evaluate import saved_evaluations  # noqa: PLC0415
-
     missing = []
     for run in runs:
         found = [
@@ -79,40 +80,13 @@ def use_saved_evaluations(runs: list[Run], episodes: int) -> None:
         )
 
 
-#: The settings each algorithm's result depends on, beside its dataset and seed, in flag order.
-_SETTINGS = {
-    "bc": ("steps", "preset"),
-    "cql": ("steps", "preset", "initial_temperature", "temp_learning_rate", "action_samples"),
-    "adv-cql": (
-        "steps",
-        "preset",
-        "initial_temperature",
-        "temp_learning_rate",
-        "action_samples",
-        "teacher",
-        "advice_weight",
-        "aggregate_every",
-        "aggregate_episodes",
-        "aggregate_from",
-    ),
-}
-_SETTINGS["exp-cql"] = _SETTINGS["cql"]
-
-
 def algo_settings(cfg: dict[str, Any]) -> dict[str, Any]:
-    """The settings of a run's config.json that its algorithm uses (evaluation aside).
+    """The settings of a run's config.json that make its result, beside dataset and seed: steps,
+    preset, every setting its algorithm declares and any ``--set`` field (evaluation aside).
 
     A setting an older config.json lacks is the default it was made with.
     """
-    from droneoffline.runs import RunConfig  # noqa: PLC0415
-
-    full = RunConfig(**cfg)
-    return {k: getattr(full, k) for k in _SETTINGS.get(cfg["algo"], ("steps", "preset"))}
-
-
-def format_setting(value: Any) -> str:
-    """A setting as a flag takes it: floats in their shortest form (``0.0001``, ``1``)."""
-    return f"{value:g}" if isinstance(value, float) else str(value)
+    return RunConfig.from_json(cfg).describe()
 
 
 def find_runs(root: Path) -> list[Run]:
@@ -187,7 +161,7 @@ def _groups(runs: list[Run]) -> dict[tuple[str, str, str, str], list[Run]]:
     for r in runs:
         seen = [dict(v) for v in variants[(r.task, r.dataset, r.algo)]]
         varying = [k for k in r.settings if len({repr(v.get(k)) for v in seen}) > 1]
-        label = ", ".join(f"{k}={format_setting(r.settings[k])}" for k in varying)
+        label = ", ".join(f"{k}={format_value(r.settings[k])}" for k in varying)
         groups.setdefault((r.task, r.dataset, r.algo, label), []).append(r)
     return dict(sorted(groups.items()))
 

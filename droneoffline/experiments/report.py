@@ -9,18 +9,19 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+from droneoffline.algos.registry import command_line
 from droneoffline.experiments.plots import (
     ResultsError,
     Run,
     describe_unfinished,
     find_runs,
-    format_setting,
     paired_table,
     plot_learning_curves,
     results_table,
     split_finished,
     use_saved_evaluations,
 )
+from droneoffline.runs import RunConfig
 
 PACKAGES = ("droneoffline", "d3rlpy", "torch", "gymnasium", "minari", "pybullet", "numpy", "ray")
 
@@ -36,19 +37,8 @@ def versions() -> dict[str, str]:
 
 
 def command_of(run: Run) -> str:
-    """The ``droneoffline train`` command that reproduces a run, from its config.json: every
-    setting its algorithm uses (``run.settings``: :func:`~droneoffline.experiments.plots.algo_settings`)."""
-    cfg = json.loads((run.path / "config.json").read_text())
-    parts = [
-        "droneoffline train",
-        f"--algo {cfg['algo']}",
-        f"--dataset {cfg['dataset']}",
-        f"--seed {cfg['seed']}",
-    ]
-    for key, value in run.settings.items():
-        parts.append(f"--{key.replace('_', '-')} {format_setting(value)}")
-    parts += [f"--eval-every {cfg['eval_every']}", f"--eval-episodes {cfg['eval_episodes']}"]
-    return " ".join(parts)
+    """The ``droneoffline train`` command that reproduces a run, from its config.json."""
+    return command_line(RunConfig.from_json(json.loads((run.path / "config.json").read_text())))
 
 
 def write_report(runs_dir: Path, out: Path, evaluation: int | None = None) -> Path:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,27 +49,94 @@ def parse_seeds(text: str) -> list[int]:
 def plan(
     tasks: list[str], algos: list[str], seeds: list[int], dataset_kind: str, out: Path, *, version: int = 0
 ) -> list[PlannedRun]:
-    """Every (task, algo, seed); EXP-CQL trains on the task's ``expert-v0``, the others on
-    ``<dataset_kind>-v<version>``."""
-    from droneoffline import envs  # noqa: PLC0415
-    from droneoffline.algos.presets import check_algo  # noqa: PLC0415
+    """Every (task, algo, seed); an algorithm with a data kind of its own (EXP-CQL: expert)
+    trains on the task's ``<kind>-v0``, the others on ``<dataset_kind>-v<version>``."""
+    from droneoffline import envs  # noqa: PLC0415  (the env registry: PyBullet)
+    from droneoffline.algos import registry  # noqa: PLC0415
 
     runs = []
     for task in tasks:
         name = envs.task_name(task)
         for algo in algos:
-            check_algo(algo)
-            dataset = f"{name}-expert-v0" if algo == "exp-cql" else f"{name}-{dataset_kind}-v{version}"
+            own = registry.get(algo, offline=True).dataset_kind
+            dataset = f"{name}-{own}-v0" if own else f"{name}-{dataset_kind}-v{version}"
             for seed in seeds:
                 runs.append(PlannedRun(name, algo, seed, dataset, out / name / algo / f"seed-{seed}"))
     return runs
 
 
-def run_steps(run: PlannedRun, steps: int | None, preset: str) -> int:
-    """The updates of one run: ``steps``, or the preset's for its task (more for the gate)."""
-    from droneoffline.algos.presets import get_preset  # noqa: PLC0415
+@dataclass(frozen=True)
+class SweepOptions:
+    """What a sweep passes to every run: the preset, updates, evaluation, settings and ``--set``.
 
-    return steps if steps is not None else get_preset(preset).steps_for(run.task)
+    ``settings`` maps setting names to values (None: the default); each algorithm takes the
+    ones it declares. ``overrides`` (``FIELD=VALUE``) go to every algorithm whose config has
+    the field.
+    """
+
+    preset: str = "cpu"
+    steps: int | None = None
+    eval_every: int | None = None
+    eval_episodes: int | None = None
+    settings: dict[str, Any] = field(default_factory=dict)
+    overrides: list[str] = field(default_factory=list)
+
+
+def _overrides_for(algo: str, items: list[str]) -> dict[str, Any]:
+    from droneoffline.algos import registry  # noqa: PLC0415
+
+    algorithm = registry.get(algo)
+    fields = {name for name, _ in registry.settable_fields(algorithm)}
+    return registry.parse_overrides(algorithm, [i for i in items if i.partition("=")[0].strip() in fields])
+
+
+def check_overrides(algos: list[str], items: list[str]) -> None:
+    """Every ``FIELD=VALUE`` must fit at least one of the sweep's algorithms (else one line)."""
+    from droneoffline.algos import registry  # noqa: PLC0415
+
+    for item in items:
+        errors = []
+        for algo in algos:
+            try:
+                registry.parse_overrides(registry.get(algo), [item])
+                break
+            except registry.SettingError as err:
+                errors.append(err)
+        else:
+            raise SweepError(str(errors[0]) if errors else f"--set {item}: no algorithm takes it")
+
+
+def resolve_config(run: PlannedRun, options: SweepOptions) -> Any:
+    from droneoffline.runs import RunConfig  # noqa: PLC0415
+
+    return RunConfig.resolve(
+        run.algo,
+        run.dataset,
+        preset=options.preset,
+        steps=options.steps,
+        seed=run.seed,
+        eval_every=options.eval_every,
+        eval_episodes=options.eval_episodes,
+        settings=options.settings,
+        overrides=_overrides_for(run.algo, options.overrides),
+    )
+
+
+def resolve_configs(runs: list[PlannedRun], options: SweepOptions) -> list[Any]:
+    """Each run's full :class:`~droneoffline.runs.RunConfig`, resolved before any run starts.
+
+    This is where a bad option (an unknown aggregation source, a dataset without reference
+    scores, a teacher that does not load) stops the sweep, rather than inside a Ray task.
+    """
+    check_overrides(sorted({r.algo for r in runs}), options.overrides)
+    cache: dict[tuple[str, str], Any] = {}
+    configs = []
+    for run in runs:
+        key = (run.algo, run.dataset)
+        if key not in cache:
+            cache[key] = resolve_config(run, options)
+        configs.append(replace(cache[key], seed=run.seed))
+    return configs
 
 
 def finished(run_dir: Path, steps: int) -> bool:
@@ -78,83 +145,56 @@ def finished(run_dir: Path, steps: int) -> bool:
     return state.exists() and int(json.loads(state.read_text())["step"]) >= steps
 
 
-#: The run settings a sweep passes to each run and checks against the runs already in its folder.
-CHECKED_FIELDS = (
-    "algo",
-    "dataset",
-    "seed",
-    "preset",
-    "steps",
-    "teacher",
-    "advice_weight",
-    "initial_temperature",
-    "temp_learning_rate",
-    "action_samples",
-    "aggregate_every",
-    "aggregate_episodes",
-    "aggregate_from",
-    "eval_every",
-    "eval_episodes",
-)
-
-
-def resolve_configs(runs: list[PlannedRun], options: dict[str, Any], steps: int | None) -> list[Any]:
-    """Each run's full :class:`~droneoffline.train.RunConfig`, resolved before any run starts.
-
-    This is where a bad option (an unknown aggregation source, a dataset without reference
-    scores, a teacher that does not load) stops the sweep, rather than inside a Ray task.
-    """
-    from droneoffline.runs import RunConfig  # noqa: PLC0415
-
-    cache: dict[tuple[str, str], Any] = {}
-    configs = []
-    for run in runs:
-        key = (run.algo, run.dataset)
-        if key not in cache:
-            cache[key] = RunConfig.resolve(run.algo, run.dataset, steps=steps, **options)
-        configs.append(replace(cache[key], seed=run.seed))
-    return configs
-
-
-def check_existing(runs: list[PlannedRun], options: dict[str, Any], steps: int | None) -> None:
+def check_existing(runs: list[PlannedRun], configs: list[Any]) -> None:
     """Refuse a sweep whose out folder holds a run of the same name made with other settings.
 
     Resuming such a run would train it to its own settings and mix it into the results. A
-    setting an older config.json lacks counts as that setting's default.
+    setting an older config.json lacks counts as the default it was made with.
     """
     from droneoffline.runs import RunConfig  # noqa: PLC0415
 
-    for run, cfg in zip(runs, resolve_configs(runs, options, steps), strict=True):
+    for run, cfg in zip(runs, configs, strict=True):
         path = run.run_dir / "config.json"
         if not path.exists():
             continue
         try:
-            saved = RunConfig(**json.loads(path.read_text()))  # missing fields: their defaults
-        except (OSError, ValueError, TypeError):
+            saved = RunConfig.from_json(json.loads(path.read_text()))
+        except (OSError, ValueError, TypeError, KeyError):
             raise SweepError(
                 f"{path} is not a run config: remove {run.run_dir} or use another --out"
             ) from None
+        mine, theirs = _checked(cfg), _checked(saved)
         diff = [
-            f"{k}={getattr(saved, k)!r} (this sweep: {getattr(cfg, k)!r})"
-            for k in CHECKED_FIELDS
-            if getattr(saved, k) != getattr(cfg, k)
+            f"{k}={theirs.get(k)!r} (this sweep: {mine.get(k)!r})"
+            for k in mine.keys() | theirs.keys()
+            if mine.get(k) != theirs.get(k)
         ]
         if diff:
-            raise SweepError(f"{run.run_dir} was made with {', '.join(diff)}: remove it or use another --out")
+            raise SweepError(
+                f"{run.run_dir} was made with {', '.join(sorted(diff))}: remove it or use another --out"
+            )
 
 
-def _train_one(run: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
-    """The body of one Ray task: train (or resume) one run and evaluate it."""
-    from droneoffline.runs import RunConfig, load_config  # noqa: PLC0415
-    from droneoffline.train import train  # noqa: PLC0415
+def _checked(cfg: Any) -> dict[str, Any]:
+    """What a sweep compares: the run's identity, length, evaluation, settings and ``--set``."""
+    out = {
+        k: getattr(cfg, k)
+        for k in ("algo", "dataset", "seed", "preset", "steps", "eval_every", "eval_episodes")
+    }
+    out.update(cfg.settings)
+    out.update({f"set.{k}": v for k, v in cfg.overrides.items()})
+    return out
 
-    run_dir = Path(run["run_dir"])
-    resume = (run_dir / "state.json").exists()
-    if resume:
-        cfg = load_config(run_dir)
-    else:
-        cfg = RunConfig.resolve(run["algo"], run["dataset"], seed=run["seed"], **options)
-    result = train(cfg, run_dir, resume=resume)
+
+def _train_one(cfg_json: dict[str, Any], run_dir_text: str) -> dict[str, Any]:
+    """The body of one Ray task: train (or resume) one run."""
+    from droneoffline.runs import RunConfig, checkpoint_dir  # noqa: PLC0415
+    from droneoffline.train import default_device, train_or_resume  # noqa: PLC0415
+
+    run_dir = Path(run_dir_text)
+    resume = checkpoint_dir(run_dir) is not None
+    cfg = RunConfig.from_json(cfg_json)
+    result = train_or_resume(cfg, run_dir, device=default_device())
     return {
         "run_dir": str(run_dir),
         "task": cfg.task,
@@ -167,8 +207,7 @@ def _train_one(run: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
 
 def run_sweep(
     runs: list[PlannedRun],
-    options: dict[str, Any],
-    steps: int | None,
+    options: SweepOptions,
     *,
     address: str | None = None,
     num_cpus: int | None = None,
@@ -176,7 +215,7 @@ def run_sweep(
 ) -> list[dict]:
     """Run the unfinished runs as Ray tasks (one CPU each) and return their results as they finish.
 
-    ``steps`` is every run's number of updates; None takes the preset's for each task.
+    Every run's config is resolved (and checked against the runs already there) first.
     """
     try:
         import ray  # noqa: PLC0415
@@ -184,9 +223,9 @@ def run_sweep(
         raise SweepError(
             "sweeps run on Ray, which is not installed: pip install 'droneoffline[ray]'"
         ) from None
-    check_existing(runs, options, steps)
-    preset = str(options.get("preset") or "cpu")
-    todo = [r for r in runs if not finished(r.run_dir, run_steps(r, steps, preset))]
+    configs = resolve_configs(runs, options)
+    check_existing(runs, configs)
+    todo = [(r, c) for r, c in zip(runs, configs, strict=True) if not finished(r.run_dir, c.steps)]
     if not todo:
         return []
     env_vars = {k: os.environ[k] for k in ("MINARI_DATASETS_PATH",) if k in os.environ}
@@ -205,10 +244,7 @@ def run_sweep(
         raise SweepError(f"cannot start Ray{' at ' + address if address else ''}: {err}") from None
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_train_one)
-        pending = {
-            task.remote({**asdict(r), "run_dir": str(r.run_dir)}, {**options, "steps": steps}): r
-            for r in todo
-        }
+        pending = {task.remote(c.to_json(), str(r.run_dir)): r for r, c in todo}
         results = []
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)

@@ -17,7 +17,7 @@ import numpy as np
 
 from droneoffline.experiments.sweep import finished
 from droneoffline.runs import RunConfig
-from droneoffline.train import train
+from droneoffline.train import train_or_resume
 
 
 def run_transfer(
@@ -46,7 +46,7 @@ def run_transfer(
                 eval_episodes=eval_episodes,
                 init_from=init_from,
             )
-            train(cfg, run_dir, resume=(run_dir / "state.json").exists())
+            train_or_resume(cfg, run_dir)
 
     finetuned = []
     for algo in algos:

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from droneoffline import heavy
 from droneoffline.teachers.base import GaussianTeacher, as_batch
 
 
@@ -33,12 +34,9 @@ class SACTeacher(GaussianTeacher):
     """
 
     def __init__(self, path: str | Path, spec: str | None = None) -> None:
-        import contextlib  # noqa: PLC0415
-        import io  # noqa: PLC0415
+        import torch  # noqa: PLC0415  (heavy)
 
-        with contextlib.redirect_stderr(io.StringIO()):  # d3rlpy's old-gym import banner
-            import d3rlpy  # noqa: PLC0415  (torch: heavy)
-        import torch  # noqa: PLC0415
+        d3rlpy = heavy.d3rlpy()
 
         self.path = Path(path)
         if not self.path.is_file():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import d3rlpy
@@ -10,17 +11,20 @@ import pytest
 import torch
 from d3rlpy.torch_utility import TorchMiniBatch
 
-from droneoffline.algos import ADVCQLConfig, algo_config, get_preset
+from droneoffline.algos import registry
+from droneoffline.algos.torch.adv_cql import AGGREGATE_SEED, ADVCQLConfig
 from droneoffline.data import collect_episodes, load, to_replay_buffer
 from droneoffline.teachers import PIDTeacher, make_teacher
 
-SMALL = get_preset("cpu")
+
+def _config(name: str, **overrides: object) -> object:
+    return registry.get(name).make_config("cpu", {}, overrides)
 
 
 def _build(dataset: str, **overrides: object) -> tuple[d3rlpy.algos.QLearningAlgoBase, object]:
     buffer = to_replay_buffer(load(dataset))
     d3rlpy.seed(3)
-    algo = algo_config("adv-cql", SMALL, **overrides).create()
+    algo = _config("adv-cql", **overrides).create()  # type: ignore[attr-defined]
     algo.build_with_dataset(buffer)
     return algo, buffer
 
@@ -33,7 +37,7 @@ def _fit(algo: d3rlpy.algos.QLearningAlgoBase, buffer: object, n: int) -> list[d
 def test_with_zero_advice_weight_adv_cql_is_exactly_cql(hover_expert: str) -> None:
     buffer = to_replay_buffer(load(hover_expert))
     d3rlpy.seed(3)
-    cql = algo_config("cql", SMALL).create()
+    cql = _config("cql").create()  # type: ignore[attr-defined]
     cql.build_with_dataset(buffer)
     cql_losses = _fit(cql, buffer, 8)
     adv, _ = _build(hover_expert, advice_weight=0.0)
@@ -57,6 +61,7 @@ def test_with_zero_advice_weight_adv_cql_is_exactly_cql(hover_expert: str) -> No
 class CountingTeacher:
     def __init__(self, inner: object) -> None:
         self.inner, self.calls, self.batch_sizes = inner, 0, []
+        self.spec = getattr(inner, "spec", "")
 
     def act(
         self, obs: np.ndarray, deterministic: bool = False, rng: np.random.Generator | None = None
@@ -66,30 +71,88 @@ class CountingTeacher:
         return self.inner.act(obs, deterministic, rng)  # type: ignore[attr-defined]
 
 
-def test_the_teacher_is_queried_on_every_update_and_aggregation_is_exact(hover_expert: str) -> None:
-    algo, buffer = _build(hover_expert, aggregate_every=5, aggregate_episodes=2)
+def _same_episodes(added: list[object], expected: list[object]) -> None:
+    assert len(added) == len(expected)
+    for got, want in zip(added, expected, strict=True):
+        np.testing.assert_array_equal(got.actions, want.actions)  # type: ignore[attr-defined]
+        np.testing.assert_array_equal(got.observations, want.observations[:-1])  # type: ignore[attr-defined]
+
+
+def test_the_teacher_is_queried_on_every_update_and_the_algorithm_aggregates_seeded_episodes(
+    hover_expert: str,
+) -> None:
+    algo, buffer = _build(hover_expert, aggregate_every=5, aggregate_episodes=2, task="hover", advice_seed=4)
     teacher = CountingTeacher(PIDTeacher())
     algo.attach_teacher(teacher)
-    added: list[int] = []
-
-    def aggregator(n: int) -> None:
-        added.append(n)
-        for ep in collect_episodes("hover", "pid", n, seed=100 + len(added), workers=1):
-            buffer.append_episode(
-                d3rlpy.dataset.components.Episode(  # type: ignore[attr-defined]
-                    observations=ep.observations[:-1],
-                    actions=ep.actions,
-                    rewards=ep.rewards[:, None].astype(np.float32),
-                    terminated=bool(ep.terminations[-1]),
-                )
-            )
-
-    algo.attach_aggregator(aggregator)
+    algo.attach_buffer(buffer)  # type: ignore[attr-defined]
     episodes_before = len(buffer.episodes)  # type: ignore[attr-defined]
     _fit(algo, buffer, 12)
     assert teacher.calls == 12 and set(teacher.batch_sizes) == {32}
-    assert added == [2, 2]  # after updates 5 and 10
-    assert len(buffer.episodes) == episodes_before + 4  # type: ignore[attr-defined]
+    assert algo.aggregated == 4  # type: ignore[attr-defined]  # after updates 5 and 10
+    first = AGGREGATE_SEED + 1000 * 4
+    _same_episodes(
+        buffer.episodes[episodes_before:],  # type: ignore[attr-defined]
+        collect_episodes("hover", "pid", 4, seed=first, workers=1),
+    )
+
+
+def test_a_plain_fit_from_python_aggregates_what_train_would(hover_expert: str) -> None:
+    buffer = to_replay_buffer(load(hover_expert))
+    before = len(buffer.episodes)
+    config = ADVCQLConfig(
+        task="hover", teacher="pid:std=0.1", aggregate_every=3, aggregate_episodes=1, batch_size=32
+    )
+    algo = config.create()
+    algo.fit(
+        buffer,
+        n_steps=7,
+        n_steps_per_epoch=7,
+        show_progress=False,
+        save_interval=10**6,
+        logger_adapter=d3rlpy.logging.NoopAdapterFactory(),
+    )
+    assert algo.aggregated == 2 and algo.updates == 7
+    _same_episodes(
+        buffer.episodes[before:], collect_episodes("hover", "pid:std=0.1", 2, seed=AGGREGATE_SEED, workers=1)
+    )
+
+
+def test_adv_cql_config_defaults_are_the_cpu_presets() -> None:
+    preset = registry.get("adv-cql").preset_kwargs("cpu")
+    config = ADVCQLConfig()
+    for key in ("aggregate_every", "aggregate_episodes", "n_action_samples", "advice_weight", "batch_size"):
+        assert getattr(config, key) == preset[key], key
+    assert list(config.posterior_hidden_units) == list(preset["posterior_hidden_units"])
+
+
+def test_compiling_the_graph_is_refused_in_one_line() -> None:
+    with pytest.raises(ValueError, match="cannot compile its graph"):
+        ADVCQLConfig(compile_graph=True).create()
+
+
+def test_the_posterior_learns_nothing_from_terminal_rows(hover_expert: str) -> None:
+    algo, buffer = _build(hover_expert)
+    algo.attach_teacher(PIDTeacher())
+    impl = algo._impl
+    np.random.seed(2)  # noqa: NPY002
+    numpy_batch = buffer.sample_transition_batch(64)  # type: ignore[attr-defined]
+    batch = TorchMiniBatch.from_batch(
+        numpy_batch, gamma=0.99, compute_returns_to_go=False, device=impl.device
+    )
+    terminal = torch.zeros_like(batch.terminals)
+    terminal[::2] = 1.0
+    batch = dataclasses.replace(batch, terminals=terminal)
+    state = impl.random_state()
+    impl.compute_advice(batch, train=False)
+    loss = impl.last_advice["posterior_loss"]
+    garbage = batch.next_observations.clone()
+    garbage[::2] = 7.0  # what a terminal row's next observation holds must not matter
+    impl.set_random_state(state)
+    impl.compute_advice(dataclasses.replace(batch, next_observations=garbage, numpy_batch=None), train=False)
+    assert impl.last_advice["posterior_loss"] == pytest.approx(loss, rel=1e-6)
+    impl.set_random_state(state)
+    impl.compute_advice(dataclasses.replace(batch, terminals=torch.zeros_like(terminal)), train=False)
+    assert impl.last_advice["posterior_loss"] != pytest.approx(loss, rel=1e-6)  # they would count otherwise
 
 
 class PolicyMeanTeacher:
@@ -137,20 +200,25 @@ def test_advice_is_larger_where_the_learner_acts_like_the_teacher(hover_expert: 
     assert (r_match > r_mismatch).float().mean() > 0.5  # for most transitions, not only on average
 
 
-def test_save_load_reattach_gives_the_same_predictions(hover_expert: str, tmp_path: Path) -> None:
-    algo, buffer = _build(hover_expert)
-    algo.attach_teacher(make_teacher("pid"))
+def test_save_and_load_keep_every_weight_and_make_the_teacher_from_its_spec(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    algo, buffer = _build(hover_expert, teacher="pid")
     _fit(algo, buffer, 3)
     obs = buffer.episodes[0].observations[:16]  # type: ignore[attr-defined]
     algo.save(str(tmp_path / "m.d3"))
     loaded = d3rlpy.load_learnable(str(tmp_path / "m.d3"))
-    assert isinstance(loaded.config, ADVCQLConfig) and loaded._impl.teacher is None  # not pickled
+    assert isinstance(loaded.config, ADVCQLConfig) and loaded._impl.teacher.spec == make_teacher("pid").spec
     np.testing.assert_array_equal(loaded.predict(obs), algo.predict(obs))
-    with pytest.raises(RuntimeError, match="needs a teacher"):
-        loaded.update(buffer.sample_transition_batch(32))  # type: ignore[attr-defined]
-    loaded.attach_teacher(make_teacher("pid"))
+    for name in ("posterior", "policy", "q_funcs"):
+        mine, theirs = getattr(algo._impl._modules, name), getattr(loaded._impl._modules, name)
+        for p, q in zip(mine.parameters(), theirs.parameters(), strict=True):
+            assert torch.equal(p, q), name
     loaded.update(buffer.sample_transition_batch(32))  # type: ignore[attr-defined]
-    for p, q in zip(
-        loaded._impl._modules.posterior.parameters(), algo._impl._modules.posterior.parameters(), strict=True
-    ):
-        assert p.shape == q.shape
+
+    bare, _ = _build(hover_expert)  # no teacher in the config: the spec is not made up
+    bare.save(str(tmp_path / "bare.d3"))
+    reloaded = d3rlpy.load_learnable(str(tmp_path / "bare.d3"))
+    assert reloaded._impl.teacher is None
+    with pytest.raises(RuntimeError, match="needs a teacher"):
+        reloaded.update(buffer.sample_transition_batch(32))  # type: ignore[attr-defined]

@@ -7,15 +7,15 @@ from pathlib import Path
 import d3rlpy
 import numpy as np
 import pytest
+import torch
 
-from droneoffline.algos import ALGOS
+from droneoffline.algos import registry
 from droneoffline.data import load, to_replay_buffer
 from droneoffline.runs import RunConfig
-from droneoffline.teachers import make_teacher
 from droneoffline.train import build_algo
 
 
-@pytest.mark.parametrize("algo_name", ALGOS)
+@pytest.mark.parametrize("algo_name", registry.names(offline=True))
 def test_fit_save_load_predict(algo_name: str, hover_expert: str, tmp_path: Path) -> None:
     cfg = RunConfig.resolve(algo_name, hover_expert, steps=5)
     buffer = to_replay_buffer(load(hover_expert))
@@ -34,7 +34,11 @@ def test_fit_save_load_predict(algo_name: str, hover_expert: str, tmp_path: Path
     algo.save(str(path))
     loaded = d3rlpy.load_learnable(str(path))
     assert type(loaded) is type(algo)
-    if algo_name == "adv-cql":
-        loaded.attach_teacher(make_teacher(cfg.teacher))
+    for name, module in vars(algo.impl.modules).items():
+        if isinstance(module, torch.nn.Module):
+            for p, q in zip(
+                module.parameters(), getattr(loaded.impl.modules, name).parameters(), strict=True
+            ):
+                assert torch.equal(p, q), name
     np.testing.assert_array_equal(loaded.predict(buffer.episodes[0].observations[:8]), after)
     loaded.update(buffer.sample_transition_batch(32))  # a loaded model goes on training

@@ -14,10 +14,13 @@ import h5py
 import minari
 import numpy as np
 import pytest
+import torch
 from conftest import make_dataset
 from minari.data_collector import EpisodeBuffer
 from typer.testing import CliRunner
 
+from droneoffline.algos.registry import SettingError
+from droneoffline.algos.torch.adv_cql import AGGREGATE_SEED
 from droneoffline.cli import app
 from droneoffline.data import collect_episodes, load, parse_dataset_id, write_dataset
 from droneoffline.data.convert import to_arrays, to_replay_buffer
@@ -60,7 +63,7 @@ def test_a_run_writes_config_metrics_and_a_loadable_model(hover_expert: str, tmp
 
 def test_cql_runs_record_their_temperature_and_conservative_weight(hover_expert: str, tmp_path: Path) -> None:
     cfg = RunConfig.resolve(
-        "cql", hover_expert, steps=20, eval_every=10, eval_episodes=1, initial_temperature=0.5
+        "cql", hover_expert, steps=20, eval_every=10, eval_episodes=1, settings={"initial_temperature": 0.5}
     )
     train(cfg, tmp_path / "run")
     rows = _rows(tmp_path / "run")
@@ -86,29 +89,153 @@ def test_a_resumed_run_keeps_the_columns_its_metrics_file_started_with(
     assert [row[0] for row in table[1:]] == ["10", "20"]
 
 
-def test_ctrl_c_keeps_a_checkpoint_and_resume_reaches_the_same_final_step(
+def _weights(run: Path) -> dict[str, torch.Tensor]:
+    _, algo = load_run(run)
+    out = {}
+    for name, module in vars(algo.impl.modules).items():
+        if isinstance(module, torch.nn.Module):
+            out.update({f"{name}.{k}": v for k, v in module.state_dict().items()})
+    return out
+
+
+def _rows_but_time(run: Path) -> list[dict[str, str]]:
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in _rows(run)]
+
+
+@pytest.mark.parametrize(
+    ("algo", "settings"),
+    [("cql", {}), ("adv-cql", {"aggregate_every": 20, "aggregate_episodes": 1})],
+)
+def test_a_run_stopped_at_any_update_resumes_to_the_unbroken_runs_weights_and_metrics(
+    hover_expert: str, tmp_path: Path, algo: str, settings: dict[str, int]
+) -> None:
+    cfg = RunConfig.resolve(algo, hover_expert, steps=30, eval_every=10, eval_episodes=1, settings=settings)
+    whole = tmp_path / "whole"
+    train(cfg, whole)
+    broken = tmp_path / "broken"
+    _train_until_ctrl_c(cfg, broken, 13)  # between two checkpoints, and before the aggregation at 20
+    assert json.loads((broken / "state.json").read_text())["step"] == 13
+    seen: list[int] = []
+    train(cfg, broken, resume=True, on_step=lambda step, _: seen.append(step))
+    assert seen[0] == 14 and seen[-1] == 30
+    a, b = _weights(whole), _weights(broken)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert _rows_but_time(whole) == _rows_but_time(broken)
+    if algo == "adv-cql":
+        assert json.loads((broken / "state.json").read_text()) == {"step": 30, "aggregated_episodes": 1}
+        assert int(_rows(broken)[-1]["transitions"]) > int(_rows(broken)[0]["transitions"])
+
+
+def test_a_folder_that_holds_a_run_is_refused_and_left_as_it_was(hover_expert: str, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    args = ["train", "--algo", "bc", "--dataset", hover_expert, "--steps", "4", "--eval-every", "2"]
+    assert runner.invoke(app, [*args, "--eval-episodes", "1", "--out", str(run)]).exit_code == 0
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    again = runner.invoke(app, [*args, "--steps", "6", "--out", str(run)])
+    assert again.exit_code == 2 and "already holds a run" in again.stderr
+    assert len(again.stderr.strip().splitlines()) == 1
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--device", "cuda:0"], "this torch has no CUDA"),
+        (["--device", "tpu"], "unknown device 'tpu'"),
+        (["--set", "gama=0.9"], "has no field 'gama'; close: gamma"),
+        (["--set", "actor_encoder_factory=x"], "a factory or structured field"),
+        (["--set", "n_action_samples=3"], "use --action-samples instead"),
+        (["--set", "gamma=high"], "--set gamma=high: expected float"),
+        (["--set", "gamma"], "expected FIELD=VALUE"),
+    ],
+)
+def test_a_start_that_fails_is_one_line_and_leaves_no_run_folder(
+    hover_expert: str, tmp_path: Path, extra: list[str], message: str
+) -> None:
+    if "cuda" in extra[-1] and torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    run = tmp_path / "run"
+    result = runner.invoke(
+        app, ["train", "--algo", "cql", "--dataset", hover_expert, *extra, "--out", str(run)]
+    )
+    assert result.exit_code == 2, result.output
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not run.exists()
+
+
+def test_set_reaches_the_config_and_config_json_and_results_keep_it_apart(
     hover_expert: str, tmp_path: Path
 ) -> None:
+    run = tmp_path / "run"
+    args = ["train", "--algo", "cql", "--dataset", hover_expert, "--steps", "2", "--eval-every", "2"]
+    result = runner.invoke(
+        app, [*args, "--eval-episodes", "1", "--set", "gamma=0.9", "--set", "tau=0.01", "--out", str(run)]
+    )
+    assert result.exit_code == 0, result.output
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["set"] == {"gamma": 0.9, "tau": 0.01}
+    config = load_run(run)[1].config
+    assert config.gamma == pytest.approx(0.9) and config.tau == pytest.approx(0.01)
+    # BC's config.json records only what BC uses
+    bc = tmp_path / "bc"
+    assert (
+        runner.invoke(
+            app, ["train", "--algo", "bc", "--dataset", hover_expert, "--steps", "2", "--out", str(bc)]
+        ).exit_code
+        == 0
+    )
+    assert "initial_temperature" not in json.loads((bc / "config.json").read_text())
+
+
+def test_resume_needs_no_other_option_and_refuses_a_differing_one(hover_expert: str, tmp_path: Path) -> None:
+    cfg = RunConfig.resolve("cql", hover_expert, steps=20, eval_every=10, eval_episodes=1)
+    run = tmp_path / "run"
+    _train_until_ctrl_c(cfg, run, 5)
+    differing = runner.invoke(app, ["train", "--resume", str(run), "--steps", "40"])
+    assert differing.exit_code == 2 and "--steps 40 (the run's: 20)" in differing.stderr
+    assert json.loads((run / "state.json").read_text())["step"] == 5
+    same = runner.invoke(app, ["train", "--resume", str(run), "--algo", "cql", "--steps", "20"])
+    assert same.exit_code == 0, same.output
+    assert json.loads((run / "state.json").read_text())["step"] == 20
+
+
+def test_a_run_from_another_machine_loads_on_the_best_device_here(hover_expert: str, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    train(RunConfig.resolve("bc", hover_expert, steps=2, eval_every=2, eval_episodes=1), run)
+    saved = json.loads((run / "config.json").read_text())
+    assert "device" not in saved
+    # a config.json of the first round: flat, every setting of every algorithm, the device it used
+    old = {**saved, "device": "cuda:0", "teacher": "", "advice_weight": 0.1, "initial_temperature": 1.0}
+    (run / "config.json").write_text(json.dumps(old))
+    result = runner.invoke(app, ["evaluate", str(run), "--episodes", "1", "--json", "--no-save"])
+    assert result.exit_code == 0, result.output
+    assert load_run(run)[0].settings == {}
+
+
+def test_init_from_takes_only_the_weights_and_keeps_the_new_runs_settings(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    source = tmp_path / "source"
+    train(RunConfig.resolve("adv-cql", hover_expert, steps=4, eval_every=4, eval_episodes=1), source)
     cfg = RunConfig.resolve(
         "adv-cql",
         hover_expert,
-        steps=30,
-        eval_every=10,
-        eval_episodes=1,
-        aggregate_every=12,
-        aggregate_episodes=1,
+        steps=1,
+        eval_every=0,
+        init_from=str(source),
+        settings={"advice_weight": 0.5, "aggregate_every": 7},
     )
-    run = tmp_path / "run"
-    _train_until_ctrl_c(cfg, run, 15)
-    state = json.loads((run / "state.json").read_text())
-    assert state == {"step": 15, "aggregated_episodes": 1}
-    load_run(run)  # the checkpoint is loadable
-    seen = []
-    train(cfg, run, resume=True, on_step=lambda step, _: seen.append(step))
-    assert seen[0] == 16 and seen[-1] == 30
-    assert [r["step"] for r in _rows(run)] == ["10", "20", "30"]
-    assert json.loads((run / "state.json").read_text()) == {"step": 30, "aggregated_episodes": 2}
-    assert int(_rows(run)[-1]["transitions"]) > int(_rows(run)[0]["transitions"])  # aggregation grew the data
+    fine = tmp_path / "fine"
+    train(cfg, fine)
+    algo = load_run(fine)[1]
+    assert algo.config.advice_weight == 0.5 and algo.config.aggregate_every == 7
+    src = _weights(source)
+    moved = [k for k, v in _weights(fine).items() if k in src and not torch.equal(v, src[k])]
+    assert moved  # one update from the source's weights, not from fresh ones
+    assert all(
+        k.split(".")[0] in ("q_funcs", "targ_q_funcs", "policy", "posterior", "log_temp", "log_alpha")
+        for k in moved
+    )
 
 
 def test_a_loss_that_is_not_finite_stops_with_the_step_and_the_loss_named(tmp_path: Path) -> None:
@@ -155,8 +282,12 @@ def test_a_dataset_whose_spaces_do_not_match_the_env_is_refused(tmp_path: Path) 
     ("args", "message"),
     [
         (
+            ["train", "--algo", "sax", "--dataset", "hover-expert-v0"],
+            "unknown algo 'sax' (did you mean sac?); valid: bc, cql, exp-cql, adv-cql",
+        ),
+        (
             ["train", "--algo", "sac", "--dataset", "hover-expert-v0"],
-            "unknown algo 'sac'; valid: bc, cql, exp-cql, adv-cql",
+            "sac is trained online with `droneoffline teach`",
         ),
         (["train", "--algo", "cql", "--dataset", "hover-expret-v0"], "no dataset 'hover-expret-v0'"),
         (
@@ -167,7 +298,8 @@ def test_a_dataset_whose_spaces_do_not_match_the_env_is_refused(tmp_path: Path) 
             ["train", "--algo", "cql", "--dataset", "hover-expert-v0", "--preset", "gpu"],
             "unknown preset 'gpu'",
         ),
-        (["train", "--algo", "cql", "--resume", "nowhere"], "not a run directory"),
+        (["train", "--resume", "nowhere"], "not a run directory"),
+        (["train", "--algo", "cql"], "--algo and --dataset are required"),
         (["evaluate", "nowhere"], "not a run directory"),
         (["teach", "--task", "hovr"], "unknown task 'hovr'"),
     ],
@@ -288,7 +420,7 @@ def test_initial_temperature_reaches_the_cql_family_and_the_run_config(
     hover_expert: str, tmp_path: Path
 ) -> None:
     for algo in ("cql", "adv-cql"):
-        cfg = RunConfig.resolve(algo, hover_expert, initial_temperature=0.1)
+        cfg = RunConfig.resolve(algo, hover_expert, settings={"initial_temperature": 0.1})
         assert build_algo(cfg).config.initial_temperature == pytest.approx(0.1)
     assert build_algo(RunConfig.resolve("cql", hover_expert)).config.initial_temperature == 1.0
     run = tmp_path / "run"
@@ -304,7 +436,7 @@ def test_temp_learning_rate_reaches_the_cql_family_and_the_run_config(
 ) -> None:
     assert build_algo(RunConfig.resolve("cql", hover_expert)).config.temp_learning_rate == pytest.approx(1e-4)
     for algo in ("cql", "adv-cql"):
-        cfg = RunConfig.resolve(algo, hover_expert, temp_learning_rate=1e-3)
+        cfg = RunConfig.resolve(algo, hover_expert, settings={"temp_learning_rate": 1e-3})
         assert build_algo(cfg).config.temp_learning_rate == pytest.approx(1e-3)
     run = tmp_path / "run"
     args = ["train", "--algo", "cql", "--dataset", hover_expert, "--steps", "20", "--eval-every", "10"]
@@ -317,14 +449,14 @@ def test_temp_learning_rate_reaches_the_cql_family_and_the_run_config(
 
 
 def test_action_samples_reach_the_cql_family_and_the_run_config(hover_expert: str, tmp_path: Path) -> None:
-    assert RunConfig.resolve("cql", hover_expert).action_samples == 4  # the cpu preset's
-    assert RunConfig.resolve("cql", hover_expert, preset="paper").action_samples == 10
+    assert RunConfig.resolve("cql", hover_expert).settings["action_samples"] == 4  # the cpu preset's
+    assert RunConfig.resolve("cql", hover_expert, preset="paper").settings["action_samples"] == 10
     for algo in ("cql", "exp-cql", "adv-cql"):
-        cfg = RunConfig.resolve(algo, hover_expert, action_samples=10)
+        cfg = RunConfig.resolve(algo, hover_expert, settings={"action_samples": 10})
         assert build_algo(cfg).config.n_action_samples == 10
     assert build_algo(RunConfig.resolve("cql", hover_expert)).config.n_action_samples == 4
-    with pytest.raises(TrainingError, match="action samples must be at least 1, got 0"):
-        RunConfig.resolve("cql", hover_expert, action_samples=0)
+    with pytest.raises(SettingError, match="--action-samples must be at least 1, got 0"):
+        RunConfig.resolve("cql", hover_expert, settings={"action_samples": 0})
     run = tmp_path / "run"
     args = ["train", "--algo", "cql", "--dataset", hover_expert, "--steps", "2", "--eval-every", "0"]
     result = runner.invoke(app, [*args, "--action-samples", "7", "--out", str(run)])
@@ -336,13 +468,11 @@ def test_action_samples_reach_the_cql_family_and_the_run_config(hover_expert: st
     assert bad.exit_code == 2 and not (tmp_path / "bad").exists()
     # a config.json from before the option was made with the preset's count
     del saved["action_samples"]
-    assert RunConfig(**saved).action_samples == 4
-    assert RunConfig(**{**saved, "preset": "paper"}).action_samples == 10
+    assert RunConfig.from_json(saved).settings["action_samples"] == 4
+    assert RunConfig.from_json({**saved, "preset": "paper"}).settings["action_samples"] == 10
 
 
 def test_aggregating_from_the_dataset_rolls_out_its_recorded_noise(tmp_path: Path) -> None:
-    from droneoffline.train import AGGREGATE_SEED, _Aggregator  # noqa: PLC0415
-
     did = parse_dataset_id("hover-medium-v1")
     noisy = collect_episodes("hover", "pid:std=0.1", 2, noise=0.6, noise_mode="truncate", workers=1)
     write_dataset(
@@ -356,11 +486,14 @@ def test_aggregating_from_the_dataset_rolls_out_its_recorded_noise(tmp_path: Pat
     )
     added = {}
     for source in ("teacher", "dataset"):
-        cfg = RunConfig.resolve("adv-cql", did.alias, aggregate_from=source)
-        assert cfg.aggregate_from == source
+        cfg = RunConfig.resolve("adv-cql", did.alias, settings={"aggregate_from": source})
+        assert cfg.settings["aggregate_from"] == source
         buffer = to_replay_buffer(load(did))
         before = buffer.transition_count
-        _Aggregator(cfg, buffer)(1)
+        algo = build_algo(cfg)
+        algo.build_with_dataset(buffer)
+        algo.attach_buffer(buffer)
+        algo.aggregate(1)
         assert buffer.transition_count > before
         added[source] = np.asarray(buffer.episodes[-1].actions)
     same = collect_episodes(
@@ -372,5 +505,8 @@ def test_aggregating_from_the_dataset_rolls_out_its_recorded_noise(tmp_path: Pat
     result = runner.invoke(
         app, ["train", "--algo", "adv-cql", "--dataset", did.alias, "--aggregate-from", "nowhere"]
     )
-    assert result.exit_code != 0 and "unknown aggregation source 'nowhere'" in result.output
+    assert (
+        result.exit_code == 2
+        and "--aggregate-from 'nowhere' is not one of: teacher, dataset" in result.stderr
+    )
     assert "Traceback" not in result.output

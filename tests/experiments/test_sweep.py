@@ -73,7 +73,7 @@ def test_a_sweep_passes_the_algorithm_settings_to_every_run_and_checks_them(tmp_
     base = ["sweep", "--tasks", "hover", "--algos", "cql,adv-cql", "--seeds", "0", "--steps", "2"]
     base += ["--eval-every", "2", "--eval-episodes", "1", "--num-cpus", "1", "--out", str(out)]
     typo = runner.invoke(app, [*base, "--aggregate-from", "teachr"])
-    assert typo.exit_code == 2 and "unknown aggregation source 'teachr'" in typo.stderr
+    assert typo.exit_code == 2 and "--aggregate-from 'teachr' is not one of: teacher, dataset" in typo.stderr
     assert not out.exists()  # refused before any run started
     settings = ["--initial-temperature", "0.5", "--temp-learning-rate", "0", "--advice-weight", "0.2"]
     settings += ["--aggregate-every", "0", "--aggregate-from", "dataset", "--action-samples", "3"]
@@ -81,12 +81,11 @@ def test_a_sweep_passes_the_algorithm_settings_to_every_run_and_checks_them(tmp_
     assert result.exit_code == 0, result.output
     for algo in ("cql", "adv-cql"):
         cfg = json.loads((out / "hover" / algo / "seed-0" / "config.json").read_text())
-        assert (cfg["initial_temperature"], cfg["temp_learning_rate"], cfg["advice_weight"]) == (
-            0.5,
-            0.0,
-            0.2,
-        )
-        assert (cfg["aggregate_every"], cfg["aggregate_from"], cfg["action_samples"]) == (0, "dataset", 3)
+        assert (cfg["initial_temperature"], cfg["temp_learning_rate"], cfg["action_samples"]) == (0.5, 0.0, 3)
+        if algo == "adv-cql":
+            assert (cfg["advice_weight"], cfg["aggregate_every"], cfg["aggregate_from"]) == (0.2, 0, "dataset")
+        else:  # a run records only the settings its algorithm uses
+            assert not {"advice_weight", "aggregate_every", "aggregate_from", "teacher"} & set(cfg)
         with (out / "hover" / algo / "seed-0" / "metrics.csv").open() as f:
             assert [float(row["temp"]) for row in csv.DictReader(f)] == [pytest.approx(0.5)]  # rate 0
     plain = runner.invoke(app, base)  # the same folder without the settings: refused, not mixed in

@@ -74,6 +74,14 @@ class ADVCQLImpl(CQLImpl):
     def attach_teacher(self, teacher: BatchTeacher | None) -> None:
         self._teacher = teacher
 
+    def random_state(self) -> dict[str, Any]:
+        """The advice's generators, for an exact resume."""
+        return {"advice_torch": self._torch_gen.get_state(), "advice_numpy": self._np_rng.bit_generator.state}
+
+    def set_random_state(self, state: dict[str, Any]) -> None:
+        self._torch_gen.set_state(state["advice_torch"])
+        self._np_rng.bit_generator.state = state["advice_numpy"]
+
     @property
     def teacher(self) -> BatchTeacher | None:
         return self._teacher
@@ -107,17 +115,18 @@ class ADVCQLImpl(CQLImpl):
             teacher_np = self._teacher.act(obs_np, deterministic=False, rng=self._np_rng)
             teacher = torch.as_tensor(np.asarray(teacher_np, dtype=np.float32), device=next_obs.device)
 
+        # a terminal row's next observation is d3rlpy's all-zero stand-in, not a state: the
+        # posterior learns only from the others (and r_int is zero there)
+        live = 1.0 - batch.terminals
         with torch.set_grad_enabled(train):
             log_q = self._modules.posterior.log_prob(student, teacher, next_obs)
-            posterior_loss = -log_q.mean()
+            posterior_loss = -(log_q * live).sum() / live.sum().clamp(min=1.0)
         if train:
             self._modules.posterior_optim.zero_grad()
             posterior_loss.backward()
             self._modules.posterior_optim.step()
 
-        r_int = (log_q.detach() - log_pi).clamp(-self._advice_clip, self._advice_clip) * (
-            1.0 - batch.terminals
-        )
+        r_int = (log_q.detach() - log_pi).clamp(-self._advice_clip, self._advice_clip) * live
         self.last_advice = {"posterior_loss": float(posterior_loss.detach()), "r_int": float(r_int.mean())}
         return r_int
 
