@@ -83,7 +83,11 @@ def test_a_sweep_passes_the_algorithm_settings_to_every_run_and_checks_them(tmp_
         cfg = json.loads((out / "hover" / algo / "seed-0" / "config.json").read_text())
         assert (cfg["initial_temperature"], cfg["temp_learning_rate"], cfg["action_samples"]) == (0.5, 0.0, 3)
         if algo == "adv-cql":
-            assert (cfg["advice_weight"], cfg["aggregate_every"], cfg["aggregate_from"]) == (0.2, 0, "dataset")
+            assert (cfg["advice_weight"], cfg["aggregate_every"], cfg["aggregate_from"]) == (
+                0.2,
+                0,
+                "dataset",
+            )
         else:  # a run records only the settings its algorithm uses
             assert not {"advice_weight", "aggregate_every", "aggregate_from", "teacher"} & set(cfg)
         with (out / "hover" / algo / "seed-0" / "metrics.csv").open() as f:
