@@ -47,6 +47,7 @@ lint: install
 	$(BIN)/ruff check droneoffline tests
 	$(BIN)/ruff format --check droneoffline tests
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 format: install
 	$(BIN)/ruff format droneoffline tests
@@ -54,6 +55,7 @@ format: install
 
 type: install
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 bench: install
 	$(BIN)/droneoffline bench env --task hover

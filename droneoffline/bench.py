@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -11,9 +12,18 @@ import pybullet as p
 import pybullet_data
 
 from droneoffline import envs
+from droneoffline.algos import load_d3rlpy, registry
+from droneoffline.algos.networks import BATCH_SIZE, HIDDEN_UNITS
+from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset
+from droneoffline.data.collect import default_workers
+from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_arrays
+from droneoffline.data.storage import minari_root
 from droneoffline.envs import physics
 from droneoffline.envs.base import urdf_path
+from droneoffline.experiments.sweep import SweepOptions, plan, run_sweep
+from droneoffline.runs import RunConfig
 from droneoffline.teachers import PIDTeacher
+from droneoffline.train import train
 
 
 def bench_env(task: str = "hover", steps: int = 20_000, seed: int = 0) -> dict[str, Any]:
@@ -96,11 +106,6 @@ def bench_collect(task: str = "hover", episodes: int = 200, workers: int | None 
     Written under a temporary datasets root that is removed afterwards; reference scores
     are not computed (they are per task, not per dataset).
     """
-    import tempfile  # noqa: PLC0415
-
-    from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset  # noqa: PLC0415
-    from droneoffline.data.collect import default_workers  # noqa: PLC0415
-    from droneoffline.data.storage import minari_root  # noqa: PLC0415
 
     workers = workers or default_workers()
     name = envs.task_name(task)
@@ -132,8 +137,6 @@ def bench_collect(task: str = "hover", episodes: int = 200, workers: int | None 
 
 
 def _bench_buffer(episodes: int = 20) -> Any:
-    from droneoffline.data import collect_episodes  # noqa: PLC0415
-    from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_arrays  # noqa: PLC0415
 
     eps = collect_episodes("hover", "pid:std=0.1", episodes, seed=0, workers=1)
     return arrays_to_replay_buffer(episodes_to_arrays(eps))
@@ -172,11 +175,8 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
     sampled before timing, so the figures are the updates alone, and the algorithms are
     timed in turns (four rounds) so that their ratios come from the same conditions.
     """
-    import torch  # noqa: PLC0415
-    from d3rlpy.models.encoders import VectorEncoderFactory  # noqa: PLC0415
-
-    from droneoffline.algos import load_d3rlpy, registry  # noqa: PLC0415
-    from droneoffline.algos.networks import BATCH_SIZE, HIDDEN_UNITS  # noqa: PLC0415
+    import torch  # noqa: PLC0415  (torch: slow to import)
+    from d3rlpy.models.encoders import VectorEncoderFactory  # noqa: PLC0415  (torch: slow to import)
 
     d3rlpy = load_d3rlpy()
 
@@ -236,13 +236,6 @@ def bench_sweep(runs: int = 4, steps: int = 800, workers: int = 2) -> dict[str, 
     The sweep's time includes starting Ray and its workers. Both use the same small
     hover dataset, written first under a temporary datasets root.
     """
-    import tempfile  # noqa: PLC0415
-
-    from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset  # noqa: PLC0415
-    from droneoffline.data.storage import minari_root  # noqa: PLC0415
-    from droneoffline.experiments.sweep import SweepOptions, plan, run_sweep  # noqa: PLC0415
-    from droneoffline.runs import RunConfig  # noqa: PLC0415
-    from droneoffline.train import train  # noqa: PLC0415
 
     with tempfile.TemporaryDirectory() as tmp, minari_root(Path(tmp) / "datasets"):
         did = parse_dataset_id("hover-medium-v0")

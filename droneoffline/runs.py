@@ -14,10 +14,11 @@ import io
 import json
 import pickle
 import random
+import shutil
 import signal
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,7 @@ from droneoffline.data.ids import DatasetId
 from droneoffline.data.reference import ReferenceScores
 from droneoffline.data.storage import metadata
 from droneoffline.errors import DroneOfflineError
-from droneoffline.files import existing_dir, write_text, write_with
+from droneoffline.files import existing_dir, replace_dir, write_text, write_with
 
 METRICS_FIELDS = (
     "step",
@@ -258,6 +259,17 @@ def save_pickle(path: Path, value: Any) -> None:
 
 def load_pickle(path: Path) -> Any:
     return pickle.loads(path.read_bytes())
+
+
+def write_checkpoint(run_dir: Path, fill: Callable[[Path], None]) -> None:
+    """A new ``run_dir/checkpoint/``: ``fill(folder)`` writes a staged folder, which then replaces
+    the old checkpoint whole (a run killed mid-write keeps the old one)."""
+    staged = run_dir / "checkpoint.part"
+    if staged.exists():
+        shutil.rmtree(staged)
+    staged.mkdir()
+    fill(staged)
+    replace_dir(staged, run_dir / "checkpoint")
 
 
 def checkpoint_dir(run_dir: Path) -> Path | None:

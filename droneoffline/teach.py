@@ -24,7 +24,6 @@ import dataclasses
 import json
 import logging
 import math
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -36,7 +35,7 @@ from droneoffline import envs
 from droneoffline.algos import load_d3rlpy, registry
 from droneoffline.data.reference import ReferenceScores, reference_scores
 from droneoffline.evaluate import EVAL_SEED, evaluate_algo
-from droneoffline.files import replace_dir, write_text, write_with
+from droneoffline.files import write_text, write_with
 from droneoffline.runs import (
     Interrupts,
     MetricsLog,
@@ -46,6 +45,7 @@ from droneoffline.runs import (
     load_pickle,
     restore_random_state,
     save_pickle,
+    write_checkpoint,
     write_config,
 )
 from droneoffline.teachers.sac import squashed_sample
@@ -295,15 +295,15 @@ class _TeachRun:
         if self.cfg.checkpoint_every and self.step % self.cfg.checkpoint_every == 0:
             policy = self.sac.impl.modules.policy.state_dict()
             write_with(out / "policies" / f"step-{self.step:07d}.pt", lambda tmp: torch.save(policy, tmp))
-        staged = out / "checkpoint.part"
-        if staged.exists():
-            shutil.rmtree(staged)
-        staged.mkdir()
-        self.sac.save(str(staged / "model.d3"))
-        self.record.save(staged / "buffer.npz")
         state = {key: getattr(self, key) for key in ("step", "episode", "sums", "counted", "streak")}
-        save_pickle(staged / "state.pkl", {**state, "random": capture_random_state({"explore": self.rng})})
-        replace_dir(staged, out / "checkpoint")
+        state["random"] = capture_random_state({"explore": self.rng})
+
+        def fill(folder: Path) -> None:
+            self.sac.save(str(folder / "model.d3"))
+            self.record.save(folder / "buffer.npz")
+            save_pickle(folder / "state.pkl", state)
+
+        write_checkpoint(out, fill)
         write_with(out / "model.d3", lambda tmp: self.sac.save(str(tmp)))
         write_text(out / "state.json", json.dumps({"step": self.step, "episodes": self.episode}))
 

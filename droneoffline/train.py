@@ -24,7 +24,7 @@ from droneoffline import envs
 from droneoffline.algos import load_d3rlpy
 from droneoffline.data import load, parse_dataset_id, to_replay_buffer
 from droneoffline.evaluate import evaluate_policy
-from droneoffline.files import replace_dir, write_text, write_with
+from droneoffline.files import write_text, write_with
 from droneoffline.runs import (
     Interrupts,
     MetricsLog,
@@ -37,6 +37,7 @@ from droneoffline.runs import (
     load_pickle,
     restore_random_state,
     save_pickle,
+    write_checkpoint,
     write_config,
 )
 
@@ -151,11 +152,6 @@ class _Run:
 
     def checkpoint(self) -> None:
         out = self.run_dir
-        staged = out / "checkpoint.part"
-        if staged.exists():
-            shutil.rmtree(staged)
-        staged.mkdir()
-        self.algo.save(str(staged / "model.d3"))
         state = {
             "step": self.step,
             "sums": self.sums,
@@ -163,8 +159,12 @@ class _Run:
             "algo": self.algo.run_state() if hasattr(self.algo, "run_state") else None,
             "random": capture_random_state({"batches": self.batches}),
         }
-        save_pickle(staged / "state.pkl", state)
-        replace_dir(staged, out / "checkpoint")
+
+        def fill(folder: Path) -> None:
+            self.algo.save(str(folder / "model.d3"))
+            save_pickle(folder / "state.pkl", state)
+
+        write_checkpoint(out, fill)
         write_with(out / "model.d3", lambda tmp: self.algo.save(str(tmp)))
         aggregated = getattr(self.algo, "aggregated", 0)
         write_text(out / "state.json", json.dumps({"step": self.step, "aggregated_episodes": aggregated}))

@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 
 from droneoffline.bench import bench_collect, bench_env
 from droneoffline.cli import app
+from droneoffline.data.suite import read_checksums
 
 
 @pytest.mark.slow
@@ -34,4 +35,6 @@ def test_the_whole_suite_rebuilds_to_the_committed_checksums(
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "suite"))
     result = CliRunner().invoke(app, ["datasets", "build", "--all", "--recipes", str(recipes)])
     assert result.exit_code == 0, result.output
-    assert result.stdout.count("matches checksums") == 20
+    recorded = read_checksums(recipes)
+    assert len(recorded) == len(list(recipes.glob("*.toml")))  # every recipe has its checksum
+    assert result.stdout.count("matches checksums") == len(recorded), result.stdout

@@ -43,7 +43,7 @@ def load_d3rlpy() -> Any:
 def __getattr__(name: str) -> Any:
     if name in ("ADVCQL", "ADVCQLConfig"):
         load_d3rlpy()
-        from droneoffline.algos.torch import adv_cql as model  # noqa: PLC0415
+        from droneoffline.algos.torch import adv_cql as model  # noqa: PLC0415  (torch: slow to import)
 
         return getattr(model, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import logging
 import signal
 import threading
 from collections.abc import Callable, Iterator
@@ -68,15 +69,13 @@ def terminate_as_interrupt() -> Iterator[None]:
 
 def quiet_d3rlpy() -> None:
     """d3rlpy logs INFO lines (signatures, action size) to stdout through structlog; keep warnings."""
-    import logging  # noqa: PLC0415
-
-    import structlog  # noqa: PLC0415
+    import structlog  # noqa: PLC0415  (d3rlpy's logger, configured once d3rlpy is used)
 
     structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
 
 
 def _setting_help(setting: Setting, algos: list[Algorithm]) -> str:
-    from droneoffline.algos.registry import format_value  # noqa: PLC0415
+    from droneoffline.algos.registry import format_value  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     users = [a for a in algos if a.setting(setting.name) is not None]
     defaults = {p: users[0].default(setting, p) for p in PRESETS if p in users[0].presets} if users else {}

@@ -46,7 +46,7 @@ def list_algos(
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object per algorithm.")] = False,
 ) -> None:
     """Every registered algorithm, what trains it and the settings it takes."""
-    from droneoffline.algos import registry  # noqa: PLC0415
+    from droneoffline.algos import registry  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     for name in registry.names():
         info = _describe(name)
@@ -65,7 +65,7 @@ def show(
 ) -> None:
     """One algorithm: its settings with their defaults per preset, the preset's config values and the
     fields that ``--set FIELD=VALUE`` reaches."""
-    from droneoffline.algos import registry  # noqa: PLC0415
+    from droneoffline.algos import registry  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
         info = _describe(name)

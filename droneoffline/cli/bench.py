@@ -46,7 +46,7 @@ def train(
     scale: Annotated[float, typer.Option(min=0.01, help="Multiply the number of timed updates.")] = 1.0,
 ) -> None:
     """Updates per second of BC, CQL, ADV-CQL and SAC, one torch thread; ADV-CQL and CQL time ratios."""
-    from droneoffline.algos import run_preset  # noqa: PLC0415
+    from droneoffline.algos import run_preset  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     with user_errors():

@@ -253,7 +253,7 @@ def gap(
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
 ) -> None:
     """The true value of one step's action: replay episodes, branch, follow the behaviour."""
-    from droneoffline.data.gap import GAMMA, action_gap  # noqa: PLC0415
+    from droneoffline.data.gap import GAMMA, action_gap  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
         did = resolve(dataset_id)

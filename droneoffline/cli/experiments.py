@@ -23,11 +23,12 @@ def render(
     out: Annotated[Path | None, typer.Option(help="GIF to write (e.g. flight.gif).")] = None,
     plot: Annotated[Path | None, typer.Option(help="3-D trajectory PNG to write.")] = None,
     seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
+    device: opt.Device = None,
 ) -> None:
     """A GIF of one episode from the PyBullet camera, and/or a 3-D trajectory plot with the targets."""
-    from droneoffline import envs  # noqa: PLC0415
-    from droneoffline.experiments.render import fly, plot_trajectory, write_gif  # noqa: PLC0415
-    from droneoffline.teachers import make_teacher  # noqa: PLC0415
+    from droneoffline import envs  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.experiments.render import fly, plot_trajectory, write_gif  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.teachers import make_teacher  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     with user_errors():
@@ -36,9 +37,10 @@ def render(
         if out is None and plot is None:
             raise DroneOfflineError("nothing to write: pass --out FLIGHT.gif and/or --plot TRAJECTORY.png")
         if run is not None:
-            from droneoffline.runs import load_run  # noqa: PLC0415
+            from droneoffline.runs import load_run  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+            from droneoffline.train import check_device, default_device  # noqa: PLC0415  (the same)
 
-            cfg, algo = load_run(run)
+            cfg, algo = load_run(run, check_device(device or default_device()))
             name = envs.task_name(task or cfg.task)
 
             def policy(obs):  # type: ignore[no-untyped-def]
@@ -63,7 +65,7 @@ def render(
 
 def _finished_runs(runs_dir: Path) -> list[Run]:
     """The finished runs under ``runs_dir``; the unfinished ones named on stderr; none: exit 2."""
-    from droneoffline.experiments.plots import describe_unfinished, find_runs, split_finished  # noqa: PLC0415
+    from droneoffline.experiments.plots import describe_unfinished, find_runs, split_finished  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     runs, unfinished = split_finished(find_runs(runs_dir))
     if unfinished:
@@ -79,7 +81,7 @@ def plot(
     out: Annotated[Path | None, typer.Option(help="Folder for the PNGs (default: RUNS_DIR/plots).")] = None,
 ) -> None:
     """Learning curves per task: normalised score, mean +- std over seeds, a line per algorithm."""
-    from droneoffline.experiments.plots import plot_learning_curves  # noqa: PLC0415
+    from droneoffline.experiments.plots import plot_learning_curves  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     runs = _finished_runs(runs_dir)
     for path in plot_learning_curves(runs, out or runs_dir / "plots"):
@@ -131,8 +133,8 @@ def results(
     The final score is each run's last periodic evaluation (metrics.csv), or with
     --evaluation N its saved `droneoffline evaluate RUN --episodes N` of the final model.
     """
-    from droneoffline.algos import registry  # noqa: PLC0415
-    from droneoffline.experiments.plots import add_paired, results_table, use_saved_evaluations  # noqa: PLC0415
+    from droneoffline.algos import registry  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.experiments.plots import add_paired, results_table, use_saved_evaluations  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
         if baseline is not None:
@@ -181,9 +183,9 @@ def sweep(
     Each algorithm takes the settings it uses and ignores the others; --set applies to every
     algorithm whose config has the field.
     """
-    from droneoffline.algos import run_preset  # noqa: PLC0415
-    from droneoffline.data import resolve  # noqa: PLC0415
-    from droneoffline.experiments.sweep import SweepOptions, parse_seeds, plan, run_sweep  # noqa: PLC0415
+    from droneoffline.algos import run_preset  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.data import resolve  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.experiments.sweep import SweepOptions, parse_seeds, plan, run_sweep  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     with user_errors("interrupted: finished runs are kept; start the same sweep again to go on"):
@@ -235,7 +237,7 @@ def report(
     ] = None,
 ) -> None:
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
-    from droneoffline.experiments.report import write_report  # noqa: PLC0415
+    from droneoffline.experiments.report import write_report  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
         path = write_report(runs_dir, out, evaluation)
@@ -257,9 +259,9 @@ def transfer(
     ] = 500,
 ) -> None:
     """The offline-transfer study (paper figure 5): fine-tune hover-trained agents on HoverDownfall."""
-    from droneoffline.data import resolve  # noqa: PLC0415
-    from droneoffline.experiments.sweep import parse_seeds  # noqa: PLC0415
-    from droneoffline.experiments.transfer import plot_transfer, run_transfer  # noqa: PLC0415
+    from droneoffline.data import resolve  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.experiments.sweep import parse_seeds  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.experiments.transfer import plot_transfer, run_transfer  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     with user_errors("interrupted: finished runs are kept; the same command goes on"):

@@ -20,7 +20,7 @@ def lineworld(
     iterations: Annotated[int, typer.Option(min=1, help="Iterations of each agent.")] = 600,
 ) -> None:
     """Average return in the 200-state chain and average regret against the number of states."""
-    from droneoffline.experiments.lineworld import LineworldConfig, study, write_outputs  # noqa: PLC0415
+    from droneoffline.experiments.lineworld import LineworldConfig, study, write_outputs  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     try:
         sizes = [int(x) for x in states.split(",") if x.strip()]

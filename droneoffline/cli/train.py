@@ -64,9 +64,9 @@ def train(
     settings: dict[str, Any] | None = None,
 ) -> None:
     """Train an offline agent on a dataset; metrics.csv, config.json and model.d3 go to the run directory."""
-    from droneoffline import runs  # noqa: PLC0415
-    from droneoffline import train as training  # noqa: PLC0415
-    from droneoffline.algos import registry  # noqa: PLC0415
+    from droneoffline import runs  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline import train as training  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.algos import registry  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     settings = settings or {}
@@ -155,8 +155,8 @@ def evaluate(
     ] = None,
 ) -> None:
     """Mean and std of return, normalised score, success and crash rates of a trained run."""
-    from droneoffline.evaluate import evaluate_run, save_evaluation  # noqa: PLC0415
-    from droneoffline.train import check_device, default_device  # noqa: PLC0415
+    from droneoffline.evaluate import evaluate_run, save_evaluation  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.train import check_device, default_device  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     with user_errors():
@@ -190,8 +190,8 @@ def probe(
     ] = None,
 ) -> None:
     """The critic's Q at the data's, the teacher's, the policy's, uniform and bound actions."""
-    from droneoffline.experiments.diagnostics import probe_critic  # noqa: PLC0415
-    from droneoffline.train import check_device, default_device  # noqa: PLC0415
+    from droneoffline.experiments.diagnostics import probe_critic  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.train import check_device, default_device  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     with user_errors():
@@ -235,10 +235,10 @@ def teach(
     device: Annotated[str | None, typer.Option(help="cpu or cuda:N.")] = None,
 ) -> None:
     """Train a SAC teacher online; use it with --teacher sac:PATH in collect and train."""
-    from droneoffline.runs import TrainingError  # noqa: PLC0415
-    from droneoffline.teach import TeachConfig  # noqa: PLC0415
-    from droneoffline.teach import teach as run_teach  # noqa: PLC0415
-    from droneoffline.train import default_device  # noqa: PLC0415
+    from droneoffline.runs import TrainingError  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.teach import TeachConfig  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.teach import teach as run_teach  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.train import default_device  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     with user_errors("interrupted"):

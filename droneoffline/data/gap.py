@@ -101,8 +101,8 @@ def action_gap(
     on_state: Callable[[], None] | None = None,
 ) -> GapReport:
     """Measure the action gap on ``states`` dataset states, ``draws`` noise draws each."""
-    from droneoffline.data.storage import metadata, recorded_noise, recorded_teacher  # noqa: PLC0415
-    from droneoffline.data.suite import episodes_of  # noqa: PLC0415
+    from droneoffline.data.storage import metadata, recorded_noise, recorded_teacher  # noqa: PLC0415  (a cycle: the suite's cards use the gap)
+    from droneoffline.data.suite import episodes_of  # noqa: PLC0415  (a cycle: the suite's cards use the gap)
 
     meta = metadata(did)
     spec = recorded_teacher(meta)

@@ -32,6 +32,7 @@ from droneoffline.data.storage import (
 )
 from droneoffline.data.suite import content_hash, episodes_of
 from droneoffline.errors import DroneOfflineError
+from droneoffline.files import write_with
 
 MANIFEST = "manifest.json"
 _REMOTE = re.compile(r"(hf|gcp)://[A-Za-z0-9][A-Za-z0-9._-]*")
@@ -113,8 +114,8 @@ def pack(did: DatasetId, out: Path | None = None) -> Path:
         "files": {str(p.relative_to(src)): {"sha256": _sha256(p), "bytes": p.stat().st_size} for p in files},
     }
     out = out or Path(f"{did.alias}.tar.gz")
-    tmp = out.with_name(out.name + ".part")
-    try:
+
+    def write(tmp: Path) -> None:
         with tarfile.open(tmp, "w:gz") as tar:
             data = json.dumps(manifest, indent=2).encode()
             info = tarfile.TarInfo(f"{did.alias}/{MANIFEST}")
@@ -122,9 +123,8 @@ def pack(did: DatasetId, out: Path | None = None) -> Path:
             tar.addfile(info, fileobj=io.BytesIO(data))
             for p in files:
                 tar.add(p, arcname=f"{did.alias}/{p.relative_to(src)}")
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+
+    write_with(out, write)
     return out
 
 
@@ -193,7 +193,7 @@ def publish(did: DatasetId, remote: str, token: str | None) -> None:
     if not token:
         raise RemoteError(f"publishing to {remote} needs a token: set HF_TOKEN (or MINARI_TOKEN)")
     _remote_client(remote)
-    import minari  # noqa: PLC0415
+    import minari  # noqa: PLC0415  (minari: slow to import)
 
     with scoped_env("MINARI_REMOTE", remote), minari_root(datasets_root()):
         try:
@@ -209,7 +209,7 @@ def download(did: DatasetId, remote: str) -> Path:
     check_remote(remote)
     ensure_new(did)
     _remote_client(remote)
-    import minari  # noqa: PLC0415
+    import minari  # noqa: PLC0415  (minari: slow to import)
 
     with staging(did) as tmp, minari_root(tmp):
         try:

@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import h5py
 import numpy as np
 
@@ -195,7 +196,7 @@ def write_dataset(
     place, so an interrupted write leaves no dataset under the id (and the temporary folder
     is removed).
     """
-    import minari  # noqa: PLC0415
+    import minari  # noqa: PLC0415  (minari: slow to import)
 
     ensure_new(did)
     if not episodes:
@@ -222,8 +223,6 @@ def write_dataset(
 
 
 def _check_episodes(did: DatasetId, episodes: list[Episode]) -> None:
-    import gymnasium as gym  # noqa: PLC0415
-
     spec = gym.spec(envs.env_id(did.task))
     env = gym.make(spec, disable_env_checker=True)
     obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
@@ -243,7 +242,7 @@ def _check_episodes(did: DatasetId, episodes: list[Episode]) -> None:
 
 def ensure_namespaces(did: DatasetId) -> None:
     """Give the dataset's Minari namespaces their ``namespace_metadata.json`` where it is missing."""
-    from minari.namespace import create_namespace  # noqa: PLC0415
+    from minari.namespace import create_namespace  # noqa: PLC0415  (minari: slow to import)
 
     root = datasets_root()
     for ns in ("droneoffline", f"droneoffline/{did.task}"):
@@ -254,7 +253,7 @@ def ensure_namespaces(did: DatasetId) -> None:
 
 def load(did_or_text: DatasetId | str) -> Any:
     """``minari.load_dataset`` for a local dataset, with errors that name the file."""
-    import minari  # noqa: PLC0415
+    import minari  # noqa: PLC0415  (minari: slow to import)
 
     did = resolve(did_or_text) if isinstance(did_or_text, str) else did_or_text
     path = dataset_path(did) / "data"

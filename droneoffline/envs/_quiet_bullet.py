@@ -17,7 +17,7 @@ def import_pybullet_quietly() -> None:
     try:
         fd = sys.stderr.fileno()
     except (AttributeError, OSError, ValueError):  # stderr replaced (pytest capture, notebooks)
-        import pybullet  # noqa: PLC0415
+        import pybullet  # noqa: PLC0415  (the point: imported with stderr silenced)
 
         return
     sys.stderr.flush()
@@ -25,7 +25,7 @@ def import_pybullet_quietly() -> None:
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, fd)
-        import pybullet  # noqa: PLC0415, F401
+        import pybullet  # noqa: PLC0415, F401  (the point: imported with stderr silenced)
 
         ctypes.CDLL(None).fflush(None)
     finally:

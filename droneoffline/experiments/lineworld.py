@@ -137,10 +137,10 @@ def study(
 
 def write_outputs(result: dict[str, np.ndarray], out: Path, curve_states: int = 200) -> list[Path]:
     """Two PNG figures and a CSV of everything plotted."""
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import stats
 
 from droneoffline.algos.registry import format_value
 from droneoffline.errors import DroneOfflineError
@@ -133,19 +135,30 @@ def describe_unfinished(runs: list[Run]) -> str:
 
 
 def iqm(values: np.ndarray) -> float:
-    """Interquartile mean: the mean of the middle 50% (Agarwal et al., 2021)."""
-    v = np.sort(np.asarray(values, dtype=float))
-    n = len(v)
-    lo, hi = int(np.floor(0.25 * n)), int(np.ceil(0.75 * n))
-    return float(v[lo:hi].mean()) if hi > lo else float(v.mean())
+    """Interquartile mean (Agarwal et al., 2021): the mean of the middle 50%, ``scipy.stats.trim_mean``."""
+    return float(stats.trim_mean(np.asarray(values, dtype=float), 0.25))
 
 
-def bootstrap_ci(values: np.ndarray, stat: object = iqm, n: int = 2000, seed: int = 0) -> tuple[float, float]:
-    """95% percentile bootstrap interval of ``stat`` over seeds."""
-    rng = np.random.default_rng(seed)
+def bootstrap_ci(
+    values: np.ndarray, stat: Callable[..., Any] = iqm, n: int = 2000, seed: int = 0
+) -> tuple[float, float]:
+    """95% percentile-bootstrap interval of ``stat`` over seeds (``scipy.stats.bootstrap``).
+
+    One value has no spread to resample: its interval is the value itself.
+    """
     v = np.asarray(values, dtype=float)
-    samples = [stat(rng.choice(v, size=len(v), replace=True)) for _ in range(n)]  # type: ignore[operator]
-    return float(np.percentile(samples, 2.5)), float(np.percentile(samples, 97.5))
+    if len(v) < 2 or np.all(v == v[0]):
+        return float(stat(v)), float(stat(v))
+    result = stats.bootstrap(
+        (v,),
+        stat,
+        n_resamples=n,
+        confidence_level=0.95,
+        method="percentile",
+        vectorized=False,
+        rng=np.random.default_rng(seed),
+    )
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
 def _groups(runs: list[Run]) -> dict[tuple[str, str, str, str], list[Run]]:
@@ -268,10 +281,10 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
     EXP-CQL trains on the task's expert data whatever the others get; its runs join every
     figure of their task, as the paper's ablation (figure 4) compares them.
     """
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []

@@ -50,7 +50,7 @@ def fly(
 
 
 def write_gif(frames: list[np.ndarray], path: Path, fps: int = 24) -> Path:
-    from PIL import Image  # noqa: PLC0415
+    from PIL import Image  # noqa: PLC0415  (pillow: only GIFs need it)
 
     if not frames:
         raise ValueError("no frames to write")
@@ -62,10 +62,10 @@ def write_gif(frames: list[np.ndarray], path: Path, fps: int = 24) -> Path:
 
 def plot_trajectory(flight: dict[str, object], path: Path, title: str = "") -> Path:
     """The drone's path in 3-D with the targets it was given (and the gate on FlyThruGate)."""
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
 
     pos = np.asarray(flight["positions"])
     targets = np.asarray(flight["targets"])

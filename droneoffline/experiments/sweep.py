@@ -13,7 +13,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from droneoffline import envs
+from droneoffline.algos import registry
 from droneoffline.errors import DroneOfflineError
+from droneoffline.runs import RunConfig, checkpoint_dir
+from droneoffline.train import default_device, train_or_resume
 
 
 class SweepError(DroneOfflineError):
@@ -51,8 +55,6 @@ def plan(
 ) -> list[PlannedRun]:
     """Every (task, algo, seed); an algorithm with a data kind of its own (EXP-CQL: expert)
     trains on the task's ``<kind>-v0``, the others on ``<dataset_kind>-v<version>``."""
-    from droneoffline import envs  # noqa: PLC0415  (the env registry: PyBullet)
-    from droneoffline.algos import registry  # noqa: PLC0415
 
     runs = []
     for task in tasks:
@@ -83,7 +85,6 @@ class SweepOptions:
 
 
 def _overrides_for(algo: str, items: list[str]) -> dict[str, Any]:
-    from droneoffline.algos import registry  # noqa: PLC0415
 
     algorithm = registry.get(algo)
     fields = {name for name, _ in registry.settable_fields(algorithm)}
@@ -92,7 +93,6 @@ def _overrides_for(algo: str, items: list[str]) -> dict[str, Any]:
 
 def check_overrides(algos: list[str], items: list[str]) -> None:
     """Every ``FIELD=VALUE`` must fit at least one of the sweep's algorithms (else one line)."""
-    from droneoffline.algos import registry  # noqa: PLC0415
 
     for item in items:
         errors = []
@@ -107,7 +107,6 @@ def check_overrides(algos: list[str], items: list[str]) -> None:
 
 
 def resolve_config(run: PlannedRun, options: SweepOptions) -> Any:
-    from droneoffline.runs import RunConfig  # noqa: PLC0415
 
     return RunConfig.resolve(
         run.algo,
@@ -151,7 +150,6 @@ def check_existing(runs: list[PlannedRun], configs: list[Any]) -> None:
     Resuming such a run would train it to its own settings and mix it into the results. A
     setting an older config.json lacks counts as the default it was made with.
     """
-    from droneoffline.runs import RunConfig  # noqa: PLC0415
 
     for run, cfg in zip(runs, configs, strict=True):
         path = run.run_dir / "config.json"
@@ -186,10 +184,15 @@ def _checked(cfg: Any) -> dict[str, Any]:
     return out
 
 
-def _train_one(cfg_json: dict[str, Any], run_dir_text: str) -> dict[str, Any]:
-    """The body of one Ray task: train (or resume) one run."""
-    from droneoffline.runs import RunConfig, checkpoint_dir  # noqa: PLC0415
-    from droneoffline.train import default_device, train_or_resume  # noqa: PLC0415
+def _train_one(cfg_json: dict[str, Any], run_dir_text: str, algorithm: Any) -> dict[str, Any]:
+    """The body of one Ray task: train (or resume) one run.
+
+    ``algorithm`` is the run's registry entry, sent along so that an algorithm registered in
+    the driver (a plug-in, a test's toy) exists in the worker's process too.
+    """
+
+    if algorithm.name not in registry.names():
+        registry.register(algorithm)
 
     run_dir = Path(run_dir_text)
     resume = checkpoint_dir(run_dir) is not None
@@ -218,7 +221,7 @@ def run_sweep(
     Every run's config is resolved (and checked against the runs already there) first.
     """
     try:
-        import ray  # noqa: PLC0415
+        import ray  # noqa: PLC0415  (an optional extra)
     except ImportError:
         raise SweepError(
             "sweeps run on Ray, which is not installed: pip install 'droneoffline[ray]'"
@@ -244,7 +247,7 @@ def run_sweep(
         raise SweepError(f"cannot start Ray{' at ' + address if address else ''}: {err}") from None
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_train_one)
-        pending = {task.remote(c.to_json(), str(r.run_dir)): r for r, c in todo}
+        pending = {task.remote(c.to_json(), str(r.run_dir), c.algorithm): r for r, c in todo}
         results = []
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)

@@ -72,10 +72,10 @@ def _series(run: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
 def plot_transfer(runs: list[Path], path: Path) -> Path:
     """Fine-tuning on HoverDownfall, mean +- std over seeds per algorithm: the policy (actor)
     loss against updates (the paper's figure 5) and, beside it, the normalised score."""
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
 
     by_algo: dict[str, list[Path]] = {}
     for run in runs:

@@ -81,7 +81,7 @@ def _policy_from_weights(path: Path, d3rlpy: Any, torch: Any) -> Any:
     The layer sizes are read off the weights' shapes, so no config is needed to rebuild it.
     """
     from d3rlpy.models.builders import create_normal_policy  # noqa: PLC0415  (torch)
-    from d3rlpy.models.encoders import VectorEncoderFactory  # noqa: PLC0415
+    from d3rlpy.models.encoders import VectorEncoderFactory  # noqa: PLC0415  (torch: slow to import)
 
     weights = torch.load(path, map_location="cpu", weights_only=True)
     layers = sorted(

@@ -85,5 +85,5 @@ def test_bench_env_prints_the_spec_keys() -> None:
     result = runner.invoke(app, ["bench", "env", "--task", "hover", "--steps", "500"])
     assert result.exit_code == 0
     row = json.loads(result.stdout)
-    assert row["bench"] == "env" and row["task"] == "hover"
-    assert row["physics_steps_per_s"] == pytest.approx(5 * row["control_steps_per_s"], rel=1e-3)
+    assert row["bench"] == "env" and row["task"] == "hover" and row["steps"] == 500
+    assert row["control_steps_per_s"] > 0 and row["bare_pybullet_control_steps_per_s"] > 0

@@ -1,0 +1,5 @@
+"""``python -m droneoffline.cli``: the ``droneoffline`` command."""
+
+from droneoffline.cli import main
+
+main()
