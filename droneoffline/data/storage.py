@@ -53,9 +53,10 @@ def noise_mode_metadata(mode: str) -> dict[str, str]:
 
 
 def datasets_root() -> Path:
-    """``$MINARI_DATASETS_PATH``, or Minari's default ``~/.minari/datasets``, as an absolute path."""
-    root = os.environ.get("MINARI_DATASETS_PATH")
-    return (Path(root) if root else Path.home() / ".minari" / "datasets").absolute()
+    """Minari's datasets root (``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``), absolute."""
+    from minari.storage.datasets_root_dir import get_dataset_path  # noqa: PLC0415  (minari: slow to import)
+
+    return Path(get_dataset_path()).absolute()
 
 
 def dataset_path(did: DatasetId) -> Path:
@@ -67,13 +68,16 @@ def exists(did: DatasetId) -> bool:
 
 
 def list_local() -> list[DatasetId]:
-    """Every droneoffline dataset under the datasets root, sorted."""
-    base = datasets_root() / "droneoffline"
+    """Every droneoffline dataset under the datasets root (Minari's listing), sorted."""
+    import minari  # noqa: PLC0415  (minari: slow to import)
+
     found = []
-    if base.is_dir():
-        for meta in base.glob("*/*/data/metadata.json"):
-            with contextlib.suppress(DatasetIdError):
-                found.append(parse_dataset_id(f"droneoffline/{meta.parts[-4]}/{meta.parts[-3]}"))
+    with minari_root(datasets_root()), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a folder that is no dataset is not one of ours either
+        ids = minari.list_local_datasets(prefix="droneoffline")
+    for dataset_id in ids:
+        with contextlib.suppress(DatasetIdError):
+            found.append(parse_dataset_id(dataset_id))
     return sorted(found)
 
 
@@ -275,8 +279,38 @@ def load(did_or_text: DatasetId | str) -> Any:
 
 
 def metadata(did: DatasetId) -> dict[str, Any]:
-    path = dataset_path(did) / "data" / "metadata.json"
+    """A dataset's metadata, as Minari reads it (without opening its data)."""
+    from minari.dataset.minari_storage import MinariStorage  # noqa: PLC0415  (minari: slow to import)
+
+    path = dataset_path(did) / "data"
     try:
-        return dict(json.loads(path.read_text()))
-    except (OSError, json.JSONDecodeError) as err:
+        return dict(MinariStorage.read_raw_metadata(path))
+    except (OSError, ValueError) as err:
         raise DatasetFileError(f"metadata of {did.alias!r} at {path} is unreadable: {err}") from None
+
+
+def read_episodes(did: DatasetId) -> list[Episode]:
+    """The episodes of a local dataset as arrays, in order, read through Minari.
+
+    Each episode's reset seed comes from the attribute Minari writes on the episode's group:
+    Minari 0.5.4 records the seed it is given and has no reader for it. Infos are in key order.
+    """
+    dataset = load(did)
+    seeds = _episode_seeds(did, dataset.total_episodes)
+    return [
+        Episode(
+            seed=seeds[ep.id],
+            observations=np.asarray(ep.observations),
+            actions=np.asarray(ep.actions),
+            rewards=np.asarray(ep.rewards),
+            terminations=np.asarray(ep.terminations),
+            truncations=np.asarray(ep.truncations),
+            infos={k: np.asarray(ep.infos[k]) for k in sorted(ep.infos)},
+        )
+        for ep in dataset.iterate_episodes()
+    ]
+
+
+def _episode_seeds(did: DatasetId, episodes: int) -> list[int]:
+    with h5py.File(dataset_path(did) / "data" / "main_data.hdf5", "r") as f:
+        return [int(f[f"episode_{i}"].attrs.get("seed", -1)) for i in range(episodes)]

@@ -23,6 +23,7 @@ from droneoffline.data.storage import (
     load,
     metadata,
     noise_mode_metadata,
+    read_episodes,
     write_dataset,
 )
 from droneoffline.errors import DroneOfflineError
@@ -53,24 +54,8 @@ def _episode_groups(f: h5py.File) -> list[str]:
 
 
 def episodes_of(did: DatasetId) -> list[Episode]:
-    """The episodes of a local dataset as arrays, in order."""
-    path = dataset_path(did) / "data" / "main_data.hdf5"
-    out = []
-    with h5py.File(path, "r") as f:
-        for name in _episode_groups(f):
-            g = f[name]
-            out.append(
-                Episode(
-                    seed=int(g.attrs.get("seed", -1)),
-                    observations=g["observations"][()],
-                    actions=g["actions"][()],
-                    rewards=g["rewards"][()],
-                    terminations=g["terminations"][()],
-                    truncations=g["truncations"][()],
-                    infos={k: g["infos"][k][()] for k in sorted(g["infos"].keys())},
-                )
-            )
-    return out
+    """The episodes of a local dataset as arrays, in order (``storage.read_episodes``)."""
+    return read_episodes(did)
 
 
 def content_hash(did: DatasetId) -> str:
