@@ -274,3 +274,38 @@ def gap(
     ):
         typer.echo(f"  {label:<18}{mean:>+8.2f} +- {se:.2f} (standard error)")
     typer.echo(f"  return noise over the draws (std, mean over states) {report.return_noise:.2f}")
+
+
+@app.command("from-teach")
+def from_teach(
+    run: Annotated[Path, typer.Argument(help="A finished `droneoffline teach` run folder.")],
+    recipes: RecipesOption = None,
+) -> None:
+    """Ship a SAC run's policies and buffer and write the recipes of its four learned-policy datasets.
+
+    Flies every kept policy (20 stochastic episodes each, cached in RUN/checkpoints.json),
+    takes the first that scores 30-50 normalised (else the nearest 40) as the medium
+    checkpoint, ships it and the final policy as teachers sac:<task>-medium and sac:<task>,
+    ships the buffer to <recipes>/replay/<task>-sac.npz, and writes <task>-medium-v2,
+    -medium-replay-v0, -full-replay-v0 and -medium-expert-v2; `datasets build` makes them.
+    """
+    from droneoffline.data.learned import export  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+
+    with user_errors():
+        folder = recipes or default_recipes_dir()
+
+        def progress(row: dict[str, object]) -> None:
+            typer.echo(
+                f"  step {row['step']:>7}  normalised {row['normalized_score']:6.1f}  "
+                f"success {row['success_rate']:.0%}",
+                err=True,
+            )
+
+        chosen = export(run, folder, on_checkpoint=progress)
+    medium = chosen["medium"]
+    note = "" if medium["in_range"] else f" (none in 30-50: nearest {40})"
+    typer.echo(
+        f"{chosen['task']}: medium checkpoint step {medium['step']}, "
+        f"normalised {medium['normalized_score']:.1f}"
+        f"{note}; final policy {chosen['final']['normalized_score']:.1f}; recipes in {folder}"
+    )

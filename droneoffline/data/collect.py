@@ -85,16 +85,46 @@ def rollout(
     reproducible alone, whichever worker runs it.
     """
     rng = np.random.default_rng([seed, 0x5EED])
+    return record_episode(env, seed, lambda obs, _t: behaviour_action(teacher, obs, noise, rng, noise_mode))
+
+
+def replay_episode(env: gym.Env, seed: int, actions: np.ndarray) -> Episode:
+    """The episode that ``actions`` make from ``env.reset(seed=seed)`` (the env is deterministic).
+
+    An episode that ends before its actions do is an error; one whose actions run out first
+    is cut there, its last step marked truncated (a replay buffer's episode in progress).
+    """
+    episode = record_episode(env, seed, lambda _obs, t: actions[t], max_steps=len(actions))
+    if len(episode) < len(actions):
+        raise CollectionError(
+            f"the episode from seed {seed} ended after {len(episode)} of its {len(actions)} actions"
+        )
+    return episode
+
+
+def record_episode(
+    env: gym.Env,
+    seed: int,
+    choose: Callable[[np.ndarray, int], np.ndarray],
+    max_steps: int | None = None,
+) -> Episode:
+    """One episode from ``env.reset(seed=seed)``, ``choose(obs, t)`` giving action t; at most
+    ``max_steps`` steps (the last one then marked truncated)."""
     obs, info = env.reset(seed=seed)
-    observations, actions, rewards, terms, truncs = [obs], [], [], [], []
+    observations: list[np.ndarray] = [obs]
+    actions: list[np.ndarray] = []
+    rewards: list[float] = []
+    terms: list[bool] = []
+    truncs: list[bool] = []
     infos: list[dict] = [info]
     while True:
-        action = behaviour_action(teacher, obs, noise, rng, noise_mode)
+        action = choose(obs, len(actions))
         obs, reward, terminated, truncated, info = env.step(action)
         observations.append(obs)
         actions.append(action)
-        rewards.append(reward)
+        rewards.append(float(reward))
         terms.append(terminated)
+        truncated = truncated or (max_steps is not None and len(actions) >= max_steps and not terminated)
         truncs.append(truncated)
         infos.append(info)
         if terminated or truncated:

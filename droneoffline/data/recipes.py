@@ -15,6 +15,13 @@ first seed; a combined recipe names the datasets it joins::
     task = "hover"                 # hover-medium-expert-v0.toml
     kind = "medium-expert"
     combine = ["hover-medium-v0", "hover-expert-v0"]
+
+and a replayed recipe names a shipped replay buffer (``data.learned``) and how much of it::
+
+    task = "hover"                 # hover-medium-replay-v0.toml
+    kind = "medium-replay"
+    replay = "replay/hover-sac.npz"  # beside the recipes
+    steps = 42000                  # optional: the transitions up to this step (default: all)
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from droneoffline.teachers import TeacherSpecError, make_teacher
 
 _COLLECTED = {"task", "kind", "teacher", "noise", "noise_mode", "episodes", "seed", "description"}
 _COMBINED = {"task", "kind", "combine", "description"}
+_REPLAYED = {"task", "kind", "replay", "steps", "description"}
 
 
 class RecipeError(DroneOfflineError):
@@ -51,10 +59,17 @@ class Recipe:
     episodes: int = 0
     seed: int = 0
     combine: tuple[DatasetId, ...] = field(default=())
+    #: a replayed recipe: the replay buffer's file (beside the recipes) and its transitions
+    replay: Path | None = None
+    steps: int | None = None
 
     @property
     def is_combined(self) -> bool:
         return bool(self.combine)
+
+    @property
+    def is_replayed(self) -> bool:
+        return self.replay is not None
 
 
 def default_recipes_dir() -> Path:
@@ -93,7 +108,7 @@ def load_recipe(path: Path) -> Recipe:
         did = None
     if did is None or (did.task, did.kind) != (task, kind):
         raise RecipeError(f"recipe {path}: the file must be named {task}-{kind}-v<N>.toml for task and kind")
-    allowed = _COMBINED if "combine" in raw else _COLLECTED
+    allowed = _COMBINED if "combine" in raw else _REPLAYED if "replay" in raw else _COLLECTED
     unknown = sorted(set(raw) - allowed)
     if unknown:
         raise RecipeError(f"recipe {path}: unknown field {unknown[0]!r}; valid: {', '.join(sorted(allowed))}")
@@ -108,7 +123,19 @@ def load_recipe(path: Path) -> Recipe:
         if any(s.task != task for s in ids):
             raise RecipeError(f"recipe {path}: every dataset in 'combine' must be of task {task!r}")
         return Recipe(path, did, description, combine=ids)
+    if "replay" in raw:
+        return _replayed(path, raw, did, description)
     return _collected(path, raw, did, description)
+
+
+def _replayed(path: Path, raw: dict[str, Any], did: DatasetId, description: str) -> Recipe:
+    replay = path.parent / _field(path, raw, "replay", str)
+    if not replay.is_file():
+        raise RecipeError(f"recipe {path}: its replay buffer {replay} is missing")
+    steps = raw.get("steps")
+    if steps is not None and (not isinstance(steps, int) or isinstance(steps, bool) or steps < 1):
+        raise RecipeError(f"recipe {path}: field 'steps' must be an integer >= 1, got {steps!r}")
+    return Recipe(path, did, description, replay=replay, steps=steps)
 
 
 def _collected(path: Path, raw: dict[str, Any], did: DatasetId, description: str) -> Recipe:

@@ -14,6 +14,7 @@ import numpy as np
 from droneoffline import envs
 from droneoffline.data.collect import Episode, collect_episodes
 from droneoffline.data.ids import DatasetId
+from droneoffline.data.learned import replay_episodes
 from droneoffline.data.recipes import Recipe, RecipeError
 from droneoffline.data.reference import ReferenceScores, normalized_score, reference_scores
 from droneoffline.data.storage import (
@@ -29,6 +30,9 @@ from droneoffline.data.storage import (
 from droneoffline.errors import DroneOfflineError
 
 CHECKSUMS_FILE = "checksums"
+#: What a replayed dataset records as the policy that made it: a learning SAC agent, no one
+#: policy (so no teacher to continue it with; ``datasets gap`` and ``aggregate`` refuse it).
+REPLAY_BEHAVIOUR = "sac (learning: a replay buffer)"
 #: Metadata that is part of a dataset's content; the code permalink (it names the commit)
 #: and Minari's own bookkeeping are not.
 _HASHED_METADATA = (
@@ -175,6 +179,23 @@ def build(
             raise RecipeError(f"recipe {recipe.path}: build {', '.join(missing)} first")
         return combine(list(recipe.combine), did, description, extra={"recipe": recipe.path.name})
     refs = reference_scores(did.task, workers=workers)
+    if recipe.is_replayed:
+        assert recipe.replay is not None
+        replayed = replay_episodes(recipe.replay, did.task, recipe.steps, on_episodes=on_episodes)
+        return write_dataset(
+            did,
+            replayed,
+            teacher_spec=REPLAY_BEHAVIOUR,
+            description=description,
+            ref_min_score=refs.ref_min_score,
+            ref_max_score=refs.ref_max_score,
+            extra_metadata={
+                "kind": did.kind,
+                "replay": recipe.replay.name,
+                "steps": recipe.steps,
+                "recipe": recipe.path.name,
+            },
+        )
     episodes = collect_episodes(
         did.task,
         recipe.teacher,

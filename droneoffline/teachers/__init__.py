@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 from droneoffline.errors import DroneOfflineError
 from droneoffline.teachers.base import Teacher
@@ -56,13 +57,37 @@ def _make_random(spec: str, args: str) -> Teacher:
     return RandomTeacher()
 
 
+#: The SAC teachers that ship with the package (``sac:hover``): policy weights, one file each.
+SHIPPED_DIR = Path(__file__).resolve().parent / "shipped"
+
+
+def shipped_sac_teachers() -> list[str]:
+    """The names ``sac:NAME`` takes without a path: the shipped policies."""
+    return sorted(p.stem for p in SHIPPED_DIR.glob("*.pt"))
+
+
+def _sac_path(spec: str, args: str) -> Path:
+    """``sac:NAME`` (no ``/``, no file suffix) is a shipped policy; anything else is a path."""
+    if "/" in args or Path(args).suffix:
+        return Path(args)
+    path = SHIPPED_DIR / f"{args}.pt"
+    if not path.exists():
+        have = shipped_sac_teachers()
+        raise TeacherSpecError(
+            f"no shipped SAC teacher {args!r} in spec {spec!r}; shipped: {', '.join(have) or 'none'} "
+            "(or give sac:PATH to a checkpoint)"
+        )
+    return path
+
+
 def _make_sac(spec: str, args: str) -> Teacher:
     if not args:
-        raise TeacherSpecError(f"malformed teacher spec {spec!r}: expected sac:PATH to a checkpoint")
-    from droneoffline.teachers.sac import SACTeacher  # noqa: PLC0415  (imports torch)
+        raise TeacherSpecError(f"malformed teacher spec {spec!r}: expected sac:NAME or sac:PATH")
+    path = _sac_path(spec, args)
+    from droneoffline.teachers.sac import SACTeacher  # noqa: PLC0415  (torch: slow to import)
 
     try:
-        return SACTeacher(args)
+        return SACTeacher(path, spec=spec if path.parent == SHIPPED_DIR else None)
     except (OSError, ValueError, KeyError, RuntimeError) as err:
         raise TeacherSpecError(f"teacher spec {spec!r} does not load: {err}") from None
 
@@ -97,4 +122,5 @@ __all__ = [
     "TeacherSpecError",
     "make_teacher",
     "register_teacher",
+    "shipped_sac_teachers",
 ]

@@ -125,7 +125,8 @@ def test_sac_teacher_samples_its_own_squashed_gaussian_from_a_policy_snapshot(tm
 @pytest.mark.parametrize(
     ("spec", "message"),
     [
-        ("sac", "expected sac:PATH"),
+        ("sac", "expected sac:NAME or sac:PATH"),
+        ("sac:gate", "no shipped SAC teacher 'gate'"),
         ("sac:/nowhere/teacher.d3", "does not load: no SAC checkpoint at /nowhere/teacher.d3"),
     ],
 )

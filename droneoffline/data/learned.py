@@ -1,0 +1,282 @@
+"""The learned-policy kinds of the suite, made from one seeded SAC run per task (``droneoffline teach``).
+
+As D4RL makes its kinds from a learning policy: ``<task>-medium-v2`` is a checkpoint of the
+run whose stochastic policy scores about a third of the expert, rolled out stochastically;
+``<task>-medium-replay-v0`` every transition of the run's replay buffer up to that
+checkpoint; ``<task>-full-replay-v0`` the whole buffer; ``<task>-medium-expert-v2`` the
+medium episodes followed by the expert-v0 ones.
+
+What the repository keeps of a run (``export``) is small: the policy weights of the chosen
+checkpoint and of the final policy (shipped teachers ``sac:<task>-medium`` and
+``sac:<task>``), and the buffer as its actions, episode lengths, reset seeds and end flags
+(``datasets/replay/<task>-sac.npz``). The env is deterministic, so replaying those actions
+from those seeds gives back every observation and reward: a build is exact without
+re-running SAC, which takes hours.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from droneoffline import envs
+from droneoffline.data.collect import CollectionError, Episode, replay_episode, rollout
+from droneoffline.data.reference import normalized_score, reference_scores
+from droneoffline.envs.rollout import run_episodes, summarise
+from droneoffline.errors import DroneOfflineError
+from droneoffline.files import write_text, write_with
+from droneoffline.teachers import SHIPPED_DIR, make_teacher
+
+#: A medium checkpoint scores in this range of normalised points over its stochastic episodes;
+MEDIUM_RANGE = (30.0, 50.0)
+#: where no checkpoint does, the one nearest this is taken (the card says so).
+MEDIUM_TARGET = 40.0
+#: Stochastic episodes per checkpoint, on the evaluation seeds of every run.
+CHECK_EPISODES = 20
+CHECK_SEED = 5_000_000
+#: medium-v2 holds at least this many transitions.
+MEDIUM_TRANSITIONS = 100_000
+#: First episode seed of medium-v2 (expert-v0 starts at 200,000, medium-v0/v1 at 100,000).
+MEDIUM_V2_SEED = 300_000
+
+
+class ReplayError(DroneOfflineError):
+    """A replay file that is missing, malformed, or that does not replay as it was recorded."""
+
+
+def _policy_files(run_dir: Path) -> list[tuple[int, Path]]:
+    files = sorted((run_dir / "policies").glob("step-*.pt"))
+    return [(int(p.stem.split("-")[1]), p) for p in files]
+
+
+def checkpoint_scores(
+    run_dir: Path,
+    episodes: int = CHECK_EPISODES,
+    on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Each kept policy of a teach run, flown stochastically on ``episodes`` evaluation seeds.
+
+    The results are cached in ``RUN/checkpoints.json`` (a checkpoint already scored with as
+    many episodes is not flown again).
+    """
+    config = json.loads((run_dir / "config.json").read_text())
+    task = config["task"]
+    refs = reference_scores(task)
+    cache_path = run_dir / "checkpoints.json"
+    cache = {}
+    if cache_path.exists():
+        cache = {(r["step"], r["episodes"]): r for r in json.loads(cache_path.read_text())}
+    rows = []
+    env = envs.make(task, disable_env_checker=True)
+    try:
+        for step, path in _policy_files(run_dir):
+            row = cache.get((step, episodes))
+            if row is None:
+                results = run_episodes(
+                    env, _stochastic(f"sac:{path}", step), range(CHECK_SEED, CHECK_SEED + episodes)
+                )
+                s = summarise(results)
+                row = {
+                    "step": step,
+                    "episodes": episodes,
+                    "normalized_score": float(normalized_score(s.mean_return, refs)),
+                    "success_rate": s.success_rate,
+                    "crash_rate": s.crash_rate,
+                    "mean_length": s.mean_length,
+                }
+                cache[(step, episodes)] = row
+                write_text(cache_path, json.dumps(sorted(cache.values(), key=lambda r: r["step"]), indent=1))
+            rows.append(row)
+            if on_checkpoint:
+                on_checkpoint(row)
+    finally:
+        env.close()
+    return rows
+
+
+def _stochastic(spec: str, seed: int) -> Callable[[np.ndarray], np.ndarray]:
+    teacher = make_teacher(spec)
+    rng = np.random.default_rng([seed, 0x5EED])
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return teacher.act(obs, deterministic=False, rng=rng)
+
+    return act
+
+
+def pick_medium(rows: list[dict[str, Any]]) -> tuple[dict[str, Any], bool]:
+    """The first checkpoint in :data:`MEDIUM_RANGE`, else the one nearest :data:`MEDIUM_TARGET`;
+    and whether it is in the range."""
+    if not rows:
+        raise DroneOfflineError("the run kept no policies to choose from")
+    lo, hi = MEDIUM_RANGE
+    for row in rows:
+        if lo <= row["normalized_score"] <= hi:
+            return row, True
+    return min(rows, key=lambda r: abs(r["normalized_score"] - MEDIUM_TARGET)), False
+
+
+def export(
+    run_dir: Path,
+    recipes_dir: Path,
+    shipped_dir: Path = SHIPPED_DIR,
+    on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
+    medium_transitions: int = MEDIUM_TRANSITIONS,
+) -> dict[str, Any]:
+    """Ship what a finished teach run's datasets need and write their four recipes.
+
+    Returns what was chosen: the medium checkpoint, its score, the final policy's score.
+    """
+    if not (run_dir / "finished.json").exists():
+        raise DroneOfflineError(f"{run_dir} is not a finished teach run (no finished.json)")
+    config = json.loads((run_dir / "config.json").read_text())
+    task = config["task"]
+    rows = checkpoint_scores(run_dir, on_checkpoint=on_checkpoint)
+    medium, in_range = pick_medium(rows)
+    final = rows[-1]
+    shipped_dir.mkdir(parents=True, exist_ok=True)
+    medium_src = run_dir / "policies" / f"step-{medium['step']:07d}.pt"
+    write_with(shipped_dir / f"{task}-medium.pt", lambda tmp: shutil.copyfile(medium_src, tmp))
+    final_src = run_dir / "policies" / f"step-{final['step']:07d}.pt"
+    write_with(shipped_dir / f"{task}.pt", lambda tmp: shutil.copyfile(final_src, tmp))
+    finished = json.loads((run_dir / "finished.json").read_text())
+    provenance = {
+        "task": task,
+        "seed": config["seed"],
+        "preset": config["preset"],
+        "steps": finished["step"],
+        "early_stop": finished["early_stop"],
+        "medium": {**medium, "in_range": in_range},
+        "final": final,
+    }
+    write_text(shipped_dir / f"{task}.json", json.dumps(provenance, indent=1))
+    replay = recipes_dir / "replay" / f"{task}-sac.npz"
+    replay.parent.mkdir(parents=True, exist_ok=True)
+    _ship_buffer(run_dir / "checkpoint" / "buffer.npz", replay)
+    episodes = episodes_for(task, f"sac:{shipped_dir / f'{task}-medium.pt'}", medium_transitions)
+    _write_recipes(recipes_dir, task, medium, in_range=in_range, episodes=episodes, steps=finished["step"])
+    return {**provenance, "medium_v2_episodes": episodes}
+
+
+def episodes_for(task: str, spec: str, transitions: int, seed: int = MEDIUM_V2_SEED) -> int:
+    """How many episodes of ``spec``'s own stochastic policy, from ``seed`` on, first hold
+    ``transitions`` transitions: flown as ``datasets build`` will fly them."""
+    env = envs.make(task, disable_env_checker=True)
+    teacher = make_teacher(spec)
+    total = count = 0
+    try:
+        while total < transitions:
+            total += len(rollout(env, teacher, seed + count, None))
+            count += 1
+    finally:
+        env.close()
+    return count
+
+
+def _ship_buffer(source: Path, target: Path) -> None:
+    """The replay buffer as what a replay needs: actions, lengths, seeds, end flags; compressed."""
+    with np.load(source) as z:
+        arrays = {k: z[k] for k in ("actions", "lengths", "seeds", "terminated", "truncated")}
+        current = z["current_actions"]
+        if len(current):  # the episode in progress when the run ended: kept, cut there
+            arrays["actions"] = np.concatenate([arrays["actions"], current])
+            arrays["lengths"] = np.append(arrays["lengths"], len(current))
+            arrays["seeds"] = np.append(arrays["seeds"], int(z["current_seed"]))
+            arrays["terminated"] = np.append(arrays["terminated"], False)
+            arrays["truncated"] = np.append(arrays["truncated"], True)
+
+    def write(tmp: Path) -> None:
+        with tmp.open("wb") as f:
+            np.savez_compressed(f, **arrays)
+
+    write_with(target, write)
+
+
+def _write_recipes(
+    recipes_dir: Path, task: str, medium: dict[str, Any], *, in_range: bool, episodes: int, steps: int
+) -> None:
+    how = (
+        "the first checkpoint whose 20 stochastic episodes score 30-50 normalised"
+        if in_range
+        else f"no checkpoint scores 30-50 normalised; the one nearest {MEDIUM_TARGET:g}"
+    )
+    score = f"{medium['normalized_score']:.1f}"
+    recipes = {
+        f"{task}-medium-v2": (
+            f"# {task}-medium-v2: the SAC run's checkpoint at step {medium['step']} ({how}: {score}),\n"
+            "# rolled out with its own stochastic policy, tanh(mu + sigma * eps).\n"
+            f'task = "{task}"\nkind = "medium"\nteacher = "sac:{task}-medium"\nepisodes = {episodes}\n'
+            f"seed = {MEDIUM_V2_SEED}\n"
+            f'description = "A SAC policy part-way through learning {task} (step {medium["step"]} of '
+            f"one seeded run, normalised score {score}), flown with its own stochastic policy "
+            f'({episodes} episodes)."\n'
+        ),
+        f"{task}-medium-replay-v0": (
+            f"# {task}-medium-replay-v0: every transition of the SAC run's replay buffer up to step\n"
+            f"# {medium['step']}, the medium checkpoint: random exploration, then the learning policy.\n"
+            f'task = "{task}"\nkind = "medium-replay"\nreplay = "replay/{task}-sac.npz"\n'
+            f"steps = {medium['step']}\n"
+            f'description = "The replay buffer of one seeded SAC run on {task} up to its medium checkpoint '
+            f'(step {medium["step"]}): what a learning agent saw on its way to a third of the expert."\n'
+        ),
+        f"{task}-full-replay-v0": (
+            f"# {task}-full-replay-v0: the SAC run's whole replay buffer ({steps} steps).\n"
+            f'task = "{task}"\nkind = "full-replay"\nreplay = "replay/{task}-sac.npz"\n'
+            f'description = "The whole replay buffer of one seeded SAC run on {task} ({steps} steps), '
+            'from random exploration to the final policy."\n'
+        ),
+        f"{task}-medium-expert-v2": (
+            f"# {task}-medium-expert-v2: medium-v2 followed by expert-v0, as D4RL's medium-expert.\n"
+            f'task = "{task}"\nkind = "medium-expert"\ncombine = ["{task}-medium-v2", "{task}-expert-v0"]\n'
+            f'description = "The episodes of {task}-medium-v2 followed by those of {task}-expert-v0."\n'
+        ),
+    }
+    for alias, text in recipes.items():
+        write_text(recipes_dir / f"{alias}.toml", text)
+
+
+def replay_episodes(
+    path: Path, task: str, steps: int | None = None, on_episodes: Callable[[int], None] | None = None
+) -> list[Episode]:
+    """The episodes of a shipped replay buffer, replayed through the env, up to ``steps``
+    transitions (None: all); an episode that the cut falls in ends there, truncated."""
+    try:
+        with np.load(path) as z:
+            actions, lengths, seeds = z["actions"], z["lengths"], z["seeds"]
+            terminated = z["terminated"]
+    except (OSError, KeyError, ValueError) as err:
+        raise ReplayError(f"replay file {path} is unreadable: {err}") from None
+    if int(lengths.sum()) != len(actions):
+        raise ReplayError(
+            f"replay file {path}: {len(actions)} actions for episodes of {int(lengths.sum())} steps"
+        )
+    env = envs.make(task, disable_env_checker=True)
+    out: list[Episode] = []
+    start = 0
+    try:
+        for k, n in enumerate(int(x) for x in lengths):
+            take = n if steps is None else min(n, steps - start)
+            if take <= 0:
+                break
+            try:
+                episode = replay_episode(env, int(seeds[k]), actions[start : start + take])
+            except CollectionError as err:
+                raise ReplayError(f"replay file {path}, episode {k}: {err}") from None
+            if take == n and bool(episode.terminations[-1]) != bool(terminated[k]):
+                ended = "terminated" if episode.terminations[-1] else "ran on"
+                raise ReplayError(
+                    f"replay file {path}, episode {k}: replayed, it {ended} where the run's "
+                    f"{'terminated' if terminated[k] else 'did not'}"
+                )
+            out.append(episode)
+            start += n
+            if on_episodes:
+                on_episodes(1)
+    finally:
+        env.close()
+    return out

@@ -1,0 +1,112 @@
+"""The learned-policy kinds: a teach run's policies and buffer shipped, replayed and rebuilt exactly."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from droneoffline import teachers
+from droneoffline.cli import app
+from droneoffline.data import parse_dataset_id
+from droneoffline.data.learned import MEDIUM_V2_SEED, export, pick_medium, replay_episodes
+from droneoffline.data.recipes import load_recipes
+from droneoffline.data.storage import read_episodes
+from droneoffline.data.suite import build, content_hash
+from droneoffline.teach import TeachConfig, teach
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def teach_run(tmp_path: Path) -> Path:
+    run = tmp_path / "teach"
+    cfg = TeachConfig.resolve(
+        "hover",
+        steps=900,
+        eval_every=300,
+        eval_episodes=1,
+        checkpoint_every=300,
+        random_steps=200,
+        update_start=200,
+    )
+    teach(cfg, run)
+    return run
+
+
+def test_pick_medium_takes_the_first_in_range_else_the_nearest_40() -> None:
+    rows = [{"step": s, "normalized_score": v} for s, v in [(1, 10.0), (2, 31.0), (3, 45.0), (4, 90.0)]]
+    assert pick_medium(rows) == (rows[1], True)
+    far = [{"step": s, "normalized_score": v} for s, v in [(1, 10.0), (2, 28.0), (3, 55.0)]]
+    assert pick_medium(far) == (far[1], False)
+
+
+def test_a_teach_run_ships_replays_and_rebuilds_exactly(
+    teach_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    shipped = tmp_path / "shipped"
+    monkeypatch.setattr(teachers, "SHIPPED_DIR", shipped)
+    recipes = tmp_path / "recipes"
+    recipes.mkdir()
+    chosen = export(teach_run, recipes, shipped, medium_transitions=300)
+    assert {p.name for p in shipped.iterdir()} == {"hover.pt", "hover-medium.pt", "hover.json"}
+    assert json.loads((shipped / "hover.json").read_text())["medium"]["step"] == chosen["medium"]["step"]
+    assert chosen["medium"]["step"] in (300, 600, 900)
+    names = {p.stem for p in recipes.glob("*.toml")}
+    assert names == {
+        "hover-medium-v2",
+        "hover-medium-replay-v0",
+        "hover-full-replay-v0",
+        "hover-medium-expert-v2",
+    }
+
+    # the full replay is the run's buffer: every observation and reward comes back
+    full = replay_episodes(recipes / "replay" / "hover-sac.npz", "hover")
+    with np.load(teach_run / "checkpoint" / "buffer.npz") as z:
+        cut = np.cumsum(z["lengths"] + 1)[:-1]
+        recorded = np.split(z["observations"], cut) if len(z["lengths"]) else []
+        for episode, obs in zip(full, recorded, strict=False):
+            np.testing.assert_array_equal(episode.observations, obs)
+        np.testing.assert_array_equal(
+            np.concatenate([e.rewards for e in full])[: len(z["rewards"])], z["rewards"]
+        )
+    assert sum(len(e) for e in full) == 900
+    medium_replay = replay_episodes(recipes / "replay" / "hover-sac.npz", "hover", chosen["medium"]["step"])
+    assert sum(len(e) for e in medium_replay) == chosen["medium"]["step"]
+    assert medium_replay[-1].truncations[-1] or medium_replay[-1].terminations[-1]
+
+    loaded = load_recipes(recipes)
+    hashes = []
+    for root in ("a", "b"):
+        monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / root))
+        for alias in ("hover-medium-replay-v0", "hover-full-replay-v0", "hover-medium-v2"):
+            build(loaded[parse_dataset_id(alias)], workers=1)
+        hashes.append(
+            [
+                content_hash(parse_dataset_id(a))
+                for a in ("hover-medium-replay-v0", "hover-full-replay-v0", "hover-medium-v2")
+            ]
+        )
+    assert hashes[0] == hashes[1]  # two builds, the same datasets
+    medium = read_episodes(parse_dataset_id("hover-medium-v2"))
+    assert sum(len(e) for e in medium) >= 300 and medium[0].seed == MEDIUM_V2_SEED
+    assert sum(len(e) for e in medium[:-1]) < 300  # no more episodes than the transitions need
+
+
+def test_sac_task_names_a_shipped_teacher(
+    teach_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    shipped = tmp_path / "shipped"
+    monkeypatch.setattr(teachers, "SHIPPED_DIR", shipped)
+    export(teach_run, tmp_path / "recipes", shipped, medium_transitions=10)
+    result = runner.invoke(
+        app, ["teacher", "check", "--task", "hover", "--teacher", "sac:hover", "--episodes", "2", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout.splitlines()[0])["episodes"] == 2
+    missing = runner.invoke(app, ["teacher", "check", "--task", "zigzag", "--teacher", "sac:zigzag"])
+    assert missing.exit_code == 2 and "no shipped SAC teacher 'zigzag'" in missing.stderr
+    assert "shipped: hover, hover-medium" in missing.stderr
