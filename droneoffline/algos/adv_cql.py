@@ -10,15 +10,20 @@ from typing import Any
 
 from droneoffline.algos.cql import ACTOR_CRITIC, CQL_SETTINGS, cql_preset
 from droneoffline.algos.networks import HIDDEN_UNITS
-from droneoffline.algos.registry import Algorithm, Setting, SettingError, register
+from droneoffline.algos.registry import Algorithm, Setting, register
 from droneoffline.data import resolve
-from droneoffline.data.storage import metadata, recorded_noise, recorded_teacher
+from droneoffline.data.storage import metadata, recorded_noise
 from droneoffline.teachers import make_teacher
+
+#: ADV-CQL's live teacher when none is given: the privileged PID expert, on every dataset,
+#: whatever policy made the data (a random, noisy or learning one).
+DEFAULT_TEACHER = "pid:std=0.1"
+
 
 TEACHER = Setting(
     "teacher",
     str,
-    "ADV-CQL's live teacher (default: the one the dataset records).",
+    f"ADV-CQL's live teacher (default: {DEFAULT_TEACHER}, the PID expert, whatever made the data).",
     field="teacher",
     default="",
 )
@@ -65,10 +70,8 @@ def _configure(run: Any) -> dict[str, Any]:
 
 
 def _prepare(settings: dict[str, Any], dataset: str) -> dict[str, Any]:
-    """ADV-CQL's teacher: the one given, else the one the dataset records; it must load."""
-    teacher = settings.get("teacher") or recorded_teacher(metadata(resolve(dataset)))
-    if not teacher:
-        raise SettingError(f"{dataset} records no teacher; pass --teacher SPEC")
+    """ADV-CQL's teacher: the one given, else the PID expert; it must load."""
+    teacher = settings.get("teacher") or DEFAULT_TEACHER
     make_teacher(teacher)
     return {**settings, "teacher": teacher}
 

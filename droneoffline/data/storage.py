@@ -35,8 +35,11 @@ class DatasetFileError(DroneOfflineError):
 
 
 def recorded_teacher(meta: dict[str, Any]) -> str:
-    """The teacher spec a dataset's metadata records ("" if none)."""
-    return str((meta.get("droneoffline") or {}).get("teacher") or meta.get("algorithm_name") or "")
+    """The teacher spec a dataset's metadata records ("" if none: a replay buffer records none)."""
+    extra = meta.get("droneoffline") or {}
+    if "teacher" in extra:
+        return str(extra["teacher"] or "")
+    return str(meta.get("algorithm_name") or "")
 
 
 def recorded_noise(meta: dict[str, Any]) -> tuple[float | None, str]:

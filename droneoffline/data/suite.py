@@ -190,6 +190,7 @@ def build(
             ref_min_score=refs.ref_min_score,
             ref_max_score=refs.ref_max_score,
             extra_metadata={
+                "teacher": "",  # many policies made it, none of them to follow or continue
                 "kind": did.kind,
                 "replay": recipe.replay.name,
                 "steps": recipe.steps,
