@@ -156,6 +156,11 @@ class RunConfig:
             # expert-v0 (there is one expert recipe per task; medium has a v1 too)
             did = resolve(DatasetId(did.task, algorithm.dataset_kind, 0).alias)
         meta = metadata(did)
+        if int(meta.get("total_episodes", 0)) < algorithm.min_episodes:
+            raise TrainingError(
+                f"{algo} needs a dataset of at least {algorithm.min_episodes} episodes; "
+                f"{did.alias} has {meta.get('total_episodes', 0)}"
+            )
         if meta.get("ref_min_score") is None or meta.get("ref_max_score") is None:
             raise TrainingError(f"dataset {did.alias} has no reference scores (ref_min_score, ref_max_score)")
         given = settings or {}

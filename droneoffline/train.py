@@ -23,6 +23,7 @@ import numpy as np
 from droneoffline import envs
 from droneoffline.algos import load_d3rlpy
 from droneoffline.data import load, parse_dataset_id, to_replay_buffer
+from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_arrays
 from droneoffline.evaluate import evaluate_policy
 from droneoffline.files import write_text, write_with
 from droneoffline.runs import (
@@ -80,6 +81,18 @@ def _copy_weights(source: Any, target: Any) -> None:
             module.load_state_dict(getattr(src, name).state_dict())
 
 
+def _replay_buffer(cfg: RunConfig) -> Any:
+    """The run's data as a d3rlpy buffer: the dataset, or its best episodes (10%-BC)."""
+    dataset = load(parse_dataset_id(cfg.dataset))
+    fraction = cfg.algorithm.best_episodes
+    if fraction is None:
+        return to_replay_buffer(dataset)
+    episodes = list(dataset.iterate_episodes())
+    keep = max(1, math.ceil(fraction * len(episodes)))
+    best = sorted(range(len(episodes)), key=lambda i: -float(np.sum(episodes[i].rewards)))[:keep]
+    return arrays_to_replay_buffer(episodes_to_arrays(episodes[i] for i in sorted(best)))
+
+
 def _check_spaces(cfg: RunConfig, buffer: Any) -> None:
     env = envs.make(cfg.task, disable_env_checker=True)
     want = (env.observation_space.shape, env.action_space.shape)
@@ -98,7 +111,7 @@ class _Run:
 
     def __init__(self, cfg: RunConfig, run_dir: Path, device: str) -> None:
         self.cfg, self.run_dir, self.device = cfg, run_dir, check_device(device)
-        self.buffer = to_replay_buffer(load(parse_dataset_id(cfg.dataset)))
+        self.buffer = _replay_buffer(cfg)
         _check_spaces(cfg, self.buffer)
         self.step = 0
         self.sums: dict[str, float] = {}

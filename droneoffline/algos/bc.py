@@ -5,15 +5,31 @@ from __future__ import annotations
 from droneoffline.algos.networks import network
 from droneoffline.algos.registry import Algorithm, register
 
+#: both presets: learning rate 1e-3 (the paper's BC)
+BC_PRESETS = {
+    p: {**network(p), "learning_rate": 1e-3, "policy_type": "deterministic"} for p in ("cpu", "paper")
+}
+
 BC = register(
     Algorithm(
         name="bc",
         summary="behaviour cloning: regress the data's actions",
         config="d3rlpy.algos:BCConfig",
-        # both presets: learning rate 1e-3 (the paper's BC)
-        presets={
-            p: {**network(p), "learning_rate": 1e-3, "policy_type": "deterministic"} for p in ("cpu", "paper")
-        },
+        presets=BC_PRESETS,
         encoders=("encoder_factory",),
+    )
+)
+
+#: 10%-BC (CORL's filtered BC): BC on the best 10% of the dataset's episodes by return, which
+#: shows how much of what an offline RL method gains a good filter of the data also gains.
+BC_10 = register(
+    Algorithm(
+        name="bc-10",
+        summary="10%-BC: behaviour cloning on the best 10% of the episodes by return (CORL's filtered BC)",
+        config="d3rlpy.algos:BCConfig",
+        presets=BC_PRESETS,
+        encoders=("encoder_factory",),
+        best_episodes=0.1,
+        min_episodes=10,
     )
 )

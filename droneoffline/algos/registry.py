@@ -115,6 +115,10 @@ class Algorithm:
     prepare: Callable[[dict[str, Any], str], dict[str, Any]] | None = None
     dataset_kind: str | None = None
     online: bool = False
+    #: train on this fraction of the dataset's episodes, the best by return (10%-BC: 0.1)
+    best_episodes: float | None = None
+    #: datasets with fewer episodes are refused
+    min_episodes: int = 1
 
     @property
     def config_class(self) -> type:

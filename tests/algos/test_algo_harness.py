@@ -8,6 +8,7 @@ import d3rlpy
 import numpy as np
 import pytest
 import torch
+from conftest import make_dataset
 
 from droneoffline.algos import registry
 from droneoffline.data import load, to_replay_buffer
@@ -16,7 +17,8 @@ from droneoffline.train import build_algo
 
 
 @pytest.mark.parametrize("algo_name", registry.names(offline=True))
-def test_fit_save_load_predict(algo_name: str, hover_expert: str, tmp_path: Path) -> None:
+def test_fit_save_load_predict(algo_name: str, tmp_path: Path) -> None:
+    hover_expert = make_dataset("hover-expert-v0", episodes=10)
     cfg = RunConfig.resolve(algo_name, hover_expert, steps=5)
     buffer = to_replay_buffer(load(hover_expert))
     d3rlpy.seed(0)

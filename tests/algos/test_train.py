@@ -283,7 +283,7 @@ def test_a_dataset_whose_spaces_do_not_match_the_env_is_refused(tmp_path: Path) 
     [
         (
             ["train", "--algo", "sax", "--dataset", "hover-expert-v0"],
-            "unknown algo 'sax' (did you mean sac?); valid: bc, cql, exp-cql, adv-cql",
+            "unknown algo 'sax' (did you mean sac?); valid: bc, bc-10, cql, exp-cql, adv-cql",
         ),
         (
             ["train", "--algo", "sac", "--dataset", "hover-expert-v0"],
@@ -510,3 +510,29 @@ def test_aggregating_from_the_dataset_rolls_out_its_recorded_noise(tmp_path: Pat
         and "--aggregate-from 'nowhere' is not one of: teacher, dataset" in result.stderr
     )
     assert "Traceback" not in result.output
+
+
+def test_ten_percent_bc_trains_on_the_best_tenth_of_the_episodes(tmp_path: Path) -> None:
+    alias = make_dataset("hover-medium-v0", episodes=20, noise=0.8)
+    dataset = load(alias)
+    returns = [float(np.sum(ep.rewards)) for ep in dataset.iterate_episodes()]
+    best = sorted(range(20), key=lambda i: -returns[i])[:2]
+    run = tmp_path / "run"
+    train(RunConfig.resolve("bc-10", alias, steps=2, eval_every=2, eval_episodes=1), run)
+    episodes = list(dataset.iterate_episodes())
+    expected = to_replay_buffer_of([episodes[i] for i in sorted(best)])
+    assert int(_rows(run)[-1]["transitions"]) == expected.transition_count
+    assert expected.transition_count < to_replay_buffer(dataset).transition_count / 5
+
+    small = make_dataset("hover-expert-v1", episodes=4)
+    result = runner.invoke(
+        app, ["train", "--algo", "bc-10", "--dataset", small, "--out", str(tmp_path / "bad")]
+    )
+    assert result.exit_code == 2 and "bc-10 needs a dataset of at least 10 episodes" in result.stderr
+    assert not (tmp_path / "bad").exists()
+
+
+def to_replay_buffer_of(episodes: list[object]) -> object:
+    from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_arrays  # noqa: PLC0415
+
+    return arrays_to_replay_buffer(episodes_to_arrays(episodes))
