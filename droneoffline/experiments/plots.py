@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from droneoffline.algos import registry
 from droneoffline.algos.registry import format_value
 from droneoffline.errors import DroneOfflineError
 from droneoffline.evaluate import saved_evaluations
@@ -271,15 +272,30 @@ def add_paired(rows: list[dict[str, Any]], runs: list[Run], baseline: str) -> No
             )
 
 
-ALGO_COLOURS = {"bc": "tab:grey", "cql": "tab:blue", "exp-cql": "tab:green", "adv-cql": "tab:red"}
+ALGO_COLOURS = {
+    "bc": "tab:grey",
+    "bc-10": "tab:brown",
+    "cql": "tab:blue",
+    "exp-cql": "tab:green",
+    "adv-cql": "tab:red",
+    "sac": "tab:purple",
+}
+
+
+def _joins_task(algo: str) -> bool:
+    """Whether an algorithm's runs join every figure of their task: EXP-CQL (it trains on the
+    task's expert data whatever the others get) and online SAC (it has no dataset)."""
+    algorithm = registry.get(algo) if algo in registry.names() else None
+    return algorithm is not None and (algorithm.dataset_kind is not None or algorithm.online)
 
 
 def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
     """One PNG per dataset: normalised score against updates, mean +- std over seeds, a line per
     algorithm and settings (see :func:`results_table`).
 
-    EXP-CQL trains on the task's expert data whatever the others get; its runs join every
-    figure of their task, as the paper's ablation (figure 4) compares them.
+    EXP-CQL trains on the task's expert data whatever the others get, and online SAC
+    (``teach``) on no dataset; their runs join every figure of their task, as the paper's
+    figures 3 and 4 compare them. SAC's steps are environment steps, one update each.
     """
     import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
 
@@ -288,9 +304,9 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for dataset in sorted({r.dataset for r in runs if r.algo != "exp-cql"} or {r.dataset for r in runs}):
+    for dataset in sorted({r.dataset for r in runs if not _joins_task(r.algo)} or {r.dataset for r in runs}):
         task = next(r.task for r in runs if r.dataset == dataset)
-        members = [r for r in runs if r.dataset == dataset or (r.algo == "exp-cql" and r.task == task)]
+        members = [r for r in runs if r.dataset == dataset or (_joins_task(r.algo) and r.task == task)]
         fig, ax = plt.subplots(figsize=(6, 4))
         styles = ("-", "--", "-.", ":")
         drawn: dict[str, int] = {}
@@ -301,7 +317,14 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
             colour = ALGO_COLOURS.get(algo)
             style = styles[drawn.get(algo, 0) % len(styles)]
             drawn[algo] = drawn.get(algo, 0) + 1
-            name = algo if group_dataset == dataset else f"{algo} on {group_dataset}"
+            online = algo in registry.names() and registry.get(algo).online
+            name = (
+                f"{algo} (online)"
+                if online
+                else algo
+                if group_dataset == dataset
+                else f"{algo} on {group_dataset}"
+            )
             extra = f", {settings}" if settings else ""
             label = f"{name} ({len(group)} seed{'s' if len(group) > 1 else ''}{extra})"
             ax.plot(steps, scores.mean(0), color=colour, ls=style, label=label)

@@ -166,3 +166,27 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     assert lacking.exit_code == 2 and "5 runs without a 3-episode evaluation" in lacking.stderr
     missing = runner.invoke(app, ["report", str(tmp_path / "nothing")])
     assert missing.exit_code == 2 and "no finished runs" in missing.stderr
+
+
+def test_online_sac_is_a_row_of_results_and_a_line_in_its_tasks_figures(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    from droneoffline.teach import TeachConfig, teach  # noqa: PLC0415  (only this test)
+
+    runs = tmp_path / "runs"
+    teach(
+        TeachConfig.resolve("hover", steps=400, eval_every=200, eval_episodes=1, random_steps=100),
+        runs / "sac",
+    )
+    train(RunConfig.resolve("bc", hover_expert, steps=4, eval_every=2, eval_episodes=1), runs / "bc")
+    rows = [
+        json.loads(line) for line in runner.invoke(app, ["results", str(runs), "--json"]).stdout.splitlines()
+    ]
+    assert {(r["algo"], r["dataset"]) for r in rows} == {
+        ("bc", "hover-expert-v0"),
+        ("sac", "droneoffline/Hover-v0"),
+    }
+    plotted = runner.invoke(app, ["plot", str(runs), "--out", str(tmp_path / "plots")])
+    assert plotted.exit_code == 0, plotted.output
+    # one figure, the dataset's: SAC joins it instead of getting a figure of its own
+    assert sorted(p.name for p in (tmp_path / "plots").glob("*.png")) == ["curves_hover-expert-v0.png"]
