@@ -133,3 +133,34 @@ def test_sac_teacher_samples_its_own_squashed_gaussian_from_a_policy_snapshot(tm
 def test_sac_specs_that_do_not_load_are_clear_errors(spec: str, message: str) -> None:
     with pytest.raises(TeacherSpecError, match=message):
         make_teacher(spec)
+
+
+def test_sigterm_stops_teach_at_a_step_and_resume_goes_on_from_it(tmp_path: Path) -> None:
+    import subprocess  # noqa: PLC0415  (only this test)
+    import sys  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    run = tmp_path / "run"
+    args = ["teach", "--task", "hover", "--steps", "100000", "--eval-every", "500", "--eval-episodes", "1"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "droneoffline.cli", *args, "--out", str(run)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 240
+    while not (run / "checkpoint").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert proc.poll() is None and (run / "checkpoint").exists(), "no checkpoint within 240 s"
+    proc.terminate()
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "droneoffline teach --resume" in err and "Traceback" not in err
+    step = json.loads((run / "state.json").read_text())["step"]
+    assert 500 <= step < 100_000
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "steps": step + 300}))  # a short rest of the run
+    again = runner.invoke(app, ["teach", "--resume", str(run)])
+    assert again.exit_code == 0, again.output
+    assert json.loads((run / "state.json").read_text())["step"] == step + 300
+    assert (run / "teacher.d3").exists()
