@@ -132,6 +132,11 @@ class _Run:
 
     def restore(self) -> None:
         ckpt = checkpoint_dir(self.run_dir)
+        if ckpt is None and (self.run_dir / "model.d3").exists():
+            raise TrainingError(
+                f"{self.run_dir} was checkpointed before runs kept their random states: it cannot "
+                "resume exactly (its model.d3 still evaluates)"
+            )
         if ckpt is None:
             raise TrainingError(f"no checkpoint to resume in {self.run_dir}")
         self.algo = load_model(ckpt / "model.d3", self.device)
@@ -255,6 +260,11 @@ def train_or_resume(cfg: RunConfig, run_dir: Path, device: str = "cpu:0") -> dic
     """
     if checkpoint_dir(run_dir) is not None:
         return train(load_config(run_dir), run_dir, resume=True, device=device)
+    if (run_dir / "model.d3").exists():
+        raise TrainingError(
+            f"{run_dir} was checkpointed before runs kept their random states and cannot resume "
+            "exactly: remove it or use another --out"
+        )
     if (run_dir / "config.json").exists():
-        shutil.rmtree(run_dir)
+        shutil.rmtree(run_dir)  # only a config.json and the header of metrics.csv: nothing to keep
     return train(cfg, run_dir, device=device)
