@@ -536,3 +536,19 @@ def to_replay_buffer_of(episodes: list[object]) -> object:
     from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_arrays  # noqa: PLC0415
 
     return arrays_to_replay_buffer(episodes_to_arrays(episodes))
+
+
+def test_a_run_from_before_exact_resume_is_refused_and_kept(hover_expert: str, tmp_path: Path) -> None:
+    import shutil  # noqa: PLC0415  (only this test)
+
+    from droneoffline.train import train_or_resume  # noqa: PLC0415
+
+    cfg = RunConfig.resolve("bc", hover_expert, steps=6, eval_every=2, eval_episodes=1)
+    run = tmp_path / "run"
+    _train_until_ctrl_c(cfg, run, 3)
+    shutil.rmtree(run / "checkpoint")  # as the first round left its runs: model.d3 and state.json only
+    result = runner.invoke(app, ["train", "--resume", str(run)])
+    assert result.exit_code == 2 and "cannot resume exactly" in result.stderr
+    with pytest.raises(TrainingError, match="cannot resume exactly"):
+        train_or_resume(cfg, run)
+    assert (run / "model.d3").exists() and (run / "config.json").exists()
