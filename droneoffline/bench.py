@@ -247,7 +247,7 @@ def bench_sweep(runs: int = 4, steps: int = 800, workers: int = 2) -> dict[str, 
             ref_min_score=8.0,
             ref_max_score=194.0,
         )
-        options = SweepOptions(steps=steps, eval_every=steps, eval_episodes=2)
+        options = SweepOptions(steps=steps, eval_every=steps, eval_episodes=2, final_episodes=0)
         start = time.perf_counter()
         for seed in range(runs):
             cfg = RunConfig.resolve(

@@ -153,8 +153,17 @@ def results(
 
 
 def sweep(
-    tasks: Annotated[str, typer.Option(help="Comma-separated tasks, e.g. hover,zigzag.")],
     algos: Annotated[str, typer.Option(help="Comma-separated algorithms, e.g. bc,cql,exp-cql,adv-cql.")],
+    tasks: Annotated[
+        str, typer.Option(help="Comma-separated tasks, e.g. hover,zigzag (runs in OUT/<task>/<algo>/seed-N).")
+    ] = "",
+    datasets: Annotated[
+        str,
+        typer.Option(
+            help="Comma-separated datasets instead of --tasks, e.g. hover-medium-replay-v0,hover-expert-v0 "
+            "(runs in OUT/<dataset>/<algo>/seed-N)."
+        ),
+    ] = "",
     seeds: Annotated[str, typer.Option(help="Seeds: 0-15, or 0,1,2.")] = "0-3",
     steps: Annotated[int | None, typer.Option(min=1, help="Updates per run (default: the preset's).")] = None,
     out: Annotated[Path, typer.Option(help="Runs folder: OUT/<task>/<algo>/seed-<seed>.")] = Path(
@@ -170,6 +179,12 @@ def sweep(
     eval_every: opt.EvalEvery = None,
     eval_episodes: opt.EvalEpisodes = None,
     overrides: opt.Overrides = None,
+    final_episodes: Annotated[
+        int,
+        typer.Option(
+            min=0, help="Episodes of each final model's evaluation, saved before a run counts as finished."
+        ),
+    ] = 20,
     address: Annotated[
         str | None, typer.Option(help="An existing Ray cluster (default: a local instance).")
     ] = None,
@@ -185,18 +200,31 @@ def sweep(
     """
     from droneoffline.algos import run_preset  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.data import resolve  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
-    from droneoffline.experiments.sweep import SweepOptions, parse_seeds, plan, run_sweep  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.experiments.sweep import (  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+        SweepError,
+        SweepOptions,
+        parse_seeds,
+        plan,
+        plan_datasets,
+        run_sweep,
+    )
 
     quiet_d3rlpy()
     with user_errors("interrupted: finished runs are kept; start the same sweep again to go on"):
-        runs = plan(
-            [t for t in tasks.split(",") if t],
-            [a for a in algos.split(",") if a],
-            parse_seeds(seeds),
-            dataset_kind,
-            out,
-            version=dataset_version,
-        )
+        algo_list = [a for a in algos.split(",") if a]
+        if bool(tasks) == bool(datasets):
+            raise SweepError("give --tasks or --datasets (one of them)")
+        if datasets:
+            runs = plan_datasets([d for d in datasets.split(",") if d], algo_list, parse_seeds(seeds), out)
+        else:
+            runs = plan(
+                [t for t in tasks.split(",") if t],
+                algo_list,
+                parse_seeds(seeds),
+                dataset_kind,
+                out,
+                version=dataset_version,
+            )
         for dataset in sorted({r.dataset for r in runs}):
             resolve(dataset)  # every dataset exists before a single run starts
         run_preset(preset)
@@ -207,8 +235,9 @@ def sweep(
             eval_episodes=eval_episodes,
             settings=dict(settings or {}),
             overrides=list(overrides or []),
+            final_episodes=final_episodes,
         )
-        typer.echo(f"sweep: {len(runs)} runs ({tasks} x {algos} x seeds {seeds}) into {out}")
+        typer.echo(f"sweep: {len(runs)} runs ({tasks or datasets} x {algos} x seeds {seeds}) into {out}")
         count = {"done": 0}
 
         def report(result: dict[str, object]) -> None:

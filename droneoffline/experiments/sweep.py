@@ -15,7 +15,9 @@ from typing import Any
 
 from droneoffline import envs
 from droneoffline.algos import registry
+from droneoffline.data import parse_dataset_id
 from droneoffline.errors import DroneOfflineError
+from droneoffline.evaluate import EVAL_SEED, evaluate_run, save_evaluation, saved_evaluations
 from droneoffline.runs import RunConfig, checkpoint_dir
 from droneoffline.train import default_device, train_or_resume
 
@@ -67,6 +69,28 @@ def plan(
     return runs
 
 
+def plan_datasets(datasets: list[str], algos: list[str], seeds: list[int], out: Path) -> list[PlannedRun]:
+    """Every (dataset, algo, seed), each run in ``OUT/<dataset>/<algo>/seed-<N>``.
+
+    Each algorithm trains on the dataset given: an algorithm with a data kind of its own
+    (EXP-CQL) is refused here, since CQL on a task's expert-v0 is that run already.
+    """
+    runs = []
+    for text in datasets:
+        did = parse_dataset_id(text)
+        for algo in algos:
+            if registry.get(algo, offline=True).dataset_kind:
+                raise SweepError(
+                    f"{algo} with --datasets: list the {registry.get(algo).dataset_kind} data instead "
+                    "and take cql's runs on it"
+                )
+            for seed in seeds:
+                runs.append(
+                    PlannedRun(did.task, algo, seed, did.alias, out / did.alias / algo / f"seed-{seed}")
+                )
+    return runs
+
+
 @dataclass(frozen=True)
 class SweepOptions:
     """What a sweep passes to every run: the preset, updates, evaluation, settings and ``--set``.
@@ -82,6 +106,9 @@ class SweepOptions:
     eval_episodes: int | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     overrides: list[str] = field(default_factory=list)
+    #: episodes of the final model's evaluation, saved in evaluations.json before a run counts
+    #: as finished (models are not kept beside committed results; 0: none)
+    final_episodes: int = 20
 
 
 def _overrides_for(algo: str, items: list[str]) -> dict[str, Any]:
@@ -138,10 +165,20 @@ def resolve_configs(runs: list[PlannedRun], options: SweepOptions) -> list[Any]:
     return configs
 
 
-def finished(run_dir: Path, steps: int) -> bool:
-    """Whether the run in ``run_dir`` has a checkpoint at ``steps`` updates or later."""
+def finished(run_dir: Path, steps: int, final_episodes: int = 0) -> bool:
+    """Whether the run in ``run_dir`` has a checkpoint at ``steps`` updates or later and, where
+    ``final_episodes``, a saved evaluation of its final model on that many episodes."""
     state = run_dir / "state.json"
-    return state.exists() and int(json.loads(state.read_text())["step"]) >= steps
+    if not (state.exists() and int(json.loads(state.read_text())["step"]) >= steps):
+        return False
+    return not final_episodes or _has_final_evaluation(run_dir, steps, final_episodes)
+
+
+def _has_final_evaluation(run_dir: Path, steps: int, episodes: int) -> bool:
+    return any(
+        e.get("episodes") == episodes and e.get("step") == steps and e.get("seed") == EVAL_SEED
+        for e in saved_evaluations(run_dir)
+    )
 
 
 def check_existing(runs: list[PlannedRun], configs: list[Any]) -> None:
@@ -184,8 +221,10 @@ def _checked(cfg: Any) -> dict[str, Any]:
     return out
 
 
-def _train_one(cfg_json: dict[str, Any], run_dir_text: str, algorithm: Any) -> dict[str, Any]:
-    """The body of one Ray task: train (or resume) one run.
+def _train_one(
+    cfg_json: dict[str, Any], run_dir_text: str, algorithm: Any, final_episodes: int = 0
+) -> dict[str, Any]:
+    """The body of one Ray task: train (or resume) one run, then evaluate its final model.
 
     ``algorithm`` is the run's registry entry, sent along so that an algorithm registered in
     the driver (a plug-in, a test's toy) exists in the worker's process too.
@@ -197,7 +236,12 @@ def _train_one(cfg_json: dict[str, Any], run_dir_text: str, algorithm: Any) -> d
     run_dir = Path(run_dir_text)
     resume = checkpoint_dir(run_dir) is not None
     cfg = RunConfig.from_json(cfg_json)
-    result = train_or_resume(cfg, run_dir, device=default_device())
+    device = default_device()
+    result = train_or_resume(cfg, run_dir, device=device)
+    if final_episodes and not _has_final_evaluation(run_dir, cfg.steps, final_episodes):
+        evaluation = evaluate_run(run_dir, final_episodes, device=device)
+        save_evaluation(run_dir, evaluation)
+        result = evaluation
     return {
         "run_dir": str(run_dir),
         "task": cfg.task,
@@ -228,7 +272,11 @@ def run_sweep(
         ) from None
     configs = resolve_configs(runs, options)
     check_existing(runs, configs)
-    todo = [(r, c) for r, c in zip(runs, configs, strict=True) if not finished(r.run_dir, c.steps)]
+    todo = [
+        (r, c)
+        for r, c in zip(runs, configs, strict=True)
+        if not finished(r.run_dir, c.steps, options.final_episodes)
+    ]
     if not todo:
         return []
     env_vars = {k: os.environ[k] for k in ("MINARI_DATASETS_PATH",) if k in os.environ}
@@ -247,7 +295,9 @@ def run_sweep(
         raise SweepError(f"cannot start Ray{' at ' + address if address else ''}: {err}") from None
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_train_one)
-        pending = {task.remote(c.to_json(), str(r.run_dir), c.algorithm): r for r, c in todo}
+        pending = {
+            task.remote(c.to_json(), str(r.run_dir), c.algorithm, options.final_episodes): r for r, c in todo
+        }
         results = []
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)

@@ -151,3 +151,28 @@ def test_without_ray_the_sweep_says_how_to_install_it(
     )
     assert result.exit_code == 2
     assert "pip install 'droneoffline[ray]'" in result.stderr
+
+
+def test_a_sweep_over_datasets_evaluates_every_final_model_before_it_counts_as_finished(
+    tmp_path: Path,
+) -> None:
+    make_dataset("hover-medium-v0", episodes=1)
+    make_dataset("hover-expert-v0", episodes=1)
+    out = tmp_path / "sweep"
+    args = ["sweep", "--datasets", "hover-medium-v0,hover-expert-v0", "--algos", "bc", "--seeds", "0"]
+    args += ["--steps", "2", "--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "2"]
+    args += ["--num-cpus", "1", "--out", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    for alias in ("hover-medium-v0", "hover-expert-v0"):
+        saved = json.loads((out / alias / "bc" / "seed-0" / "evaluations.json").read_text())
+        assert [(e["episodes"], e["step"]) for e in saved] == [(2, 2)]
+    # a run whose evaluation was lost (killed during it) is evaluated again, not trained again
+    (out / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").unlink()
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0 and "done: 1 runs trained, 1 already finished" in again.stdout
+    assert (out / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").exists()
+    both = runner.invoke(app, [*args, "--tasks", "hover"])
+    assert both.exit_code == 2 and "give --tasks or --datasets" in both.stderr
+    exp = runner.invoke(app, [*args[:4], "exp-cql", *args[5:]])
+    assert exp.exit_code == 2 and "exp-cql with --datasets" in exp.stderr
