@@ -13,12 +13,15 @@ import dataclasses
 import io
 import json
 import pickle
+import platform
 import random
 import shutil
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from importlib import metadata as package_metadata
 from pathlib import Path
 from typing import Any
 
@@ -326,7 +329,33 @@ def _csv_text(fields: Sequence[str], rows: list[dict[str, str]]) -> str:
 
 
 def write_config(run_dir: Path, values: dict[str, Any]) -> None:
+    """``config.json``, and ``versions.json``: the Python and package versions the run is made with."""
     write_text(run_dir / "config.json", json.dumps(values, indent=2))
+    write_text(run_dir / "versions.json", json.dumps(versions(), indent=1))
+
+
+#: The packages whose versions a run records (``versions.json``) and ``report`` prints.
+PACKAGES = ("droneoffline", "d3rlpy", "torch", "gymnasium", "minari", "pybullet", "numpy", "scipy", "ray")
+
+
+def versions() -> dict[str, str]:
+    """Python's version, the platform and the versions of :data:`PACKAGES` here."""
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for name in PACKAGES:
+        try:
+            out[name] = package_metadata.version(name)
+        except package_metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def run_versions(run_dir: Path) -> dict[str, str]:
+    """What a run's ``versions.json`` records (empty for a run made before runs recorded them)."""
+    path = run_dir / "versions.json"
+    try:
+        return dict(json.loads(path.read_text())) if path.exists() else {}
+    except (OSError, ValueError):
+        return {}
 
 
 class Interrupts:

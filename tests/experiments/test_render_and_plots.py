@@ -145,6 +145,8 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     assert empty.exit_code == 2 and "no finished runs" in empty.stderr
 
     report = tmp_path / "report" / "report.md"
+    recorded = json.loads((runs / "bc-0" / "versions.json").read_text())
+    (runs / "bc-0" / "versions.json").write_text(json.dumps({**recorded, "torch": "9.9.9"}))
     written = runner.invoke(app, ["report", str(runs), "--out", str(report)])
     assert written.exit_code == 0, written.output
     text = report.read_text()
@@ -158,7 +160,11 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     assert (report.parent / "figures" / "curves_hover-expert-v0.png").exists()
     assert "droneoffline train --algo cql --dataset hover-expert-v0 --seed 1 --steps 6" in text
     assert "--seed 0 --steps 6 --preset cpu --initial-temperature 0.5 --temp-learning-rate 0.0001" in text
-    assert "| d3rlpy | 2.8.1 |" in text
+    assert "| d3rlpy | 2.8.1 |" in text  # the versions the runs recorded, not this machine's
+    assert f"| torch | {recorded['torch']} (4 runs); 9.9.9 (1 run) |" in text
+    again = tmp_path / "again.md"
+    runner.invoke(app, ["report", str(runs), "--out", str(again)])
+    assert again.read_text() == text  # the same runs, the same page
     from_saved = runner.invoke(app, ["report", str(runs), "--out", str(report), "--evaluation", "2"])
     assert from_saved.exit_code == 0, from_saved.output
     assert "from `droneoffline evaluate RUN --episodes 2` of each final model" in report.read_text()
