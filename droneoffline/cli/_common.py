@@ -47,6 +47,18 @@ def user_errors(interrupted: str = "interrupted") -> Iterator[None]:
 
 
 @contextmanager
+def resumable(folder: object, resume_command: str) -> Iterator[None]:
+    """Ctrl-C or SIGTERM inside: say where the checkpoint is and how to go on, exit with 130."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        typer.echo(
+            f"interrupted; the last checkpoint is in {folder}; continue with `{resume_command}`", err=True
+        )
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+
+
+@contextmanager
 def terminate_as_interrupt() -> Iterator[None]:
     """Treat SIGTERM (``kill``, ``timeout``, a batch scheduler's notice) like Ctrl-C inside.
 

@@ -10,7 +10,7 @@ import typer
 from tqdm import tqdm
 
 from droneoffline.cli import _common as opt
-from droneoffline.cli._common import quiet_d3rlpy, terminate_as_interrupt, user_errors
+from droneoffline.cli._common import quiet_d3rlpy, resumable, terminate_as_interrupt, user_errors
 from droneoffline.runs import TrainingError
 
 
@@ -115,17 +115,10 @@ def train(
                     keys = ("critic_loss", "actor_loss", "loss", "r_int", "normalized_score")
                     bar.set_postfix({k: f"{last[k]:.3g}" for k in keys if k in last})
 
-            try:
+            with resumable(run_dir, f"droneoffline train --resume {run_dir}"):
                 result = training.train(
                     cfg, run_dir, resume=resume is not None, on_step=progress, device=where
                 )
-            except KeyboardInterrupt:
-                typer.echo(
-                    f"interrupted; the last checkpoint is in {run_dir}; continue with "
-                    f"`droneoffline train --resume {run_dir}`",
-                    err=True,
-                )
-                raise typer.Exit(130) from None
     score = result.get("normalized_score")
     typer.echo(
         f"done: {run_dir}"
@@ -274,13 +267,6 @@ def teach(
             def progress(step: int) -> None:
                 bar.update(step - bar.n)
 
-            try:
+            with resumable(folder, f"droneoffline teach --resume {folder}"):
                 path = run_teach(cfg, folder, resume=resume is not None, on_eval=report, on_step=progress)
-            except KeyboardInterrupt:
-                typer.echo(
-                    f"interrupted; the last checkpoint is in {folder}; continue with "
-                    f"`droneoffline teach --resume {folder}`",
-                    err=True,
-                )
-                raise typer.Exit(130) from None
     typer.echo(f"teacher saved: {path}  (use --teacher sac:{path})")
