@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -150,6 +151,9 @@ def _worker(
 ) -> list[Episode]:
     env = envs.make(task, disable_env_checker=True)
     teacher = make_teacher(teacher_spec)
+    torch = sys.modules.get("torch")
+    if torch is not None:  # a policy network (SAC): one thread a worker, the workers are the parallelism
+        torch.set_num_threads(1)
     try:
         return [rollout(env, teacher, s, noise, noise_mode) for s in seeds]
     finally:
@@ -190,7 +194,10 @@ def collect_episodes(
             if on_episodes:
                 on_episodes(len(batch))
         return [ep for i in range(len(batches)) for ep in results[i]]
-    context = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+    # fork is fast, but a child forked from a process that has run torch can hang in torch's
+    # thread pool (a SAC teacher's policy): then the workers start afresh
+    forkable = "fork" in mp.get_all_start_methods() and "torch" not in sys.modules
+    context = mp.get_context("fork") if forkable else mp.get_context("spawn")
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
     try:
         futures = {
