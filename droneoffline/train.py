@@ -65,6 +65,15 @@ def default_device() -> str:
     return "cuda:0" if torch.cuda.is_available() else "cpu:0"
 
 
+def build_for(algo: Any, buffer: Any) -> None:
+    """Build ``algo``'s networks for the data in ``buffer``, its config's scalers (TD3+BC's
+    observation scaler) fitted to the data first, as d3rlpy's own ``fit`` does."""
+    from d3rlpy.algos.utility import build_scalers_with_transition_picker  # noqa: PLC0415  (torch: slow to import)
+
+    build_scalers_with_transition_picker(algo, buffer)
+    algo.build_with_dataset(buffer)
+
+
 def build_algo(cfg: RunConfig, device: str = "cpu:0") -> Any:
     """The d3rlpy algorithm of a run (ADV-CQL makes its teacher from the config's spec)."""
     return cfg.algo_config().create(device=check_device(device))
@@ -122,7 +131,7 @@ class _Run:
     def build(self) -> None:
         load_d3rlpy().seed(self.cfg.seed)
         self.algo = build_algo(self.cfg, self.device)
-        self.algo.build_with_dataset(self.buffer)
+        build_for(self.algo, self.buffer)
         if self.cfg.init_from:
             source = Path(self.cfg.init_from) / "model.d3"
             if not source.exists():

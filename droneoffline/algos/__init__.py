@@ -1,4 +1,5 @@
-"""Algorithms on d3rlpy 2.8.1, one registry entry each: BC, CQL, EXP-CQL, ADV-CQL and online SAC.
+"""Algorithms on d3rlpy 2.8.1, one registry entry each: BC, 10%-BC, CQL, EXP-CQL, ADV-CQL,
+TD3+BC, IQL and online SAC.
 
 Importing this package registers them all (:mod:`droneoffline.algos.registry`) without
 importing torch; ``ADVCQL`` and ``ADVCQLConfig`` are loaded (with d3rlpy) when first used.
@@ -15,6 +16,8 @@ from droneoffline import heavy
 from droneoffline.algos import bc  # noqa: F401
 from droneoffline.algos import cql  # noqa: F401
 from droneoffline.algos import adv_cql  # noqa: F401
+from droneoffline.algos import td3_plus_bc  # noqa: F401
+from droneoffline.algos import iql  # noqa: F401
 from droneoffline.algos import sac  # noqa: F401
 
 # isort: on

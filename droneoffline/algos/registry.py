@@ -119,6 +119,8 @@ class Algorithm:
     best_episodes: float | None = None
     #: datasets with fewer episodes are refused
     min_episodes: int = 1
+    #: "standard": observations normalised by the dataset's mean and std (TD3+BC)
+    observation_scaler: str | None = None
 
     @property
     def config_class(self) -> type:
@@ -157,6 +159,8 @@ class Algorithm:
             encoders = heavy.d3rlpy().models.encoders
             for name in self.encoders:
                 kwargs[name] = encoders.VectorEncoderFactory(hidden_units=list(hidden))
+        if self.observation_scaler == "standard":
+            kwargs["observation_scaler"] = heavy.d3rlpy().preprocessing.StandardObservationScaler()
         for s in self.settings:
             if s.field is not None and s.name in settings:
                 kwargs[s.field] = settings[s.name]

@@ -13,7 +13,7 @@ from conftest import make_dataset
 from droneoffline.algos import registry
 from droneoffline.data import load, to_replay_buffer
 from droneoffline.runs import RunConfig
-from droneoffline.train import build_algo
+from droneoffline.train import build_algo, build_for
 
 
 @pytest.mark.parametrize("algo_name", registry.names(offline=True))
@@ -23,7 +23,7 @@ def test_fit_save_load_predict(algo_name: str, tmp_path: Path) -> None:
     buffer = to_replay_buffer(load(hover_expert))
     d3rlpy.seed(0)
     algo = build_algo(cfg)
-    algo.build_with_dataset(buffer)
+    build_for(algo, buffer)
     before = algo.predict(buffer.episodes[0].observations[:8])
     for _ in range(5):
         losses = algo.update(buffer.sample_transition_batch(32))

@@ -88,7 +88,7 @@ def test_every_algorithm_lists_its_settings_with_defaults_per_preset() -> None:
         json.loads(line)["algo"]
         for line in runner.invoke(app, ["algos", "list", "--json"]).stdout.splitlines()
     ]
-    assert names == ["bc", "bc-10", "cql", "exp-cql", "adv-cql", "sac"]
+    assert names == ["bc", "bc-10", "cql", "exp-cql", "adv-cql", "td3+bc", "iql", "sac"]
     unknown = runner.invoke(app, ["algos", "show", "iqll"])
     assert unknown.exit_code == 2 and "unknown algo 'iqll'" in unknown.stderr
 

@@ -283,7 +283,7 @@ def test_a_dataset_whose_spaces_do_not_match_the_env_is_refused(tmp_path: Path) 
     [
         (
             ["train", "--algo", "sax", "--dataset", "hover-expert-v0"],
-            "unknown algo 'sax' (did you mean sac?); valid: bc, bc-10, cql, exp-cql, adv-cql",
+            "unknown algo 'sax' (did you mean sac?); valid: bc, bc-10, cql, exp-cql, adv-cql, td3+bc, iql",
         ),
         (
             ["train", "--algo", "sac", "--dataset", "hover-expert-v0"],
@@ -552,3 +552,23 @@ def test_a_run_from_before_exact_resume_is_refused_and_kept(hover_expert: str, t
     with pytest.raises(TrainingError, match="cannot resume exactly"):
         train_or_resume(cfg, run)
     assert (run / "model.d3").exists() and (run / "config.json").exists()
+
+
+def test_td3_plus_bc_normalises_observations_by_the_datas_mean_and_std(tmp_path: Path) -> None:
+    alias = make_dataset("hover-expert-v0", episodes=3)
+    run = tmp_path / "run"
+    train(RunConfig.resolve("td3+bc", alias, steps=4, eval_every=4, eval_episodes=1), run)
+    config = load_run(run)[1].config
+    assert config.alpha == 2.5
+    # d3rlpy fits on its transitions: every observation but a timed-out episode's last one
+    arrays = to_arrays(load(alias))
+    observations = arrays["observations"][arrays["timeouts"] == 0]
+    np.testing.assert_allclose(np.asarray(config.observation_scaler.mean), observations.mean(0), atol=1e-5)
+    assert np.asarray(config.observation_scaler.std).min() > 0
+    iql = _trained_iql_config(tmp_path / "iql", alias)
+    assert (iql.expectile, iql.weight_temp) == (0.7, 3.0)
+
+
+def _trained_iql_config(run: Path, alias: str) -> object:
+    train(RunConfig.resolve("iql", alias, steps=2, eval_every=2, eval_episodes=1), run)
+    return load_run(run)[1].config
