@@ -23,7 +23,7 @@ from droneoffline.envs.base import urdf_path
 from droneoffline.experiments.sweep import SweepOptions, plan, run_sweep
 from droneoffline.runs import RunConfig
 from droneoffline.teachers import PIDTeacher
-from droneoffline.train import train
+from droneoffline.train import build_for, train
 
 
 def bench_env(task: str = "hover", steps: int = 20_000, seed: int = 0) -> dict[str, Any]:
@@ -167,7 +167,7 @@ def _round_robin_updates_per_s(
 
 
 def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0) -> list[dict[str, Any]]:
-    """Updates per second of BC, CQL, ADV-CQL and SAC on each preset's networks, one torch thread.
+    """Updates per second of BC, CQL, ADV-CQL, TD3+BC, IQL and SAC on each preset's networks (one thread).
 
     ADV-CQL's update includes the live PID teacher query and the posterior step. Stock
     d3rlpy CQL is ``CQLConfig()`` with only the networks and the batch size of the preset
@@ -184,12 +184,12 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
     buffer = _bench_buffer()
     rows: list[dict[str, Any]] = []
     counts = {
-        "cpu": {"bc": 300, "cql": 40, "adv-cql": 40, "sac": 60, "stock-cql": 40},
-        "paper": {"bc": 30, "cql": 4, "adv-cql": 4, "sac": 6, "stock-cql": 4},
+        "cpu": {"bc": 300, "cql": 40, "adv-cql": 40, "td3+bc": 100, "iql": 100, "sac": 60, "stock-cql": 40},
+        "paper": {"bc": 30, "cql": 4, "adv-cql": 4, "td3+bc": 8, "iql": 8, "sac": 6, "stock-cql": 4},
     }
     for name in presets:
         algos: dict[str, Any] = {}
-        for algo_name in ("bc", "cql", "adv-cql", "sac", "stock-cql"):
+        for algo_name in ("bc", "cql", "adv-cql", "td3+bc", "iql", "sac", "stock-cql"):
             d3rlpy.seed(0)
             if algo_name == "stock-cql":
                 encoder = VectorEncoderFactory(hidden_units=list(HIDDEN_UNITS[name]))
@@ -200,13 +200,13 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
                 ).create()
             else:
                 algo = registry.get(algo_name).make_config(name, {}, {}).create()
-            algo.build_with_dataset(buffer)
+            build_for(algo, buffer)
             if algo_name == "adv-cql":
                 algo.attach_teacher(PIDTeacher())
             algos[algo_name] = algo
         n = {k: max(4, int(v * scale)) for k, v in counts[name].items()}
         speeds = _round_robin_updates_per_s(algos, buffer, n)
-        for algo_name in ("bc", "cql", "adv-cql", "sac"):
+        for algo_name in ("bc", "cql", "adv-cql", "td3+bc", "iql", "sac"):
             rows.append(
                 {
                     "bench": "train",

@@ -87,3 +87,13 @@ def test_bench_env_prints_the_spec_keys() -> None:
     row = json.loads(result.stdout)
     assert row["bench"] == "env" and row["task"] == "hover" and row["steps"] == 500
     assert row["control_steps_per_s"] > 0 and row["bare_pybullet_control_steps_per_s"] > 0
+
+
+def test_bench_train_times_every_offline_baseline_and_sac() -> None:
+    result = runner.invoke(app, ["bench", "train", "--preset", "cpu", "--scale", "0.05"])
+    assert result.exit_code == 0, result.output
+    rows = [json.loads(line) for line in result.stdout.splitlines()]
+    timed = {r["algo"]: r for r in rows if "algo" in r}
+    assert set(timed) == {"bc", "cql", "adv-cql", "td3+bc", "iql", "sac"}
+    assert all(r["updates_per_s"] > 0 and r["preset"] == "cpu" for r in timed.values())
+    assert rows[-1]["adv_cql_over_cql"] > 0
