@@ -22,7 +22,13 @@ def _describe(name: str) -> dict[str, Any]:
         "summary": algorithm.summary,
         "config": algorithm.config,
         "trained_by": "droneoffline teach" if algorithm.online else "droneoffline train",
-        "data": f"the task's {algorithm.dataset_kind}-v0" if algorithm.dataset_kind else "the dataset given",
+        "data": (
+            "its task's environment, online"
+            if algorithm.online
+            else f"the task's {algorithm.dataset_kind}-v0"
+            if algorithm.dataset_kind
+            else "the dataset given"
+        ),
         "settings": [
             {
                 "name": s.name,
@@ -77,11 +83,11 @@ def show(
     typer.echo(
         f"{info['algo']}: {info['summary']}\nconfig {info['config']}; trained by `{info['trained_by']}`"
     )
-    typer.echo("\nsettings" + "".join(f"{p:>14}" for p in presets))
+    typer.echo(f"\n  {'setting':<22}" + "".join(f"{p:>14}" for p in presets))
     for s in info["settings"]:
         values = "".join(f"{s['defaults'][p]!s:>14}" for p in presets)
         typer.echo(f"  {s['option']:<22}{values}  {s['help']}")
-    typer.echo("\npreset values" + "".join(f"{p:>20}" for p in presets))
+    typer.echo(f"\n  {'preset value':<26}" + "".join(f"{p:>20}" for p in presets))
     keys = sorted({k for p in presets for k in info["presets"][p]})
     for key in keys:
         typer.echo(f"  {key:<26}" + "".join(f"{info['presets'][p].get(key, '-')!s:>20}" for p in presets))
