@@ -179,7 +179,7 @@ def collect_episodes(
 
     The result does not depend on ``workers``: each episode is seeded alone.
     """
-    make_teacher(teacher_spec)  # a bad spec fails here, before any process starts
+    teacher = make_teacher(teacher_spec)  # a bad spec fails here, before any process starts
     if noise_mode not in NOISE_MODES:
         raise DroneOfflineError(f"unknown noise mode {noise_mode!r}; valid: {', '.join(NOISE_MODES)}")
     task = envs.task_name(task)
@@ -194,9 +194,9 @@ def collect_episodes(
             if on_episodes:
                 on_episodes(len(batch))
         return [ep for i in range(len(batches)) for ep in results[i]]
-    # fork is fast, but a child forked from a process that has run torch can hang in torch's
-    # thread pool (a SAC teacher's policy): then the workers start afresh
-    forkable = "fork" in mp.get_all_start_methods() and "torch" not in sys.modules
+    # fork is fast, but a torch policy (a SAC teacher) run in a child forked from a process
+    # that has run torch can hang in torch's thread pool: such workers start afresh
+    forkable = "fork" in mp.get_all_start_methods() and not getattr(teacher, "uses_torch", False)
     context = mp.get_context("fork") if forkable else mp.get_context("spawn")
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
     try:

@@ -33,6 +33,9 @@ class SACTeacher(GaussianTeacher):
     (what ADV-CQL's Gaussian view of a teacher needs).
     """
 
+    #: collection spawns its workers for this teacher rather than forking them (torch)
+    uses_torch = True
+
     def __init__(self, path: str | Path, spec: str | None = None) -> None:
         import torch  # noqa: PLC0415  (heavy)
 

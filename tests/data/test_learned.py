@@ -110,3 +110,15 @@ def test_sac_task_names_a_shipped_teacher(
     missing = runner.invoke(app, ["teacher", "check", "--task", "zigzag", "--teacher", "sac:zigzag"])
     assert missing.exit_code == 2 and "no shipped SAC teacher 'zigzag'" in missing.stderr
     assert "shipped: hover, hover-medium" in missing.stderr
+
+
+def test_a_sac_teacher_collects_in_worker_processes_as_in_one(teach_run: Path) -> None:
+    from droneoffline.data.collect import collect_episodes  # noqa: PLC0415  (only this test)
+
+    spec = f"sac:{teach_run / 'policies' / 'step-0000900.pt'}"
+    # torch has run in this process (the teach run): forked workers would hang, spawned ones do not
+    two = collect_episodes("hover", spec, 4, seed=11, workers=2)
+    one = collect_episodes("hover", spec, 4, seed=11, workers=1)
+    assert [e.seed for e in two] == [11, 12, 13, 14]
+    for a, b in zip(two, one, strict=True):
+        np.testing.assert_array_equal(a.actions, b.actions)

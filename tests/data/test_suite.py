@@ -49,9 +49,14 @@ def _build(tmp_path: Path, episodes: int, *aliases: str) -> Path:
 
 def test_the_committed_suite_has_every_task_and_kind_and_enough_expert_data() -> None:
     book = load_recipes(REPO_RECIPES)
-    assert {(d.task, d.kind) for d in book} == {
+    kinds = {(d.task, d.kind) for d in book}
+    assert {(t, k) for t in envs.TASKS for k in ("random", "medium", "expert", "medium-expert")} <= kinds
+    learned = {(t, k) for t, k in kinds if k in ("medium-replay", "full-replay")}
+    assert kinds - learned == {
         (t, k) for t in envs.TASKS for k in ("random", "medium", "expert", "medium-expert")
     }
+    # a task's learned kinds come together, from its one SAC run
+    assert all((t, "full-replay") in learned for t, k in learned)
     for did, recipe in book.items():
         if did.kind == "expert":
             steps = gym.spec(envs.env_id(did.task)).max_episode_steps
