@@ -336,7 +336,7 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
         ax.axhline(0, color="black", lw=0.8, ls=":")
         ax.legend(fontsize=8)
         fig.tight_layout()
-        paths.append(out / f"curves_{dataset}.png")
+        paths.append(out / f"curves_{dataset.replace('/', '_')}.png")
         fig.savefig(paths[-1], dpi=120)
         plt.close(fig)
     return paths

@@ -196,3 +196,6 @@ def test_online_sac_is_a_row_of_results_and_a_line_in_its_tasks_figures(
     assert plotted.exit_code == 0, plotted.output
     # one figure, the dataset's: SAC joins it instead of getting a figure of its own
     assert sorted(p.name for p in (tmp_path / "plots").glob("*.png")) == ["curves_hover-expert-v0.png"]
+    alone = runner.invoke(app, ["plot", str(runs / "sac"), "--out", str(tmp_path / "alone")])
+    assert alone.exit_code == 0, alone.output  # SAC alone: a figure named after its env
+    assert [p.name for p in (tmp_path / "alone").glob("*.png")] == ["curves_droneoffline_Hover-v0.png"]
