@@ -68,7 +68,8 @@ def test_a_teach_run_ships_replays_and_rebuilds_exactly(
     with np.load(teach_run / "checkpoint" / "buffer.npz") as z:
         cut = np.cumsum(z["lengths"] + 1)[:-1]
         recorded = np.split(z["observations"], cut) if len(z["lengths"]) else []
-        for episode, obs in zip(full, recorded, strict=False):
+        # the buffer's finished episodes; the replay also has the one in progress at the end
+        for episode, obs in zip(full[: len(recorded)], recorded, strict=True):
             np.testing.assert_array_equal(episode.observations, obs)
         np.testing.assert_array_equal(
             np.concatenate([e.rewards for e in full])[: len(z["rewards"])], z["rewards"]
