@@ -90,6 +90,11 @@ class TeachConfig:
     #: stop early after STOP_STREAK evaluations in a row within STOP_WITHIN of the expert
     early_stop: bool = True
     device: str = "cpu"
+    #: SAC's entropy temperature at the start, and Adam's learning rate for it (None: the
+    #: preset's, the paper's fixed 0.001 with no learning; a run made before these fields
+    #: existed reads as that run)
+    initial_temperature: float | None = None
+    temp_learning_rate: float | None = None
     ref_min_score: float = 0.0
     ref_max_score: float = 1.0
     algo: str = "sac"
@@ -108,6 +113,14 @@ class TeachConfig:
             dataset=envs.env_id(name),
             **kwargs,
         )
+
+    def temperature(self) -> dict[str, float]:
+        """The temperature settings this run sets over its preset's (d3rlpy field names)."""
+        given = {
+            "initial_temperature": self.initial_temperature,
+            "temp_learning_rate": self.temp_learning_rate,
+        }
+        return {key: value for key, value in given.items() if value is not None}
 
 
 class _Episodes:
@@ -199,7 +212,9 @@ class _TeachRun:
         d3rlpy = load_d3rlpy()
         self.cfg, self.out, self.torch = cfg, out, torch
         self.env = envs.make(cfg.task, disable_env_checker=True)
-        self.sac: Any = registry.get("sac").make_config(cfg.preset, {}, {}).create(device=cfg.device)
+        self.sac: Any = (
+            registry.get("sac").make_config(cfg.preset, {}, cfg.temperature()).create(device=cfg.device)
+        )
         self.rng = np.random.default_rng([cfg.seed, 1])  # exploration: random steps, policy noise
         self.buffer = d3rlpy.dataset.create_infinite_replay_buffer(env=self.env)
         self.record = _Episodes()

@@ -248,6 +248,19 @@ def teach(
     ] = None,
     resume: Annotated[Path | None, typer.Option(help="Continue this teach run from its checkpoint.")] = None,
     device: Annotated[str | None, typer.Option(help="cpu or cuda:N.")] = None,
+    initial_temperature: Annotated[
+        float | None,
+        typer.Option(
+            min=1e-6, help="SAC's entropy temperature at the start (default: the paper's fixed 0.001)."
+        ),
+    ] = None,
+    temp_learning_rate: Annotated[
+        float | None,
+        typer.Option(
+            min=0.0,
+            help="Adam's learning rate for the temperature; above 0 it is learned (default: 0, fixed).",
+        ),
+    ] = None,
 ) -> None:
     """Train a SAC teacher online; use it with --teacher sac:PATH in collect and train."""
     from droneoffline.runs import TrainingError  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -275,6 +288,8 @@ def teach(
                 eval_episodes=eval_episodes,
                 early_stop=early_stop,
                 device=device or default_device(),
+                initial_temperature=initial_temperature,
+                temp_learning_rate=temp_learning_rate,
             )
             folder = out or Path("teachers") / f"{cfg.task}-sac-{seed}"
         typer.echo(f"teach {folder}: SAC on {cfg.task}, up to {cfg.steps} steps, preset {cfg.preset}")

@@ -164,3 +164,23 @@ def test_sigterm_stops_teach_at_a_step_and_resume_goes_on_from_it(tmp_path: Path
     assert again.exit_code == 0, again.output
     assert json.loads((run / "state.json").read_text())["step"] == step + 300
     assert (run / "teacher.d3").exists()
+
+
+def test_a_learned_temperature_moves_from_its_start_and_the_default_stays_the_papers_fixed_one(
+    tmp_path: Path,
+) -> None:
+    learned = _small(
+        steps=400, eval_every=400, checkpoint_every=400, initial_temperature=0.5, temp_learning_rate=1e-2
+    )
+    teach(learned, tmp_path / "learned")
+    fixed = _small(steps=400, eval_every=400, checkpoint_every=400)
+    teach(fixed, tmp_path / "fixed")
+    temps = {name: float(_rows(tmp_path / name)[-1]["temp"]) for name in ("learned", "fixed")}
+    assert abs(temps["fixed"] - 0.001) < 1e-9
+    assert abs(temps["learned"] - 0.5) > 0.01  # 200 Adam steps at 1e-2 on log(temperature)
+    saved = json.loads((tmp_path / "learned" / "config.json").read_text())
+    assert (saved["initial_temperature"], saved["temp_learning_rate"]) == (0.5, 1e-2)
+    old = json.loads((tmp_path / "fixed" / "config.json").read_text())
+    for key in ("initial_temperature", "temp_learning_rate"):
+        old.pop(key)  # a run saved before these settings existed
+    assert TeachConfig(**old).temperature() == {}
