@@ -298,14 +298,23 @@ def gap(
     draws: Annotated[int, typer.Option(min=1, help="Noise draws of the behaviour after each action.")] = 8,
     seed: Annotated[int, typer.Option(help="Seed of the state and draw choice.")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Also save the report as JSON here (a new file), e.g. benchmarks/gap/ID.json."),
+    ] = None,
 ) -> None:
     """The true value of one step's action: replay episodes, branch, follow the behaviour."""
     from droneoffline.data.gap import GAMMA, action_gap  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
         did = resolve(dataset_id)
+        if out is not None and out.exists():
+            raise DroneOfflineError(f"{out} exists; remove it or choose another --out")
         with Progress(states, f"gap {did.alias}", "states") as bar:
             report = action_gap(did, states, draws, seed, on_state=bar.advance)
+        if out is not None:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            write_text(out, json.dumps({**report.as_dict(), "seed": seed}, indent=1) + "\n")
     if as_json:
         typer.echo(json.dumps(report.as_dict()))
         return

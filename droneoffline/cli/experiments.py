@@ -303,15 +303,32 @@ def report(
             "file, between its results-summary markers (the README)."
         ),
     ] = None,
+    cards_into: Annotated[
+        Path | None,
+        typer.Option(
+            help="Also gather each dataset's BC and 10%-BC runs and its gap report into "
+            "<recipes>/measured.json and refresh the measured section of its card there (datasets/).",
+            metavar="RECIPES",
+        ),
+    ] = None,
+    gaps: Annotated[
+        Path, typer.Option(help="The gap reports for --cards-into: <dir>/<dataset>.json.")
+    ] = Path("benchmarks/gap"),
 ) -> None:
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
+    from droneoffline.experiments.cards import write_cards  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.experiments.report import write_report, write_summary  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
         path = write_report(runs_dir, out, evaluation)
         if summary_into is not None:
             write_summary(summary_into, runs_dir, evaluation)
+        changed = (
+            write_cards(cards_into, runs_dir, gaps, evaluation or 20) if cards_into is not None else None
+        )
     typer.echo(f"wrote {path}" + (f" and the summary in {summary_into}" if summary_into else ""))
+    if changed is not None:
+        typer.echo(f"cards in {cards_into}: {len(changed)} files changed")
 
 
 def transfer(

@@ -12,6 +12,7 @@ import h5py
 import numpy as np
 
 from droneoffline import envs
+from droneoffline.data.baselines import load_measured, measured_section
 from droneoffline.data.collect import Episode, collect_episodes
 from droneoffline.data.ids import DatasetId
 from droneoffline.data.learned import replay_episodes
@@ -333,6 +334,7 @@ def card(did: DatasetId, recipe: Recipe | None = None, checksum: str | None = No
     lines += [f"| {k} | {v} |" for k, v in rows]
     if recipe is not None:
         lines += ["", "## What the data test", "", what_it_tests(recipe)]
+        lines += ["", *measured_section(recipe, load_measured(recipe.path.parent).get(s["alias"]))]
     if did.is_suite:
         lines += [
             "",

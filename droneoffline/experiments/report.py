@@ -156,22 +156,30 @@ SUMMARY_BEGIN = "<!-- results summary: made by `make results-page` from benchmar
 SUMMARY_END = "<!-- end of results summary -->"
 
 
-def headline_table(runs_dir: Path, evaluation: int | None = None) -> str:
-    """Per dataset, each baseline's mean final normalised score over its seeds, a markdown table
-    for the README: plain runs (the algorithms' default settings) of the cpu preset's length."""
+def plain_cpu_runs(runs_dir: Path, algos: tuple[str, ...], evaluation: int | None = None) -> list[Run]:
+    """The finished runs of ``algos`` under ``runs_dir`` with their default settings and the cpu
+    preset's length: the baseline runs the summary and the cards report (their final scores
+    from the saved ``evaluation``-episode evaluations, where given)."""
     runs, _ = split_finished(find_runs(runs_dir))
     cpu = run_preset("cpu")
     runs = [
         r
         for r in runs
-        if r.algo in HEADLINE_ALGOS
+        if r.algo in algos
         and is_plain(r)
         and (r.settings.get("preset"), r.settings.get("steps")) == ("cpu", cpu.steps_for(r.task))
     ]
-    if not runs:
-        raise ResultsError(f"no finished runs of {', '.join(HEADLINE_ALGOS)} under {runs_dir}")
     if evaluation is not None:
         use_saved_evaluations(runs, evaluation)
+    return runs
+
+
+def headline_table(runs_dir: Path, evaluation: int | None = None) -> str:
+    """Per dataset, each baseline's mean final normalised score over its seeds, a markdown table
+    for the README: plain runs (the algorithms' default settings) of the cpu preset's length."""
+    runs = plain_cpu_runs(runs_dir, HEADLINE_ALGOS, evaluation)
+    if not runs:
+        raise ResultsError(f"no finished runs of {', '.join(HEADLINE_ALGOS)} under {runs_dir}")
     algos = [a for a in HEADLINE_ALGOS if any(r.algo == a for r in runs)]
     lines = ["| dataset | " + " | ".join(algos) + " |", "|---|" + "---|" * len(algos)]
     for dataset in sorted({r.dataset for r in runs}):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import h5py
 import pytest
@@ -57,3 +58,17 @@ def test_a_dataset_that_does_not_replay_or_has_no_teacher_is_refused_in_one_line
     make_dataset("hover-random-v0", episodes=1, teacher="random", noise=None)
     refused = runner.invoke(app, ["datasets", "gap", "hover-random-v0"])
     assert refused.exit_code == 2 and "records no teacher to follow" in refused.stderr
+
+
+def test_gap_out_saves_the_report_and_never_replaces_a_file(tmp_path: Path) -> None:
+    make_dataset("hover-expert-v0", episodes=2, noise=0.0)
+    out = tmp_path / "gap" / "hover-expert-v0.json"
+    args = ["datasets", "gap", "hover-expert-v0", "--states", "2", "--draws", "1", "--out", str(out)]
+    made = runner.invoke(app, [*args, "--json"])
+    assert made.exit_code == 0, made.output
+    saved = json.loads(out.read_text())
+    assert saved == {**json.loads(made.stdout), "seed": 0}
+    before = out.read_text()
+    again = runner.invoke(app, args)
+    assert again.exit_code == 2 and "exists" in again.stderr
+    assert out.read_text() == before

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import re
+import shutil
 from pathlib import Path
 
 import pytest
 
+from droneoffline.experiments.cards import write_cards
 from droneoffline.experiments.report import SUMMARY_BEGIN, SUMMARY_END, headline_table, write_report
 
 REPO = Path(__file__).resolve().parents[2]
@@ -29,3 +31,17 @@ def test_the_readmes_summary_table_is_made_from_the_committed_runs(monkeypatch: 
     text = (REPO / "README.md").read_text()
     block = text.split(SUMMARY_BEGIN, 1)[1].split(SUMMARY_END, 1)[0].strip()
     assert block == headline_table(Path("benchmarks/cpu"), evaluation=20), "run `make results-page`"
+
+
+def test_the_cards_measured_sections_are_made_from_the_committed_runs_and_gap_reports(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(REPO)
+    recipes = tmp_path / "datasets"
+    recipes.mkdir()
+    for path in (REPO / "datasets").iterdir():
+        if path.suffix in (".toml", ".md", ".json"):
+            shutil.copy(path, recipes)
+    (recipes / "replay").symlink_to(REPO / "datasets" / "replay")
+    changed = write_cards(recipes, Path("benchmarks/cpu"), Path("benchmarks/gap"))
+    assert not changed, f"run `make results-page` and commit {', '.join(p.name for p in changed)}"

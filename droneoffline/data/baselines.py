@@ -1,0 +1,120 @@
+"""The measured section of a dataset card: BC and 10%-BC over seeds, and the action gap.
+
+The figures are measured elsewhere (training runs committed under ``benchmarks/cpu``, gap
+reports under ``benchmarks/gap``) and gathered by ``droneoffline report --cards-into`` into
+``measured.json`` beside the recipes, which ships with them. This module only reads that
+file and writes the section, so a card built on any machine says the same as the committed
+one, and the committed cards can be refreshed without the datasets on disk.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from droneoffline.data.recipes import Recipe
+from droneoffline.errors import DroneOfflineError
+
+#: the measured figures of every dataset, beside the recipes
+MEASURED_FILE = "measured.json"
+SECTION_BEGIN = "<!-- measured: made by `make results-page` from benchmarks/; do not edit -->"
+SECTION_END = "<!-- end of measured -->"
+#: the baselines every card reports, and their names there
+CARD_BASELINES = {"bc": "BC", "bc-10": "10%-BC (BC on the best 10% of episodes by return)"}
+#: the seeds and states of the measurements, as the cards' commands give them
+CARD_SEEDS = "0-2"
+GAP_STATES, GAP_DRAWS = 100, 8
+
+
+def load_measured(recipes_dir: Path) -> dict[str, Any]:
+    """What ``measured.json`` in ``recipes_dir`` holds, by dataset alias (nothing: empty)."""
+    path = recipes_dir / MEASURED_FILE
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise DroneOfflineError(f"{path} is not valid JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise DroneOfflineError(f"{path} must hold an object by dataset alias")
+    return data
+
+
+def gap_excluded(recipe: Recipe) -> str | None:
+    """Why the action gap does not apply to a recipe's data, or None where it does.
+
+    The gap branches on one state and follows the data's behaviour policy after it, so it
+    needs a single behaviour policy with a teacher to follow.
+    """
+    if recipe.is_combined:
+        return "the data mix two behaviour policies"
+    if recipe.is_replayed:
+        return "the data are a learning agent's buffer, made by many policies"
+    if recipe.teacher == "random":
+        return "uniform random actions have no teacher to follow"
+    return None
+
+
+def measured_section(recipe: Recipe, measured: dict[str, Any] | None) -> list[str]:
+    """The card's section of measured figures, between its markers."""
+    alias = recipe.dataset_id.alias
+    measured = measured or {}
+    lines = ["## Baselines", "", SECTION_BEGIN, ""]
+    found = {algo: measured.get(algo) for algo in CARD_BASELINES}
+    if any(found.values()):
+        lines += ["| | normalised score (mean +- std) | seeds |", "|---|---|---|"]
+        for algo, name in CARD_BASELINES.items():
+            row = found[algo]
+            if row:
+                seeds = ", ".join(str(s) for s in row["seeds"])
+                lines.append(f"| {name} | {row['mean']:.1f} +- {row['std']:.1f} | {seeds} |")
+            else:
+                lines.append(f"| {name} | not measured yet | |")
+        lines += [
+            "",
+            "The cpu preset (10,000 updates), each final model evaluated on 20 episodes; made by "
+            f"`droneoffline sweep --algos bc,bc-10 --datasets {alias} --seeds {CARD_SEEDS} --keep "
+            "benchmarks/cpu` (the runs are committed under `benchmarks/cpu/`).",
+        ]
+    else:
+        lines.append(
+            f"BC and 10%-BC: not measured yet (`droneoffline sweep --algos bc,bc-10 --datasets {alias} "
+            f"--seeds {CARD_SEEDS} --keep benchmarks/cpu`)."
+        )
+    lines.append("")
+    excluded = gap_excluded(recipe)
+    gap = measured.get("gap")
+    command = f"`droneoffline datasets gap {alias} --states {GAP_STATES} --draws {GAP_DRAWS}`"
+    if excluded is not None:
+        lines.append(f"Action gap: not measured, {excluded}.")
+    elif gap:
+        lines.append(
+            f"Action gap ({command}; the discounted return after one action, then the data's "
+            f"behaviour): teacher minus the data's action {gap['gap_teacher_data']:+.2f} +- "
+            f"{gap['gap_teacher_data_se']:.2f}, teacher minus a uniform action "
+            f"{gap['gap_teacher_uniform']:+.2f} +- {gap['gap_teacher_uniform_se']:.2f} (standard "
+            f"errors over {gap['states']} states), against a return noise of "
+            f"{gap['return_noise']:.2f} over {gap['draws']} draws."
+        )
+    else:
+        lines.append(f"Action gap: not measured yet ({command}).")
+    lines += ["", SECTION_END]
+    return lines
+
+
+def replace_section(card: str, section: list[str]) -> str:
+    """``card`` with its measured section replaced by ``section``; a card without one gets it
+    before its "Get it" section (else at its end)."""
+    text = "\n".join(section)
+    heading = "## Baselines\n\n"
+    if SECTION_BEGIN in card and SECTION_END in card:
+        head, rest = card.split(SECTION_BEGIN, 1)
+        _, tail = rest.split(SECTION_END, 1)
+        if not head.endswith(heading):
+            raise DroneOfflineError("a card's measured markers are not under its Baselines heading")
+        return head[: -len(heading)] + text + tail
+    if "\n## Get it\n" in card:
+        head, tail = card.split("\n## Get it\n", 1)
+        return f"{head}\n{text}\n\n## Get it\n{tail}"
+    return card.rstrip("\n") + "\n\n" + text + "\n"

@@ -1,0 +1,138 @@
+"""The measured section of the dataset cards: BC, 10%-BC and the action gap, from committed runs."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from droneoffline.cli import app
+from droneoffline.data.baselines import (
+    MEASURED_FILE,
+    SECTION_BEGIN,
+    SECTION_END,
+    gap_excluded,
+    measured_section,
+    replace_section,
+)
+from droneoffline.data.recipes import default_recipes_dir, load_recipe
+from droneoffline.experiments.cards import measured_baselines, write_cards
+
+REPO = Path(__file__).resolve().parents[2]
+SUITE = default_recipes_dir()
+
+
+def _recipe(alias: str):  # type: ignore[no-untyped-def]
+    return load_recipe(SUITE / f"{alias}.toml")
+
+
+def test_the_section_says_what_is_measured_and_gives_the_command_of_what_is_not() -> None:
+    expert = _recipe("hover-expert-v0")
+    empty = "\n".join(measured_section(expert, None))
+    assert "not measured yet (`droneoffline sweep --algos bc,bc-10 --datasets hover-expert-v0" in empty
+    assert "Action gap: not measured yet (`droneoffline datasets gap hover-expert-v0" in empty
+    figures = {
+        "bc": {"mean": 77.25, "std": 3.04, "seeds": [0, 1, 2], "scores": [1, 2, 3]},
+        "gap": {
+            "gap_teacher_data": 0.5,
+            "gap_teacher_data_se": 0.1,
+            "gap_teacher_uniform": 2.0,
+            "gap_teacher_uniform_se": 0.2,
+            "return_noise": 1.5,
+            "states": 100,
+            "draws": 8,
+        },
+    }
+    full = "\n".join(measured_section(expert, figures))
+    assert "| BC | 77.2 +- 3.0 | 0, 1, 2 |" in full
+    assert "| 10%-BC (BC on the best 10% of episodes by return) | not measured yet | |" in full
+    assert "teacher minus the data's action +0.50 +- 0.10" in full
+    replay = _recipe("hover-medium-replay-v0")
+    assert gap_excluded(replay) is not None and gap_excluded(expert) is None
+    assert "Action gap: not measured, the data are a learning agent's buffer" in "\n".join(
+        measured_section(replay, figures)
+    )
+    for alias in ("hover-random-v0", "hover-medium-expert-v1"):
+        assert gap_excluded(_recipe(alias)) is not None
+
+
+def test_replacing_the_section_touches_nothing_else_and_a_card_without_one_gets_it_before_get_it() -> None:
+    recipe = _recipe("hover-expert-v0")
+    card = "# x\n\nintro\n\n## What the data test\n\nthis\n\n## Get it\n\nget\n"
+    first = replace_section(card, measured_section(recipe, None))
+    assert first.index(SECTION_BEGIN) < first.index("## Get it") and first.count("## Baselines") == 1
+    assert first.startswith("# x\n\nintro\n\n## What the data test\n\nthis\n\n## Baselines\n")
+    figures = {"bc-10": {"mean": 50.0, "std": 1.0, "seeds": [0], "scores": [50.0]}}
+    second = replace_section(first, measured_section(recipe, figures))
+    assert "| 10%-BC (BC on the best 10% of episodes by return) | 50.0 +- 1.0 | 0 |" in second
+    assert second.split(SECTION_BEGIN)[0] == first.split(SECTION_BEGIN)[0]
+    assert second.split(SECTION_END)[1] == first.split(SECTION_END)[1]
+    assert replace_section(second, measured_section(recipe, figures)) == second
+
+
+def test_write_cards_gathers_the_committed_runs_and_gap_reports_and_is_idempotent(tmp_path: Path) -> None:
+    recipes = tmp_path / "recipes"
+    recipes.mkdir()
+    for alias in ("hover-medium-replay-v0", "hover-expert-v0"):
+        shutil.copy(SUITE / f"{alias}.toml", recipes)
+        shutil.copy(SUITE / f"{alias}.md", recipes)
+    (recipes / "replay").mkdir()
+    (recipes / "replay" / "hover-sac.npz").symlink_to(SUITE / "replay" / "hover-sac.npz")
+    runs = tmp_path / "runs"
+    source = REPO / "benchmarks" / "cpu" / "hover-medium-replay-v0"
+    shutil.copytree(source / "bc", runs / "hover-medium-replay-v0" / "bc")
+    gaps = tmp_path / "gap"
+    gaps.mkdir()
+    report = {
+        "dataset": "hover-expert-v0",
+        "states": 4,
+        "draws": 2,
+        "gap_teacher_data": 0.25,
+        "gap_teacher_data_se": 0.05,
+        "gap_teacher_uniform": 3.0,
+        "gap_teacher_uniform_se": 0.5,
+        "return_noise": 0.75,
+    }
+    (gaps / "hover-expert-v0.json").write_text(json.dumps(report))
+
+    changed = write_cards(recipes, runs, gaps)
+    assert {p.name for p in changed} == {MEASURED_FILE, "hover-medium-replay-v0.md", "hover-expert-v0.md"}
+    measured = json.loads((recipes / MEASURED_FILE).read_text())
+    finals = []
+    for seed in (0, 1, 2):
+        saved = json.loads((source / "bc" / f"seed-{seed}" / "evaluations.json").read_text())
+        finals.append([e for e in saved if e["episodes"] == 20][-1]["normalized_score"])
+    assert measured["hover-medium-replay-v0"]["bc"]["seeds"] == [0, 1, 2]
+    assert abs(measured["hover-medium-replay-v0"]["bc"]["mean"] - sum(finals) / 3) < 1e-3
+    assert measured["hover-expert-v0"] == {"gap": report}
+    card = (recipes / "hover-medium-replay-v0.md").read_text()
+    assert f"| BC | {sum(finals) / 3:.1f} +- " in card and card.count(SECTION_BEGIN) == 1
+    assert "teacher minus the data's action +0.25 +- 0.05" in (recipes / "hover-expert-v0.md").read_text()
+    assert write_cards(recipes, runs, gaps) == []
+    assert measured_baselines(runs, gaps, recipes) == measured
+
+
+def test_a_card_built_from_its_recipe_carries_the_same_section_the_committed_cards_get(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folder = tmp_path / "recipes"
+    folder.mkdir()
+    (folder / "hover-expert-v0.toml").write_text(
+        'task = "hover"\nkind = "expert"\nteacher = "pid:std=0.1"\nnoise = 0.1\nepisodes = 2\nseed = 5\n'
+    )
+    figures = {
+        "hover-expert-v0": {"bc": {"mean": 80.0, "std": 2.0, "seeds": [0, 1, 2], "scores": [78, 80, 82]}}
+    }
+    (folder / MEASURED_FILE).write_text(json.dumps(figures))
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "root"))
+    built = CliRunner().invoke(
+        app, ["datasets", "build", "hover-expert-v0", "--recipes", str(folder), "--record"]
+    )
+    assert built.exit_code == 0, built.output
+    card = (folder / "hover-expert-v0.md").read_text()
+    section = measured_section(load_recipe(folder / "hover-expert-v0.toml"), figures["hover-expert-v0"])
+    assert "\n".join(section) in card and "| BC | 80.0 +- 2.0 | 0, 1, 2 |" in card
+    assert replace_section(card, section) == card  # refreshing it changes nothing
