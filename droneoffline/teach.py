@@ -87,6 +87,8 @@ class TeachConfig:
     random_steps: int = 1000
     #: no update before this step (the buffer fills with the random steps first)
     update_start: int = 1000
+    #: SAC updates after each environment step once updates start (the paper: 2 on takeoff)
+    updates_per_step: int = 1
     #: stop early after STOP_STREAK evaluations in a row within STOP_WITHIN of the expert
     early_stop: bool = True
     device: str = "cpu"
@@ -265,7 +267,7 @@ class _TeachRun:
         return squashed_sample(head.mu.numpy(), head.logstd.numpy(), self.rng)[0]
 
     def advance(self) -> None:
-        """One env step into the buffer, then one SAC update once the buffer has enough."""
+        """One env step into the buffer, then ``updates_per_step`` SAC updates once the buffer has enough."""
         action = self.act()
         nxt, reward, terminated, truncated, _ = self.env.step(action)
         self.buffer.append(self.obs, action, float(reward))
@@ -279,7 +281,9 @@ class _TeachRun:
         else:
             self.obs = nxt
         batch = self.sac.config.batch_size
-        if self.step > self.cfg.update_start and self.buffer.transition_count > batch:
+        if self.step <= self.cfg.update_start or self.buffer.transition_count <= batch:
+            return
+        for _ in range(self.cfg.updates_per_step):
             losses = self.sac.update(self.buffer.sample_transition_batch(batch))
             bad = [k for k, v in losses.items() if not math.isfinite(v)]
             if bad:

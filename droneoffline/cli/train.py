@@ -261,6 +261,9 @@ def teach(
             help="Adam's learning rate for the temperature; above 0 it is learned (default: 0, fixed).",
         ),
     ] = None,
+    updates_per_step: Annotated[
+        int, typer.Option(min=1, help="SAC updates after each environment step (the paper: 2 on takeoff).")
+    ] = 1,
 ) -> None:
     """Train a SAC teacher online; use it with --teacher sac:PATH in collect and train."""
     from droneoffline.runs import TrainingError  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -290,6 +293,7 @@ def teach(
                 device=device or default_device(),
                 initial_temperature=initial_temperature,
                 temp_learning_rate=temp_learning_rate,
+                updates_per_step=updates_per_step,
             )
             folder = out or Path("teachers") / f"{cfg.task}-sac-{seed}"
         typer.echo(f"teach {folder}: SAC on {cfg.task}, up to {cfg.steps} steps, preset {cfg.preset}")

@@ -12,7 +12,7 @@ import torch
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
-from droneoffline.runs import METRICS_FIELDS
+from droneoffline.runs import METRICS_FIELDS, checkpoint_dir, load_pickle
 from droneoffline.teach import TeachConfig, episode_seed, teach
 from droneoffline.teachers import TeacherSpecError, make_teacher
 from droneoffline.teachers.sac import squashed_sample
@@ -184,3 +184,16 @@ def test_a_learned_temperature_moves_from_its_start_and_the_default_stays_the_pa
     for key in ("initial_temperature", "temp_learning_rate"):
         old.pop(key)  # a run saved before these settings existed
     assert TeachConfig(**old).temperature() == {}
+
+
+def test_updates_per_step_does_that_many_sac_updates_after_each_step(tmp_path: Path) -> None:
+    counted = {}
+    for n in (1, 2):
+        run = tmp_path / f"x{n}"
+        teach(_small(steps=400, eval_every=0, checkpoint_every=400, updates_per_step=n), run)
+        ckpt = checkpoint_dir(run)
+        assert ckpt is not None
+        counted[n] = load_pickle(ckpt / "state.pkl")["counted"]
+        assert json.loads((run / "config.json").read_text())["updates_per_step"] == n
+    # updates start once the buffer holds more than a batch (256 transitions): steps 258-400
+    assert counted == {1: 143, 2: 286}
