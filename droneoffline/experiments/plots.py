@@ -13,7 +13,9 @@ import numpy as np
 from scipy import stats
 
 from droneoffline.algos import registry
+from droneoffline.algos.aggregation import DEFAULT_TEACHER
 from droneoffline.algos.registry import format_value
+from droneoffline.data.ids import parse_dataset_id
 from droneoffline.errors import DroneOfflineError
 from droneoffline.evaluate import saved_evaluations
 from droneoffline.runs import RunConfig
@@ -240,6 +242,8 @@ def is_plain(run: Run) -> bool:
     except DroneOfflineError:
         return False
     own = {k: v for k, v in run.settings.items() if k not in ("steps", "preset")}
+    if defaults.get("teacher") == "" and own.get("teacher") == DEFAULT_TEACHER:
+        own["teacher"] = ""  # the default teacher, as a run that aggregates records it
     return own == {k: v for k, v in defaults.items() if k in own} and set(own) <= set(defaults)
 
 
@@ -329,6 +333,85 @@ ALGO_COLOURS = {
 }
 
 
+def _seeds(group: list[Run]) -> str:
+    return f"{len(group)} seed{'s' if len(group) > 1 else ''}"
+
+
+def _draw_mean_std(ax: Any, group: list[Run], colour: str | None, style: str, label: str) -> None:
+    """A group's normalised score against updates: the mean over its runs and a +- std band
+    (over the evaluations all of them reached)."""
+    n = min(len(r.steps) for r in group)
+    steps = group[0].steps[:n]
+    scores = np.array([r.scores[:n] for r in group])
+    ax.plot(steps, scores.mean(0), color=colour, ls=style, label=label)
+    ax.fill_between(
+        steps, scores.mean(0) - scores.std(0), scores.mean(0) + scores.std(0), color=colour, alpha=0.2
+    )
+
+
+def _finish(fig: Any, ax: Any, path: Path) -> Path:
+    """The expert's and random actions' levels, the legend; the figure saved to ``path`` and closed."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
+
+    ax.axhline(100, color="black", lw=0.8, ls=":")
+    ax.axhline(0, color="black", lw=0.8, ls=":")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _alias(dataset: str) -> str:
+    try:
+        return parse_dataset_id(dataset).alias
+    except DroneOfflineError:
+        return dataset
+
+
+def plot_exp_cql(runs: list[Run], out: Path) -> list[Path]:
+    """The paper's figure 4, one PNG per dataset that ADV-CQL trained on: ADV-CQL and CQL on it
+    beside EXP-CQL, CQL trained on the task's expert data (``<task>-expert-v0``, or runs of the
+    ``exp-cql`` algorithm). Plain runs only (each algorithm's default settings); a dataset whose
+    task has no EXP-CQL runs gets no figure."""
+    import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
+
+    paths = []
+    for dataset in sorted({r.dataset for r in runs if r.algo == "adv-cql" and is_plain(r)}):
+        first = next(r for r in runs if r.dataset == dataset and r.algo == "adv-cql" and is_plain(r))
+        task, length = first.task, (first.settings.get("preset"), first.settings.get("steps"))
+        # runs of the same preset and length as ADV-CQL's, so that the three lines compare
+        plain = [
+            r for r in runs if is_plain(r) and (r.settings.get("preset"), r.settings.get("steps")) == length
+        ]
+        expert = [
+            r
+            for r in plain
+            if r.task == task
+            and (r.algo == "exp-cql" or (r.algo == "cql" and _alias(r.dataset) == f"{task}-expert-v0"))
+        ]
+        if not expert or _alias(dataset) == f"{task}-expert-v0":
+            continue
+        lines = [
+            ("ADV-CQL", [r for r in plain if r.dataset == dataset and r.algo == "adv-cql"], "adv-cql"),
+            ("CQL", [r for r in plain if r.dataset == dataset and r.algo == "cql"], "cql"),
+            (f"EXP-CQL (CQL on {task}-expert-v0)", expert, "exp-cql"),
+        ]
+        out.mkdir(parents=True, exist_ok=True)
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for name, group, colour in lines:
+            if group:
+                _draw_mean_std(ax, group, ALGO_COLOURS[colour], "-", f"{name} ({_seeds(group)})")
+        ax.set(
+            xlabel="updates", ylabel="normalised score", title=f"ADV-CQL, CQL and EXP-CQL: {_alias(dataset)}"
+        )
+        paths.append(_finish(fig, ax, out / f"exp_cql_{dataset.replace('/', '_')}.png"))
+    return paths
+
+
 def _joins_task(algo: str) -> bool:
     """Whether an algorithm's runs join every figure of their task: EXP-CQL (it trains on the
     task's expert data whatever the others get) and online SAC (it has no dataset)."""
@@ -358,9 +441,6 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
         styles = ("-", "--", "-.", ":")
         drawn: dict[str, int] = {}
         for (_, group_dataset, algo, settings), group in _groups(members).items():
-            n = min(len(r.steps) for r in group)
-            steps = group[0].steps[:n]
-            scores = np.array([r.scores[:n] for r in group])
             colour = ALGO_COLOURS.get(algo)
             style = styles[drawn.get(algo, 0) % len(styles)]
             drawn[algo] = drawn.get(algo, 0) + 1
@@ -373,22 +453,12 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
                 else f"{algo} on {group_dataset}"
             )
             extra = f", {settings}" if settings else ""
-            label = f"{name} ({len(group)} seed{'s' if len(group) > 1 else ''}{extra})"
-            ax.plot(steps, scores.mean(0), color=colour, ls=style, label=label)
-            ax.fill_between(
-                steps, scores.mean(0) - scores.std(0), scores.mean(0) + scores.std(0), color=colour, alpha=0.2
-            )
+            _draw_mean_std(ax, group, colour, style, f"{name} ({_seeds(group)}{extra})")
         ax.set(xlabel="updates", ylabel="normalised score", title=dataset)
         lengths = [int(r.steps[-1]) for r in members if len(r.steps)]
         if lengths and max(lengths) > 10 * min(lengths):
             # online SAC's 200,000 steps beside 10,000 offline updates: both readable on a log axis
             ax.set_xscale("log")
             ax.set_xlabel("updates (log scale)")
-        ax.axhline(100, color="black", lw=0.8, ls=":")
-        ax.axhline(0, color="black", lw=0.8, ls=":")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        paths.append(out / f"curves_{dataset.replace('/', '_')}.png")
-        fig.savefig(paths[-1], dpi=120)
-        plt.close(fig)
+        paths.append(_finish(fig, ax, out / f"curves_{dataset.replace('/', '_')}.png"))
     return paths

@@ -13,6 +13,7 @@ from droneoffline.experiments.plots import (
     find_runs,
     is_plain,
     paired_table,
+    plot_exp_cql,
     plot_learning_curves,
     results_table,
     split_finished,
@@ -133,6 +134,22 @@ def write_report(runs_dir: Path, out: Path, evaluation: int | None = None) -> Pa
             )
     lines += ["", "## Learning curves", ""]
     for fig in figures:
+        lines += [f"![{fig.stem}]({fig.relative_to(out.parent)})", ""]
+    exp_cql = plot_exp_cql(runs, out.parent / "figures")
+    lines += [
+        "## ADV-CQL, CQL and EXP-CQL",
+        "",
+        "The paper's figure 4: ADV-CQL and CQL on a dataset beside EXP-CQL, CQL on the task's "
+        "expert data (`<task>-expert-v0`); plain runs, mean +- std over seeds.",
+        "",
+    ]
+    if not exp_cql:
+        lines += [
+            "No figure yet: it needs CQL runs on a task's expert-v0 beside ADV-CQL and CQL on its "
+            "other data.",
+            "",
+        ]
+    for fig in exp_cql:
         lines += [f"![{fig.stem}]({fig.relative_to(out.parent)})", ""]
     lines += [
         "## Commands",

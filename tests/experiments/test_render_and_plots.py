@@ -222,3 +222,28 @@ def test_online_sac_is_a_row_of_results_and_a_line_in_its_tasks_figures(
     alone = runner.invoke(app, ["plot", str(runs / "sac"), "--out", str(tmp_path / "alone")])
     assert alone.exit_code == 0, alone.output  # SAC alone: a figure named after its env
     assert [p.name for p in (tmp_path / "alone").glob("*.png")] == ["curves_droneoffline_Hover-v0.png"]
+
+
+def test_figure_4_puts_adv_cql_and_cql_beside_cql_on_the_tasks_expert_data(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    from conftest import make_dataset  # noqa: PLC0415  (only this test)
+
+    from droneoffline.experiments.plots import find_runs, plot_exp_cql  # noqa: PLC0415  (only this test)
+
+    medium = make_dataset("hover-medium-v1", episodes=2, noise=1.0)
+    runs = tmp_path / "runs"
+    short = dict(steps=4, eval_every=2, eval_episodes=1)
+    train(RunConfig.resolve("adv-cql", medium, **short), runs / medium / "adv-cql")  # type: ignore[arg-type]
+    train(RunConfig.resolve("cql", medium, **short), runs / medium / "cql")  # type: ignore[arg-type]
+    figures = tmp_path / "figures"
+    assert plot_exp_cql(find_runs(runs), figures) == []  # no CQL on hover-expert-v0 yet: no figure
+    train(RunConfig.resolve("cql", hover_expert, **short), runs / hover_expert / "cql")  # type: ignore[arg-type]
+    made = plot_exp_cql(find_runs(runs), figures)
+    assert [p.name for p in made] == [f"exp_cql_{medium}.png"]  # none for the expert data themselves
+    assert Image.open(made[0]).size[0] > 300
+    report = runner.invoke(app, ["report", str(runs), "--out", str(tmp_path / "page" / "report.md")])
+    assert report.exit_code == 0, report.output
+    page = (tmp_path / "page" / "report.md").read_text()
+    assert f"![exp_cql_{medium}](figures/exp_cql_{medium}.png)" in page
+    assert (tmp_path / "page" / "figures" / f"exp_cql_{medium}.png").is_file()
