@@ -314,13 +314,17 @@ def report(
     gaps: Annotated[
         Path, typer.Option(help="The gap reports for --cards-into: <dir>/<dataset>.json.")
     ] = Path("benchmarks/gap"),
+    transfer: Annotated[
+        Path | None,
+        typer.Option(help="A `droneoffline transfer` folder: its fine-tuning runs make the transfer figure."),
+    ] = None,
 ) -> None:
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
     from droneoffline.experiments.cards import write_cards  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.experiments.report import write_report, write_summary  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
-        path = write_report(runs_dir, out, evaluation)
+        path = write_report(runs_dir, out, evaluation, transfer)
         if summary_into is not None:
             write_summary(summary_into, runs_dir, evaluation)
         changed = (

@@ -46,7 +46,16 @@ def command_of(run: Run) -> str:
     return command_line(RunConfig.from_json(json.loads((run.path / "config.json").read_text())))
 
 
-def write_report(runs_dir: Path, out: Path, evaluation: int | None = None) -> Path:
+def transfer_runs(folder: Path) -> list[Path]:
+    """The fine-tuning runs of a ``droneoffline transfer`` folder: ``finetune/<algo>/seed-N``."""
+    if not folder.is_dir():
+        raise ResultsError(f"no transfer folder {folder}")
+    return sorted(p.parent for p in folder.glob("finetune/*/seed-*/metrics.csv"))
+
+
+def write_report(
+    runs_dir: Path, out: Path, evaluation: int | None = None, transfer: Path | None = None
+) -> Path:
     """Results table, learning curves (drawn into ``<out dir>/figures``) and reproduction details.
 
     ``evaluation``: take final scores from each run's saved ``evaluate --episodes N``.
@@ -151,6 +160,8 @@ def write_report(runs_dir: Path, out: Path, evaluation: int | None = None) -> Pa
         ]
     for fig in exp_cql:
         lines += [f"![{fig.stem}]({fig.relative_to(out.parent)})", ""]
+    if transfer is not None:
+        lines += _transfer_section(transfer, out.parent / "figures")
     lines += [
         "## Commands",
         "",
@@ -165,6 +176,25 @@ def write_report(runs_dir: Path, out: Path, evaluation: int | None = None) -> Pa
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
     return out
+
+
+def _transfer_section(folder: Path, figures: Path) -> list[str]:
+    """The paper's figure 5 from the transfer runs under ``folder``."""
+    from droneoffline.experiments.transfer import plot_transfer  # noqa: PLC0415  (matplotlib: slow to import)
+
+    finetuned = transfer_runs(folder)
+    lines = [
+        "## Transfer to HoverDownfall",
+        "",
+        "The paper's figure 5: agents trained on hover data, then trained on from that model with "
+        f"HoverDownfall data (`droneoffline transfer`; the runs under `{folder}`): the policy loss and "
+        "the normalised score of the fine-tuning, mean +- std over seeds.",
+        "",
+    ]
+    if not finetuned:
+        return [*lines, f"No figure yet: `{folder}` holds no fine-tuning runs.", ""]
+    fig = plot_transfer(finetuned, figures / "transfer_policy_loss.png")
+    return [*lines, f"![{fig.stem}]({fig.parent.name}/{fig.name})", ""]
 
 
 #: The columns of the headline table, in the order the field reads them.

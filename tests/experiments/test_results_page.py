@@ -18,7 +18,13 @@ def test_the_results_page_is_the_report_of_the_committed_runs(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(REPO)  # the page names the runs by their paths in the repository
-    made = write_report(Path("benchmarks/cpu"), tmp_path / "results.md", evaluation=20)
+    transfer = Path("benchmarks/transfer")  # as `make results-page` passes it, once it exists
+    made = write_report(
+        Path("benchmarks/cpu"),
+        tmp_path / "results.md",
+        evaluation=20,
+        transfer=transfer if transfer.is_dir() else None,
+    )
     committed = REPO / "docs" / "results.md"
     assert made.read_text() == committed.read_text(), "run `make results-page` and commit docs/results.md"
     for figure in re.findall(r"\]\((figures/[^)]+)\)", committed.read_text()):

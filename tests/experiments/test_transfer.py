@@ -55,3 +55,40 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
 
     again = runner.invoke(app, args)  # finished runs are reused
     assert again.exit_code == 0 and (fine / "metrics.csv").read_text().splitlines() == rows
+    # the report draws the figure from the kept small files of the runs (no model)
+    for run in sorted(out.glob("*/*/seed-*")):  # keep takes runs whose final model was evaluated
+        assert runner.invoke(app, ["evaluate", str(run), "--episodes", "1"]).exit_code == 0
+    kept = tmp_path / "kept"
+    assert runner.invoke(app, ["keep", str(out), "--into", str(kept)]).exit_code == 0
+    assert not list(kept.rglob("model.d3"))
+    runs = tmp_path / "runs"
+    assert (
+        runner.invoke(
+            app,
+            [
+                "train",
+                "--algo",
+                "bc",
+                "--dataset",
+                "hover-expert-v0",
+                "--steps",
+                "2",
+                "--eval-every",
+                "2",
+                "--eval-episodes",
+                "1",
+                "--out",
+                str(runs / "bc"),
+            ],
+        ).exit_code
+        == 0
+    )
+    page = tmp_path / "page" / "report.md"
+    made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(kept)])
+    assert made.exit_code == 0, made.output
+    assert "![transfer_policy_loss](figures/transfer_policy_loss.png)" in page.read_text()
+    assert (page.parent / "figures" / "transfer_policy_loss.png").stat().st_size > 5000
+    missing = runner.invoke(
+        app, ["report", str(runs), "--out", str(page), "--transfer", str(tmp_path / "no")]
+    )
+    assert missing.exit_code == 2 and "no transfer folder" in missing.stderr
