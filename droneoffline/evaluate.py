@@ -55,6 +55,16 @@ def saved_evaluations(run_dir: Path) -> list[dict[str, Any]]:
     return entries if isinstance(entries, list) else []
 
 
+def has_final_evaluation(run_dir: Path, steps: int, episodes: int | None = None) -> bool:
+    """Whether ``evaluate`` saved an evaluation of the run's model at update ``steps`` (on
+    ``episodes`` episodes from the standard seed, where ``episodes`` is given)."""
+    return any(
+        e.get("step") == steps
+        and (episodes is None or (e.get("episodes"), e.get("seed")) == (episodes, EVAL_SEED))
+        for e in saved_evaluations(run_dir)
+    )
+
+
 def _model_step(run_dir: Path) -> int | None:
     state = run_dir / "state.json"
     return int(json.loads(state.read_text())["step"]) if state.exists() else None

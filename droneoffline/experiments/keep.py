@@ -12,7 +12,7 @@ import shutil
 from pathlib import Path
 
 from droneoffline.errors import DroneOfflineError
-from droneoffline.evaluate import saved_evaluations
+from droneoffline.evaluate import has_final_evaluation
 from droneoffline.files import write_with
 from droneoffline.runs import RunConfig, load_config, saved_step
 
@@ -22,9 +22,7 @@ SMALL_FILES = ("config.json", "metrics.csv", "evaluations.json", "versions.json"
 
 def is_finished(run_dir: Path, cfg: RunConfig) -> bool:
     """Trained to its last update, with an evaluation of its final model saved."""
-    return saved_step(run_dir) >= cfg.steps and any(
-        e.get("step") == cfg.steps for e in saved_evaluations(run_dir)
-    )
+    return saved_step(run_dir) >= cfg.steps and has_final_evaluation(run_dir, cfg.steps)
 
 
 def keep(run_dir: Path, runs_root: Path, dest: Path) -> Path:

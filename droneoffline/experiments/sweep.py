@@ -17,7 +17,11 @@ from droneoffline import envs
 from droneoffline.algos import registry
 from droneoffline.data import parse_dataset_id
 from droneoffline.errors import DroneOfflineError
-from droneoffline.evaluate import EVAL_SEED, evaluate_run, save_evaluation, saved_evaluations
+from droneoffline.evaluate import (
+    evaluate_run,
+    has_final_evaluation,
+    save_evaluation,
+)
 from droneoffline.runs import RunConfig, checkpoint_dir, saved_step
 from droneoffline.train import default_device, train_or_resume
 
@@ -170,14 +174,7 @@ def finished(run_dir: Path, steps: int, final_episodes: int = 0) -> bool:
     ``final_episodes``, a saved evaluation of its final model on that many episodes."""
     if saved_step(run_dir) < steps:
         return False
-    return not final_episodes or _has_final_evaluation(run_dir, steps, final_episodes)
-
-
-def _has_final_evaluation(run_dir: Path, steps: int, episodes: int) -> bool:
-    return any(
-        e.get("episodes") == episodes and e.get("step") == steps and e.get("seed") == EVAL_SEED
-        for e in saved_evaluations(run_dir)
-    )
+    return not final_episodes or has_final_evaluation(run_dir, steps, final_episodes)
 
 
 def check_existing(runs: list[PlannedRun], configs: list[Any]) -> None:
@@ -238,7 +235,7 @@ def _train_one(
     cfg = RunConfig.from_json(cfg_json)
     device = default_device()
     result = train_or_resume(cfg, run_dir, device=device)
-    if final_episodes and not _has_final_evaluation(run_dir, cfg.steps, final_episodes):
+    if final_episodes and not has_final_evaluation(run_dir, cfg.steps, final_episodes):
         evaluation = evaluate_run(run_dir, final_episodes, device=device)
         save_evaluation(run_dir, evaluation)
         result = evaluation
