@@ -61,6 +61,7 @@ nav:
   - Home: index.md
   - Quickstart: quickstart.md
   - Tasks: tasks/
+  - Teachers: teachers.md
   - Datasets: datasets/
   - Getting data: getting-data.md
   - Dataset versioning: versioning.md

@@ -1,6 +1,6 @@
 """The documentation's generated pages, as text: what ``gen_pages.py`` writes into each build.
 
-The task pages, the dataset catalogue, the CLI reference, the presets page, the GIFs they
+The task pages, the teachers page, the dataset catalogue, the CLI reference, the presets page, the GIFs they
 show, and a stand-in for each page that another change writes (the results page, getting
 data) while it is missing. Nothing of it is committed.
 """
@@ -15,6 +15,7 @@ import catalogue
 import cli_reference
 import gifs
 import task_pages
+import teachers_page
 
 from droneoffline import envs
 from droneoffline.data.recipes import load_recipes
@@ -85,6 +86,9 @@ def generate(level: str, recipes_dir: Path = catalogue.RECIPES) -> dict[str, str
         write(path, text)
     log.info("droneoffline docs: dataset pages in %.1f s", time.perf_counter() - started)
 
+    # the teachers flown on 20 episodes each; a build without GIFs (the tests') flies 2
+    write("teachers.md", teachers_page.teachers_page(20 if level != "none" else 2))
+    log.info("droneoffline docs: teachers page in %.1f s", time.perf_counter() - started)
     write("reference/cli.md", cli_reference.cli_page())
     write("algorithms/presets.md", cli_reference.presets_page())
     for name, text in STAND_INS.items():

@@ -14,7 +14,10 @@ from droneoffline.cli._common import user_errors
 from droneoffline.envs.rollout import EpisodeResult, run_episodes, summarise
 from droneoffline.teachers import make_teacher
 
-app = typer.Typer(help="Teachers: the privileged PID controller, random actions.", no_args_is_help=True)
+app = typer.Typer(
+    help="Teachers: the privileged PID controller, random actions, shipped SAC policies (sac:TASK).",
+    no_args_is_help=True,
+)
 
 
 @app.command("check")
@@ -28,7 +31,9 @@ def check(
     episodes: Annotated[
         int, typer.Option(min=1, help="Seeded episodes per task (seeds SEED..SEED+N-1).")
     ] = 20,
-    teacher: Annotated[str, typer.Option(help="Teacher spec, e.g. pid, pid:std=0.1, random.")] = "pid",
+    teacher: Annotated[
+        str, typer.Option(help="Teacher spec, e.g. pid, pid:std=0.1, random, sac:hover.")
+    ] = "pid",
     seed: Annotated[int, typer.Option(help="First episode seed.")] = 0,
     stochastic: Annotated[bool, typer.Option(help="Sample from the teacher instead of its mean.")] = False,
     as_json: Annotated[

@@ -147,6 +147,22 @@ def test_card_figures_reach_the_page() -> None:
             assert f"| {key} | {value} |" in page
 
 
+def test_the_teachers_page_flies_every_pid_and_shipped_sac_teacher_of_each_task() -> None:
+    from droneoffline import envs  # noqa: PLC0415
+    from droneoffline.teachers import shipped_sac_teachers  # noqa: PLC0415
+
+    page = generated()["teachers.md"]
+    shipped = set(shipped_sac_teachers())
+    for task in envs.TASKS:
+        assert f"| {task} | `pid` | mean |" in page and f"| {task} | `pid:std=0.1` | sampled |" in page
+        assert (f"| {task} | `sac:{task}` | mean |" in page) == (task in shipped)
+    missing = [t for t in envs.TASKS if t not in shipped]
+    if missing:
+        assert f"No SAC teacher is shipped yet for {', '.join(missing)}." in page
+    rows = re.findall(r"^\| hover \| `pid` \| mean \| (\d+)% \| (\d+)% \|", page, flags=re.M)
+    assert rows == [("100", "0")]  # measured by the build: the expert flies hover every time
+
+
 def _broken_links(pages: dict[str, str], files: set[str]) -> list[str]:
     broken = []
     for name, text in pages.items():
