@@ -55,14 +55,22 @@ def saved_evaluations(run_dir: Path) -> list[dict[str, Any]]:
     return entries if isinstance(entries, list) else []
 
 
-def has_final_evaluation(run_dir: Path, steps: int, episodes: int | None = None) -> bool:
-    """Whether ``evaluate`` saved an evaluation of the run's model at update ``steps`` (on
-    ``episodes`` episodes from the standard seed, where ``episodes`` is given)."""
-    return any(
-        e.get("step") == steps
-        and (episodes is None or (e.get("episodes"), e.get("seed")) == (episodes, EVAL_SEED))
+def final_evaluation(run_dir: Path, steps: int, episodes: int | None = None) -> dict[str, Any] | None:
+    """The last evaluation ``evaluate`` saved of the run's model at update ``steps`` (on
+    ``episodes`` episodes from the standard seed, where ``episodes`` is given), or None."""
+    wanted = None if episodes is None else (episodes, EVAL_SEED)
+    found = [
+        e
         for e in saved_evaluations(run_dir)
-    )
+        if e.get("step") == steps
+        and (wanted is None or (e.get("episodes"), e.get("seed", EVAL_SEED)) == wanted)
+    ]
+    return found[-1] if found else None
+
+
+def has_final_evaluation(run_dir: Path, steps: int, episodes: int | None = None) -> bool:
+    """Whether :func:`final_evaluation` finds one."""
+    return final_evaluation(run_dir, steps, episodes) is not None
 
 
 def _model_step(run_dir: Path) -> int | None:

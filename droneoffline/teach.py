@@ -116,11 +116,12 @@ class TeachConfig:
             **kwargs,
         )
 
-    def temperature(self) -> dict[str, float]:
-        """The temperature settings this run sets over its preset's (d3rlpy field names)."""
+    def settings(self) -> dict[str, Any]:
+        """The SAC settings this run gives over its preset's (``droneoffline.algos.sac``)."""
         given = {
             "initial_temperature": self.initial_temperature,
             "temp_learning_rate": self.temp_learning_rate,
+            "updates_per_step": self.updates_per_step,
         }
         return {key: value for key, value in given.items() if value is not None}
 
@@ -215,7 +216,7 @@ class _TeachRun:
         self.cfg, self.out, self.torch = cfg, out, torch
         self.env = envs.make(cfg.task, disable_env_checker=True)
         self.sac: Any = (
-            registry.get("sac").make_config(cfg.preset, {}, cfg.temperature()).create(device=cfg.device)
+            registry.get("sac").make_config(cfg.preset, cfg.settings(), {}).create(device=cfg.device)
         )
         self.rng = np.random.default_rng([cfg.seed, 1])  # exploration: random steps, policy noise
         self.buffer = d3rlpy.dataset.create_infinite_replay_buffer(env=self.env)

@@ -15,6 +15,7 @@ import catalogue
 import numpy as np
 
 from droneoffline import envs
+from droneoffline.data.reference import ReferenceScores, normalized_score
 from droneoffline.envs.rollout import run_episodes, summarise
 from droneoffline.teachers import SHIPPED_DIR, make_teacher, shipped_sac_teachers
 
@@ -50,6 +51,15 @@ def _fly(task: str, spec: str, stochastic: bool, episodes: int) -> dict[str, flo
     return {"success": s.success_rate, "crash": s.crash_rate, "mean": s.mean_return, "std": s.std_return}
 
 
+def _settings(settings: dict[str, float]) -> str:
+    """A run's temperature and updates per step, in words (a record without them: the defaults)."""
+    start, rate = settings.get("initial_temperature", 0.001), settings.get("temp_learning_rate", 0.0)
+    temperature = (
+        f"temperature fixed at {start:g}" if not rate else f"temperature learned from {start:g} (lr {rate:g})"
+    )
+    return f"{temperature}, {settings.get('updates_per_step', 1)} update(s) a step"
+
+
 def teachers_page(episodes: int = 20) -> str:
     """The page's markdown, every teacher flown ``episodes`` episodes (seeds 0 to N-1)."""
     started = time.perf_counter()
@@ -80,7 +90,7 @@ def teachers_page(episodes: int = 20) -> str:
             notes.append(task)
         for spec, stochastic in teachers:
             r = _fly(task, spec, stochastic, episodes)
-            score = f"{100 * (r['mean'] - refs[0]) / (refs[1] - refs[0]):.1f}" if refs else "-"
+            score = f"{normalized_score(r['mean'], ReferenceScores(*refs)):.1f}" if refs else "-"
             how = "sampled" if stochastic else "mean"
             lines.append(
                 f"| {task} | `{spec}` | {how} | {r['success']:.0%} | {r['crash']:.0%} | "
@@ -96,8 +106,9 @@ def teachers_page(episodes: int = 20) -> str:
         "length and seed, and its checkpoints' scores on 20 stochastic episodes of the offline "
         "runs' evaluation seeds, as `datasets from-teach` measured them.",
         "",
-        "| task | seed | steps | stopped early | final: normalised | final: success | medium checkpoint |",
-        "|---|---|---|---|---|---|---|",
+        "| task | seed | steps | SAC settings | stopped early | final: normalised | final: success "
+        "| medium checkpoint |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for task in envs.TASKS:
         record = SHIPPED_DIR / f"{task}.json"
@@ -106,7 +117,8 @@ def teachers_page(episodes: int = 20) -> str:
         run = json.loads(record.read_text())
         medium, final = run["medium"], run["final"]
         lines.append(
-            f"| {task} | {run['seed']} | {run['steps']:,} | {'yes' if run['early_stop'] else 'no'} | "
+            f"| {task} | {run['seed']} | {run['steps']:,} | {_settings(run.get('settings', {}))} | "
+            f"{'yes' if run['early_stop'] else 'no'} | "
             f"{final['normalized_score']:.1f} | {final['success_rate']:.0%} | step {medium['step']:,}, "
             f"{medium['normalized_score']:.1f} |"
         )

@@ -222,9 +222,13 @@ def format_value(value: Any) -> str:
 
 
 def command_line(cfg: Any) -> str:
-    """The ``droneoffline train`` command that remakes a run: every setting its algorithm uses."""
+    """The command that remakes a run, every setting its algorithm uses: ``droneoffline train``,
+    or ``droneoffline teach`` for an online one (SAC)."""
     algorithm = get(cfg.algo)
-    parts = ["droneoffline train", f"--algo {cfg.algo}", f"--dataset {cfg.dataset}", f"--seed {cfg.seed}"]
+    if algorithm.online:
+        parts = ["droneoffline teach", f"--task {cfg.task}", f"--seed {cfg.seed}"]
+    else:
+        parts = ["droneoffline train", f"--algo {cfg.algo}", f"--dataset {cfg.dataset}", f"--seed {cfg.seed}"]
     parts += [f"--steps {cfg.steps}", f"--preset {cfg.preset}"]
     for s in algorithm.settings:
         value = cfg.settings.get(s.name)

@@ -6,7 +6,7 @@ from typing import Any
 
 from droneoffline.algos.cql import ACTOR_CRITIC
 from droneoffline.algos.networks import network
-from droneoffline.algos.registry import Algorithm, register
+from droneoffline.algos.registry import Algorithm, Setting, register
 
 
 def _preset(name: str) -> dict[str, Any]:
@@ -21,6 +21,33 @@ def _preset(name: str) -> dict[str, Any]:
     )
 
 
+#: What a teach run may set beside its preset (``teach --initial-temperature`` etc.); declared
+#: here so that results, plots and reports keep teach runs that differ in them apart.
+SAC_SETTINGS = (
+    Setting(
+        "initial_temperature",
+        float,
+        "SAC's entropy temperature at the start (default: the paper's fixed 0.001).",
+        field="initial_temperature",
+        min=1e-6,
+    ),
+    Setting(
+        "temp_learning_rate",
+        float,
+        "Adam's learning rate for the temperature; above 0 it is learned (default: 0, fixed).",
+        field="temp_learning_rate",
+        min=0.0,
+    ),
+    Setting(
+        "updates_per_step",
+        int,
+        "SAC updates after each environment step (the paper: 2 on takeoff).",
+        default=1,
+        min=1,
+    ),
+)
+
+
 SAC = register(
     Algorithm(
         name="sac",
@@ -28,6 +55,7 @@ SAC = register(
         config="d3rlpy.algos:SACConfig",
         presets={p: _preset(p) for p in ("cpu", "paper")},
         encoders=ACTOR_CRITIC,
+        settings=SAC_SETTINGS,
         online=True,
     )
 )

@@ -12,6 +12,7 @@ import typer
 from droneoffline.cli import getting
 from droneoffline.cli._common import DEFAULT_WORKERS, Progress, Quiet, user_errors
 from droneoffline.data import datasets_root, list_local, mirrors, parse_dataset_id, resolve, share, suite
+from droneoffline.data.baselines import load_measured
 from droneoffline.data.ids import parse_output_id
 from droneoffline.data.recipes import default_recipes_dir, load_recipes
 from droneoffline.data.storage import dataset_path, exists, metadata
@@ -126,6 +127,7 @@ def build(
         targets = sorted(book) if all_ else [parse_dataset_id(d) for d in dataset_ids or []]
         order = suite.build_order(targets, book)
         checksums = suite.read_checksums(folder)
+        load_measured(folder)  # the cards' measured figures: a bad file stops the build before it starts
     mismatched = []
     for did in order:
         recipe = book[did]
@@ -316,7 +318,7 @@ def gap(
             out.parent.mkdir(parents=True, exist_ok=True)
             write_text(out, json.dumps({**report.as_dict(), "seed": seed}, indent=1) + "\n")
     if as_json:
-        typer.echo(json.dumps(report.as_dict()))
+        typer.echo(json.dumps({**report.as_dict(), "seed": seed}))
         return
     typer.echo(
         f"{report.dataset}: {report.states} states x {report.draws} draws of the behaviour, "
@@ -346,6 +348,7 @@ def from_teach(
     -medium-replay-v0, -full-replay-v0 and -medium-expert-v2; `datasets build` makes them.
     """
     from droneoffline.data.learned import export  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.runs import RunConfig  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
         folder = recipes or default_recipes_dir()
@@ -357,7 +360,11 @@ def from_teach(
                 err=True,
             )
 
-        chosen = export(run, folder, on_checkpoint=progress)
+        config = run / "config.json"
+        if not config.is_file():
+            raise DroneOfflineError(f"{run} is not a teach run (no config.json)")
+        settings = RunConfig.from_json(json.loads(config.read_text())).settings
+        chosen = export(run, folder, on_checkpoint=progress, settings=settings)
     medium = chosen["medium"]
     note = "" if medium["in_range"] else f" (none in 30-50: nearest {40})"
     typer.echo(

@@ -320,10 +320,12 @@ def report(
     ] = None,
 ) -> None:
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
-    from droneoffline.experiments.cards import write_cards  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.experiments.cards import measured_baselines, write_cards  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.experiments.report import write_report, write_summary  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
+        # the cards' figures are gathered (and their inputs checked) before anything is written
+        measured = measured_baselines(runs_dir, gaps, cards_into, evaluation or 20) if cards_into else None
         path = write_report(runs_dir, out, evaluation, transfer)
         if summary_into is not None:
             write_summary(summary_into, runs_dir, evaluation)
@@ -331,8 +333,13 @@ def report(
             write_cards(cards_into, runs_dir, gaps, evaluation or 20) if cards_into is not None else None
         )
     typer.echo(f"wrote {path}" + (f" and the summary in {summary_into}" if summary_into else ""))
-    if changed is not None:
-        typer.echo(f"cards in {cards_into}: {len(changed)} files changed")
+    if measured is not None and changed is not None:
+        with_runs = sum(1 for entry in measured.values() if set(entry) - {"gap"})
+        with_gap = sum(1 for entry in measured.values() if "gap" in entry)
+        typer.echo(
+            f"cards in {cards_into}: BC/10%-BC runs of {with_runs} datasets, gap reports of {with_gap} "
+            f"(from {gaps}); {len(changed)} files changed"
+        )
 
 
 def transfer(

@@ -230,6 +230,12 @@ def probe(
     )
 
 
+def _sac_help(name: str) -> str:
+    from droneoffline.algos.sac import SAC_SETTINGS  # noqa: PLC0415  (the declaration: no torch)
+
+    return next(s.help for s in SAC_SETTINGS if s.name == name)
+
+
 def teach(
     task: Annotated[str, typer.Option(help="Task name or env id.")] = "",
     steps: Annotated[
@@ -249,21 +255,12 @@ def teach(
     resume: Annotated[Path | None, typer.Option(help="Continue this teach run from its checkpoint.")] = None,
     device: Annotated[str | None, typer.Option(help="cpu or cuda:N.")] = None,
     initial_temperature: Annotated[
-        float | None,
-        typer.Option(
-            min=1e-6, help="SAC's entropy temperature at the start (default: the paper's fixed 0.001)."
-        ),
+        float | None, typer.Option(min=1e-6, help=_sac_help("initial_temperature"))
     ] = None,
     temp_learning_rate: Annotated[
-        float | None,
-        typer.Option(
-            min=0.0,
-            help="Adam's learning rate for the temperature; above 0 it is learned (default: 0, fixed).",
-        ),
+        float | None, typer.Option(min=0.0, help=_sac_help("temp_learning_rate"))
     ] = None,
-    updates_per_step: Annotated[
-        int, typer.Option(min=1, help="SAC updates after each environment step (the paper: 2 on takeoff).")
-    ] = 1,
+    updates_per_step: Annotated[int, typer.Option(min=1, help=_sac_help("updates_per_step"))] = 1,
 ) -> None:
     """Train a SAC teacher online; use it with --teacher sac:PATH in collect and train."""
     from droneoffline.runs import TrainingError  # noqa: PLC0415  (loaded when the command runs: --help stays fast)

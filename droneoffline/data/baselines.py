@@ -22,6 +22,18 @@ SECTION_BEGIN = "<!-- measured: made by `make results-page` from benchmarks/; do
 SECTION_END = "<!-- end of measured -->"
 #: the baselines every card reports, and their names there
 CARD_BASELINES = {"bc": "BC", "bc-10": "10%-BC (BC on the best 10% of episodes by return)"}
+#: what each baseline's entry holds, and what a gap report must (``datasets gap --out`` writes more)
+BASELINE_KEYS = ("mean", "std", "seeds", "scores", "steps", "episodes")
+GAP_KEYS = (
+    "dataset",
+    "states",
+    "draws",
+    "gap_teacher_data",
+    "gap_teacher_data_se",
+    "gap_teacher_uniform",
+    "gap_teacher_uniform_se",
+    "return_noise",
+)
 #: the seeds and states of the measurements, as the cards' commands give them
 CARD_SEEDS = "0-2"
 GAP_STATES, GAP_DRAWS = 100, 8
@@ -36,9 +48,31 @@ def load_measured(recipes_dir: Path) -> dict[str, Any]:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as err:
         raise DroneOfflineError(f"{path} is not valid JSON ({err})") from None
-    if not isinstance(data, dict):
-        raise DroneOfflineError(f"{path} must hold an object by dataset alias")
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise DroneOfflineError(f"{path} must hold an object of objects, by dataset alias")
+    for alias, entry in data.items():
+        for name, keys in (*((algo, BASELINE_KEYS) for algo in CARD_BASELINES), ("gap", GAP_KEYS)):
+            row = entry.get(name)
+            if row is not None and (not isinstance(row, dict) or not set(keys) <= set(row)):
+                raise DroneOfflineError(f"{path}: {alias}'s {name} entry lacks some of {', '.join(keys)}")
     return data
+
+
+def seeds_text(seeds: list[int]) -> str:
+    """Seeds as ``--seeds`` takes them: ``0-2`` for a run of them, else ``0,1,3``."""
+    if len(seeds) > 1 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ",".join(str(s) for s in seeds)
+
+
+def gap_command(alias: str, gap: dict[str, Any] | None = None) -> str:
+    """The ``datasets gap`` command that makes (or made) a card's gap report."""
+    gap = gap or {}
+    states, draws, seed = gap.get("states", GAP_STATES), gap.get("draws", GAP_DRAWS), gap.get("seed", 0)
+    return (
+        f"`droneoffline datasets gap {alias} --states {states} --draws {draws} --seed {seed} "
+        f"--out benchmarks/gap/{alias}.json`"
+    )
 
 
 def gap_excluded(recipe: Recipe) -> str | None:
@@ -62,7 +96,8 @@ def measured_section(recipe: Recipe, measured: dict[str, Any] | None) -> list[st
     measured = measured or {}
     lines = ["## Baselines", "", SECTION_BEGIN, ""]
     found = {algo: measured.get(algo) for algo in CARD_BASELINES}
-    if any(found.values()):
+    rows = [row for row in found.values() if row]
+    if rows:
         lines += ["| | normalised score (mean +- std) | seeds |", "|---|---|---|"]
         for algo, name in CARD_BASELINES.items():
             row = found[algo]
@@ -71,11 +106,14 @@ def measured_section(recipe: Recipe, measured: dict[str, Any] | None) -> list[st
                 lines.append(f"| {name} | {row['mean']:.1f} +- {row['std']:.1f} | {seeds} |")
             else:
                 lines.append(f"| {name} | not measured yet | |")
+        first = rows[0]
+        seeds = seeds_text(sorted({s for row in rows for s in row["seeds"]}))
         lines += [
             "",
-            "The cpu preset (10,000 updates), each final model evaluated on 20 episodes; made by "
-            f"`droneoffline sweep --algos bc,bc-10 --datasets {alias} --seeds {CARD_SEEDS} --keep "
-            "benchmarks/cpu` (the runs are committed under `benchmarks/cpu/`).",
+            f"The cpu preset ({first['steps']:,} updates), each final model evaluated on "
+            f"{first['episodes']} episodes; made by `droneoffline sweep --algos bc,bc-10 --datasets "
+            f"{alias} --seeds {seeds} --keep benchmarks/cpu` (the runs are committed under "
+            "`benchmarks/cpu/`).",
         ]
     else:
         lines.append(
@@ -85,20 +123,19 @@ def measured_section(recipe: Recipe, measured: dict[str, Any] | None) -> list[st
     lines.append("")
     excluded = gap_excluded(recipe)
     gap = measured.get("gap")
-    command = f"`droneoffline datasets gap {alias} --states {GAP_STATES} --draws {GAP_DRAWS}`"
     if excluded is not None:
         lines.append(f"Action gap: not measured, {excluded}.")
     elif gap:
         lines.append(
-            f"Action gap ({command}; the discounted return after one action, then the data's "
-            f"behaviour): teacher minus the data's action {gap['gap_teacher_data']:+.2f} +- "
+            f"Action gap ({gap_command(alias, gap)}; the discounted return after one action, then "
+            f"the data's behaviour): teacher minus the data's action {gap['gap_teacher_data']:+.2f} +- "
             f"{gap['gap_teacher_data_se']:.2f}, teacher minus a uniform action "
             f"{gap['gap_teacher_uniform']:+.2f} +- {gap['gap_teacher_uniform_se']:.2f} (standard "
             f"errors over {gap['states']} states), against a return noise of "
             f"{gap['return_noise']:.2f} over {gap['draws']} draws."
         )
     else:
-        lines.append(f"Action gap: not measured yet ({command}).")
+        lines.append(f"Action gap: not measured yet ({gap_command(alias)}).")
     lines += ["", SECTION_END]
     return lines
 
@@ -108,7 +145,9 @@ def replace_section(card: str, section: list[str]) -> str:
     before its "Get it" section (else at its end)."""
     text = "\n".join(section)
     heading = "## Baselines\n\n"
-    if SECTION_BEGIN in card and SECTION_END in card:
+    if (SECTION_BEGIN in card) != (SECTION_END in card):
+        raise DroneOfflineError("a card has one of its measured markers without the other")
+    if SECTION_BEGIN in card:
         head, rest = card.split(SECTION_BEGIN, 1)
         _, tail = rest.split(SECTION_END, 1)
         if not head.endswith(heading):

@@ -125,10 +125,14 @@ def export(
     run_dir: Path,
     recipes_dir: Path,
     shipped_dir: Path = SHIPPED_DIR,
+    *,
     on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
     medium_transitions: int = MEDIUM_TRANSITIONS,
+    settings: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Ship what a finished teach run's datasets need and write their four recipes.
+
+    ``settings``: the run's SAC settings, recorded with the shipped teacher.
 
     Returns what was chosen: the medium checkpoint, its score, the final policy's score.
     """
@@ -151,6 +155,8 @@ def export(
         "preset": config["preset"],
         "steps": finished["step"],
         "early_stop": finished["early_stop"],
+        # the SAC settings the run was made with (temperature, updates per step), as given
+        "settings": dict(settings or {}),
         "medium": {**medium, "in_range": in_range},
         "final": final,
     }

@@ -15,7 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from droneoffline.data.baselines import CARD_BASELINES, MEASURED_FILE, measured_section, replace_section
+from droneoffline.data.baselines import (
+    CARD_BASELINES,
+    GAP_KEYS,
+    MEASURED_FILE,
+    measured_section,
+    replace_section,
+)
 from droneoffline.data.ids import parse_dataset_id
 from droneoffline.data.recipes import load_recipes
 from droneoffline.errors import DroneOfflineError
@@ -31,15 +37,18 @@ def _alias(dataset: str) -> str | None:
         return None
 
 
-def _gap_report(path: Path) -> dict[str, Any]:
+def _gap_report(path: Path, alias: str) -> dict[str, Any]:
     try:
         report = json.loads(path.read_text())
     except json.JSONDecodeError as err:
         raise ResultsError(f"{path} is not a gap report ({err})") from None
-    needed = {"gap_teacher_data", "gap_teacher_data_se", "gap_teacher_uniform", "gap_teacher_uniform_se"}
-    missing = needed - set(report)
+    if not isinstance(report, dict):
+        raise ResultsError(f"{path} is not a gap report (not a JSON object)")
+    missing = [key for key in GAP_KEYS if key not in report]
     if missing:
-        raise ResultsError(f"{path} is not a gap report (no {', '.join(sorted(missing))})")
+        raise ResultsError(f"{path} is not a gap report (no {', '.join(missing)})")
+    if _alias(str(report["dataset"])) != alias:
+        raise ResultsError(f"{path} is the gap report of {report['dataset']}, not of {alias}")
     return dict(report)
 
 
@@ -47,7 +56,10 @@ def measured_baselines(
     runs_dir: Path, gap_dir: Path, recipes_dir: Path, evaluation: int = 20
 ) -> dict[str, dict[str, Any]]:
     """Per dataset alias of ``recipes_dir``: BC's and 10%-BC's final scores over their seeds
-    (plain runs of the cpu preset under ``runs_dir``) and the gap report ``gap_dir/<alias>.json``."""
+    (plain runs of the cpu preset under ``runs_dir``, each final model's ``evaluation``-episode
+    evaluation) and the gap report ``gap_dir/<alias>.json``."""
+    if not gap_dir.is_dir():
+        raise ResultsError(f"no gap reports folder {gap_dir} (pass --gaps DIR)")
     runs = plain_cpu_runs(runs_dir, tuple(CARD_BASELINES), evaluation) if runs_dir.is_dir() else []
     measured: dict[str, dict[str, Any]] = {}
     for did in sorted(load_recipes(recipes_dir), key=lambda d: d.alias):
@@ -63,10 +75,12 @@ def measured_baselines(
                     "std": round(float(scores.std()), 3),
                     "seeds": [r.seed for r in group],
                     "scores": [round(float(x), 3) for x in scores],
+                    "steps": int(group[0].settings["steps"]),
+                    "episodes": evaluation,
                 }
         gap = gap_dir / f"{did.alias}.json"
         if gap.is_file():
-            entry["gap"] = _gap_report(gap)
+            entry["gap"] = _gap_report(gap, did.alias)
         if entry:
             measured[did.alias] = entry
     return measured
@@ -74,21 +88,21 @@ def measured_baselines(
 
 def write_cards(recipes_dir: Path, runs_dir: Path, gap_dir: Path, evaluation: int = 20) -> list[Path]:
     """Write ``measured.json`` and refresh the measured section of every committed card; returns
-    the files that changed."""
+    the files that changed. Every new text is made before any file is written."""
     measured = measured_baselines(runs_dir, gap_dir, recipes_dir, evaluation)
-    changed: list[Path] = []
-    target = recipes_dir / MEASURED_FILE
-    text = json.dumps(measured, indent=1, sort_keys=True) + "\n"
-    if not target.is_file() or target.read_text() != text:
-        write_text(target, text)
-        changed.append(target)
+    texts: dict[Path, str] = {
+        recipes_dir / MEASURED_FILE: json.dumps(measured, indent=1, sort_keys=True) + "\n"
+    }
     for did, recipe in sorted(load_recipes(recipes_dir).items(), key=lambda item: item[0].alias):
         card = recipes_dir / f"{did.alias}.md"
-        if not card.is_file():
-            continue
-        old = card.read_text()
-        new = replace_section(old, measured_section(recipe, measured.get(did.alias)))
-        if new != old:
-            write_text(card, new)
-            changed.append(card)
+        if card.is_file():
+            try:
+                texts[card] = replace_section(
+                    card.read_text(), measured_section(recipe, measured.get(did.alias))
+                )
+            except DroneOfflineError as err:
+                raise ResultsError(f"{card}: {err}") from None
+    changed = [path for path, text in texts.items() if not path.is_file() or path.read_text() != text]
+    for path in changed:
+        write_text(path, texts[path])
     return changed

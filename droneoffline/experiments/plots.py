@@ -17,7 +17,7 @@ from droneoffline.algos.aggregation import DEFAULT_TEACHER
 from droneoffline.algos.registry import format_value
 from droneoffline.data.ids import parse_dataset_id
 from droneoffline.errors import DroneOfflineError
-from droneoffline.evaluate import saved_evaluations
+from droneoffline.evaluate import final_evaluation
 from droneoffline.runs import RunConfig
 
 
@@ -80,16 +80,12 @@ def use_saved_evaluations(runs: list[Run], episodes: int) -> None:
     for run in runs:
         if _online(run):  # a teach run: its evaluations are in its metrics.csv
             continue
-        found = [
-            e
-            for e in saved_evaluations(run.path)
-            if e.get("episodes") == episodes and e.get("step") == run.done
-        ]
-        if not found:
+        found = final_evaluation(run.path, run.done, episodes)
+        if found is None:
             missing.append(run)
             continue
-        run.final = (float(found[-1]["normalized_score"]), float(found[-1]["success_rate"]))
-        run.final_crash_rate = float(found[-1].get("crash_rate", float("nan")))
+        run.final = (float(found["normalized_score"]), float(found["success_rate"]))
+        run.final_crash_rate = float(found.get("crash_rate", float("nan")))
     if missing:
         shown = ", ".join(str(r.path) for r in missing[:3]) + (
             f" and {len(missing) - 3} more" if len(missing) > 3 else ""
@@ -387,12 +383,14 @@ def plot_exp_cql(runs: list[Run], out: Path) -> list[Path]:
         plain = [
             r for r in runs if is_plain(r) and (r.settings.get("preset"), r.settings.get("steps")) == length
         ]
+        # CQL on the expert data, each seed once: a cql run on expert-v0, else an exp-cql one
         expert = [
             r
             for r in plain
-            if r.task == task
-            and (r.algo == "exp-cql" or (r.algo == "cql" and _alias(r.dataset) == f"{task}-expert-v0"))
+            if r.task == task and r.algo == "cql" and _alias(r.dataset) == f"{task}-expert-v0"
         ]
+        have = {r.seed for r in expert}
+        expert += [r for r in plain if r.task == task and r.algo == "exp-cql" and r.seed not in have]
         if not expert or _alias(dataset) == f"{task}-expert-v0":
             continue
         lines = [

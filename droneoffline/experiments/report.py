@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -46,11 +47,21 @@ def command_of(run: Run) -> str:
     return command_line(RunConfig.from_json(json.loads((run.path / "config.json").read_text())))
 
 
-def transfer_runs(folder: Path) -> list[Path]:
-    """The fine-tuning runs of a ``droneoffline transfer`` folder: ``finetune/<algo>/seed-N``."""
+def _trained_to_the_end(run: Path) -> bool:
+    """Whether a run's metrics reach the updates its config asks for (a kept copy has no state)."""
+    with (run / "metrics.csv").open(newline="") as f:
+        steps = [int(row["step"]) for row in csv.DictReader(f) if row.get("step")]
+    return bool(steps) and steps[-1] >= int(json.loads((run / "config.json").read_text())["steps"])
+
+
+def transfer_runs(folder: Path, stage: str = "finetune") -> list[Path]:
+    """The finished runs of one stage of a ``droneoffline transfer`` folder: ``<stage>/<algo>/seed-N``."""
     if not folder.is_dir():
         raise ResultsError(f"no transfer folder {folder}")
-    return sorted(p.parent for p in folder.glob("finetune/*/seed-*/metrics.csv"))
+    found = sorted(
+        p.parent for p in folder.glob(f"{stage}/*/seed-*/metrics.csv") if (p.parent / "config.json").is_file()
+    )
+    return [run for run in found if _trained_to_the_end(run)]
 
 
 def write_report(
@@ -64,6 +75,7 @@ def write_report(
     """
     if not runs_dir.is_dir():
         raise ResultsError(f"no folder {runs_dir}")
+    finetuned = transfer_runs(transfer) if transfer is not None else None  # checked before anything is drawn
     runs, unfinished = split_finished(find_runs(runs_dir))
     if not runs:
         raise ResultsError(f"no finished runs with evaluations under {runs_dir}")
@@ -160,12 +172,13 @@ def write_report(
         ]
     for fig in exp_cql:
         lines += [f"![{fig.stem}]({fig.relative_to(out.parent)})", ""]
-    if transfer is not None:
-        lines += _transfer_section(transfer, out.parent / "figures")
+    if transfer is not None and finetuned is not None:
+        lines += _transfer_section(transfer, finetuned, out.parent / "figures")
     lines += [
         "## Commands",
         "",
-        "Each run, as `droneoffline train` reproduces it (datasets: `droneoffline datasets build ID`):",
+        "Each run, as `droneoffline train` (online SAC: `droneoffline teach`) reproduces it (datasets: "
+        "`droneoffline datasets get ID`):",
         "",
         "```",
     ]
@@ -178,21 +191,25 @@ def write_report(
     return out
 
 
-def _transfer_section(folder: Path, figures: Path) -> list[str]:
-    """The paper's figure 5 from the transfer runs under ``folder``."""
+def _transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> list[str]:
+    """The paper's figure 5 from the finished transfer runs under ``folder``."""
     from droneoffline.experiments.transfer import plot_transfer  # noqa: PLC0415  (matplotlib: slow to import)
 
-    finetuned = transfer_runs(folder)
+    def datasets(runs: list[Path]) -> str:
+        names = sorted({json.loads((r / "config.json").read_text())["dataset"] for r in runs})
+        return ", ".join(f"`{n}`" for n in names) or "(none kept)"
+
     lines = [
-        "## Transfer to HoverDownfall",
+        "## Transfer",
         "",
-        "The paper's figure 5: agents trained on hover data, then trained on from that model with "
-        f"HoverDownfall data (`droneoffline transfer`; the runs under `{folder}`): the policy loss and "
-        "the normalised score of the fine-tuning, mean +- std over seeds.",
+        "The paper's figure 5: agents trained on one task's data, then trained on from that model with "
+        f"another's (`droneoffline transfer`; the runs under `{folder}`: trained on "
+        f"{datasets(transfer_runs(folder, 'pretrain'))}, then on {datasets(finetuned)}): the policy loss "
+        "and the normalised score of the fine-tuning, mean +- std over seeds.",
         "",
     ]
     if not finetuned:
-        return [*lines, f"No figure yet: `{folder}` holds no fine-tuning runs.", ""]
+        return [*lines, f"No figure yet: `{folder}` holds no finished fine-tuning runs.", ""]
     fig = plot_transfer(finetuned, figures / "transfer_policy_loss.png")
     return [*lines, f"![{fig.stem}]({fig.parent.name}/{fig.name})", ""]
 

@@ -11,9 +11,10 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from droneoffline.algos.registry import command_line
 from droneoffline.cli import app
-from droneoffline.runs import METRICS_FIELDS, checkpoint_dir, load_pickle
-from droneoffline.teach import TeachConfig, episode_seed, teach
+from droneoffline.runs import METRICS_FIELDS, RunConfig, checkpoint_dir, load_pickle
+from droneoffline.teach import TeachConfig, _TeachRun, episode_seed, teach
 from droneoffline.teachers import TeacherSpecError, make_teacher
 from droneoffline.teachers.sac import squashed_sample
 
@@ -181,9 +182,25 @@ def test_a_learned_temperature_moves_from_its_start_and_the_default_stays_the_pa
     saved = json.loads((tmp_path / "learned" / "config.json").read_text())
     assert (saved["initial_temperature"], saved["temp_learning_rate"]) == (0.5, 1e-2)
     old = json.loads((tmp_path / "fixed" / "config.json").read_text())
-    for key in ("initial_temperature", "temp_learning_rate"):
+    for key in ("initial_temperature", "temp_learning_rate", "updates_per_step"):
         old.pop(key)  # a run saved before these settings existed
-    assert TeachConfig(**old).temperature() == {}
+    sac = _TeachRun(TeachConfig(**old), tmp_path / "old").sac.config
+    assert (sac.initial_temperature, sac.temp_learning_rate) == (0.001, 0.0)  # the paper's, fixed
+    # results keep teach runs that differ in these settings apart, and read the old one as the default
+    described = {
+        name: RunConfig.from_json(json.loads((tmp_path / name / "config.json").read_text())).describe()
+        for name in ("learned", "fixed")
+    }
+    assert (
+        described["learned"]["initial_temperature"] == 0.5
+        and described["learned"]["temp_learning_rate"] == 1e-2
+    )
+    assert RunConfig.from_json(old).describe() == described["fixed"]
+    # the command the results page gives for it remakes it: teach, with every setting
+    made = command_line(RunConfig.from_json(saved))
+    assert made.startswith("droneoffline teach --task hover --seed 0 --steps 400 --preset cpu")
+    assert "--initial-temperature 0.5 --temp-learning-rate 0.01 --updates-per-step 1" in made
+    assert runner.invoke(app, [*made.split()[1:], "--help"]).exit_code == 0
 
 
 def test_updates_per_step_does_that_many_sac_updates_after_each_step(tmp_path: Path) -> None:

@@ -576,3 +576,22 @@ def test_td3_plus_bc_normalises_observations_by_the_datas_mean_and_std(tmp_path:
 def _trained_iql_config(run: Path, alias: str) -> object:
     train(RunConfig.resolve("iql", alias, steps=2, eval_every=2, eval_episodes=1), run)
     return load_run(run)[1].config
+
+
+def test_the_final_evaluation_is_the_saved_one_of_the_last_update_on_the_standard_seeds(
+    tmp_path: Path,
+) -> None:
+    from droneoffline.evaluate import EVAL_SEED, final_evaluation, has_final_evaluation, save_evaluation  # noqa: PLC0415
+
+    run = tmp_path / "run"
+    run.mkdir()
+    assert not has_final_evaluation(run, 10)  # nothing saved
+    save_evaluation(run, {"step": 10, "episodes": 5, "seed": 123, "normalized_score": 1.0})
+    assert has_final_evaluation(run, 10) and not has_final_evaluation(run, 10, 5)  # other seeds
+    save_evaluation(run, {"step": 8, "episodes": 20, "seed": EVAL_SEED, "normalized_score": 2.0})
+    assert not has_final_evaluation(run, 10, 20)  # an earlier model's
+    save_evaluation(run, {"step": 10, "episodes": 20, "seed": EVAL_SEED, "normalized_score": 3.0})
+    found = final_evaluation(run, 10, 20)
+    assert found is not None and found["normalized_score"] == 3.0
+    save_evaluation(run, {"step": 10, "episodes": 20, "seed": EVAL_SEED, "normalized_score": 4.0})  # again
+    assert final_evaluation(run, 10, 20)["normalized_score"] == 4.0  # type: ignore[index]

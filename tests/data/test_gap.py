@@ -67,7 +67,7 @@ def test_gap_out_saves_the_report_and_never_replaces_a_file(tmp_path: Path) -> N
     made = runner.invoke(app, [*args, "--json"])
     assert made.exit_code == 0, made.output
     saved = json.loads(out.read_text())
-    assert saved == {**json.loads(made.stdout), "seed": 0}
+    assert saved == json.loads(made.stdout) and saved["seed"] == 0
     before = out.read_text()
     again = runner.invoke(app, args)
     assert again.exit_code == 2 and "exists" in again.stderr
