@@ -304,6 +304,7 @@ def gap(
         Path | None,
         typer.Option(help="Also save the report as JSON here (a new file), e.g. benchmarks/gap/ID.json."),
     ] = None,
+    quiet: Quiet = False,
 ) -> None:
     """The true value of one step's action: replay episodes, branch, follow the behaviour."""
     from droneoffline.data.gap import GAMMA, action_gap  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -312,7 +313,7 @@ def gap(
         did = resolve(dataset_id)
         if out is not None and out.exists():
             raise DroneOfflineError(f"{out} exists; remove it or choose another --out")
-        with Progress(states, f"gap {did.alias}", "states") as bar:
+        with Progress(states, f"gap {did.alias}", "states", quiet=quiet) as bar:
             report = action_gap(did, states, draws, seed, on_state=bar.advance)
         if out is not None:
             out.parent.mkdir(parents=True, exist_ok=True)
