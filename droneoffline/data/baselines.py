@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from droneoffline import envs
 from droneoffline.data.recipes import Recipe
 from droneoffline.errors import DroneOfflineError
 
@@ -87,6 +88,8 @@ def gap_excluded(recipe: Recipe) -> str | None:
         return "the data are a learning agent's buffer, made by many policies"
     if recipe.teacher == "random":
         return "uniform random actions have no teacher to follow"
+    if not envs.replays_alone(recipe.dataset_id.task):
+        return f"an episode of {recipe.dataset_id.task} cannot be replayed alone to branch from it"
     return None
 
 

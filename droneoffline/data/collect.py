@@ -160,6 +160,20 @@ def _worker(
         env.close()
 
 
+#: The batches are those a 2-worker collection always made (every recorded checksum was made
+#: with them): about four a worker, at most 25 episodes each. Before 2026-12-16 the batch size
+#: followed the worker count, and HoverDownfall-v0's datasets built with another count came
+#: out different: Bullet keeps a world's dynamic bodies in an array that a duck leaves when it
+#: is parked (mass 0) and rejoins at its end when dropped, so the solver's order, and with it
+#: the last bits of the physics, depends on the drops of earlier episodes in the same env.
+BATCH_LAYOUT_WORKERS = 2
+
+
+def batch_size(episodes: int) -> int:
+    """Episodes a collection batch flies in one env, whatever the number of workers."""
+    return max(1, min(25, episodes // (4 * BATCH_LAYOUT_WORKERS) or 1))
+
+
 def default_workers() -> int:
     return max(1, min(os.cpu_count() or 1, 8))
 
@@ -177,7 +191,10 @@ def collect_episodes(
 ) -> list[Episode]:
     """``episodes`` teacher episodes with seeds ``seed .. seed + episodes - 1``, in seed order.
 
-    The result does not depend on ``workers``: each episode is seeded alone.
+    The result does not depend on ``workers``: each episode is seeded alone, and the episodes
+    are cut into the same batches whatever the worker count (each batch flies in a fresh env,
+    its episodes one after another), because on HoverDownfall-v0 an episode's physics depends
+    on the episodes flown before it in the same env (see :data:`BATCH_LAYOUT_WORKERS`).
     """
     teacher = make_teacher(teacher_spec)  # a bad spec fails here, before any process starts
     if noise_mode not in NOISE_MODES:
@@ -185,7 +202,7 @@ def collect_episodes(
     task = envs.task_name(task)
     seeds = list(range(seed, seed + episodes))
     workers = max(1, min(workers or default_workers(), episodes))
-    chunk = max(1, min(25, episodes // (4 * workers) or 1))
+    chunk = batch_size(episodes)
     batches = [seeds[i : i + chunk] for i in range(0, len(seeds), chunk)]
     results: dict[int, list[Episode]] = {}
     if workers == 1:

@@ -104,6 +104,11 @@ def action_gap(
     from droneoffline.data.storage import metadata, recorded_noise, recorded_teacher  # noqa: PLC0415  (a cycle: the suite's cards use the gap)
     from droneoffline.data.suite import episodes_of  # noqa: PLC0415  (a cycle: the suite's cards use the gap)
 
+    if not envs.replays_alone(did.task):
+        raise DroneOfflineError(
+            f"{did.alias}: an episode of {did.task} depends on the episodes flown before it in the same env, "
+            "so one cannot be replayed alone to branch from it"
+        )
     meta = metadata(did)
     spec = recorded_teacher(meta)
     if not spec or spec == "random":

@@ -121,6 +121,30 @@ def pick_medium(rows: list[dict[str, Any]]) -> tuple[dict[str, Any], bool]:
     return min(rows, key=lambda r: abs(r["normalized_score"] - MEDIUM_TARGET)), False
 
 
+#: checkpoints in a row in MEDIUM_RANGE that mean the run holds the medium level (the cut of
+#: ``medium-replay-v1``, the first redesign the medium-replay check tried: docs' notes)
+MEDIUM_STREAK = 3
+
+
+def pick_held_medium(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The checkpoint at which the run had held the medium level, crash-free where it could.
+
+    The last of the first :data:`MEDIUM_STREAK` checkpoints in a row that score in
+    :data:`MEDIUM_RANGE` with no crash in their 20 episodes; where no such streak exists (the
+    policy still crashes at that level), the first such streak whatever the crashes; None where
+    there is neither. ``held_from`` is the streak's first checkpoint.
+    """
+    lo, hi = MEDIUM_RANGE
+    for crash_free in (True, False):
+        streak: list[dict[str, Any]] = []
+        for row in rows:
+            held = lo <= row["normalized_score"] <= hi and (not crash_free or row.get("crash_rate") == 0)
+            streak = [*streak, row] if held else []
+            if len(streak) == MEDIUM_STREAK:
+                return {**row, "held_from": streak[0]["step"], "crash_free": crash_free}
+    return None
+
+
 def export(
     run_dir: Path,
     recipes_dir: Path,
@@ -165,8 +189,11 @@ def export(
     replay.parent.mkdir(parents=True, exist_ok=True)
     _ship_buffer(run_dir / "checkpoint" / "buffer.npz", replay)
     episodes = episodes_for(task, f"sac:{shipped_dir / f'{task}-medium.pt'}", medium_transitions)
-    _write_recipes(recipes_dir, task, medium, in_range=in_range, episodes=episodes, steps=finished["step"])
-    return {**provenance, "medium_v2_episodes": episodes}
+    held = pick_held_medium(rows)
+    _write_recipes(
+        recipes_dir, task, medium, in_range=in_range, episodes=episodes, steps=finished["step"], held=held
+    )
+    return {**provenance, "medium_v2_episodes": episodes, "held_medium": held}
 
 
 def episodes_for(task: str, spec: str, transitions: int, seed: int = MEDIUM_V2_SEED) -> int:
@@ -203,8 +230,31 @@ def _ship_buffer(source: Path, target: Path) -> None:
     write_with(target, write)
 
 
+def held_medium_recipe(task: str, held: dict[str, Any]) -> str:
+    """The ``medium-replay-v1`` recipe: the buffer up to where the run held the medium level."""
+    step, first = held["step"], held["held_from"]
+    crashes = "none of their episodes crashing" if held["crash_free"] else "no such streak without crashes"
+    return (
+        f"# {task}-medium-replay-v1: every transition of the SAC run's replay buffer up to step\n"
+        f"# {step}, where the level of the medium kind was held: the checkpoints of steps {first}-{step}\n"
+        f"# all scored 30-50 normalised (20 stochastic episodes each), {MEDIUM_STREAK} in a row, {crashes}.\n"
+        f'task = "{task}"\nkind = "medium-replay"\nreplay = "replay/{task}-sac.npz"\n'
+        f"steps = {step}\n"
+        f'description = "The replay buffer of one seeded SAC run on {task} up to step {step}, where its '
+        "checkpoints had scored a third of the expert three times in a row: what a learning agent saw "
+        'until it held that level."\n'
+    )
+
+
 def _write_recipes(
-    recipes_dir: Path, task: str, medium: dict[str, Any], *, in_range: bool, episodes: int, steps: int
+    recipes_dir: Path,
+    task: str,
+    medium: dict[str, Any],
+    *,
+    in_range: bool,
+    episodes: int,
+    steps: int,
+    held: dict[str, Any] | None,
 ) -> None:
     how = (
         "the first checkpoint whose 20 stochastic episodes score 30-50 normalised"
@@ -242,6 +292,8 @@ def _write_recipes(
             f'description = "The episodes of {task}-medium-v2 followed by those of {task}-expert-v0."\n'
         ),
     }
+    if held is not None:
+        recipes[f"{task}-medium-replay-v1"] = held_medium_recipe(task, held)
     for alias, text in recipes.items():
         write_text(recipes_dir / f"{alias}.toml", text)
 

@@ -69,6 +69,13 @@ def task_name(task_or_id: str) -> str:
     return next(name for name, (i, _, _) in _TASKS.items() if i == eid)
 
 
+def replays_alone(task: str) -> bool:
+    """Whether an episode of ``task`` is the same whatever episodes its env flew before (its
+    class's ``replays_alone``): HoverDownfall-v0's is not (see its class)."""
+    module, name = _TASKS[task_name(task)][1].split(":")
+    return bool(getattr(__import__(module, fromlist=[name]), name).replays_alone)
+
+
 def make(task: str, **kwargs: Any) -> gym.Env:
     """``gymnasium.make`` for a task given by CLI name or env id."""
     return gym.make(env_id(task), **kwargs)

@@ -73,6 +73,10 @@ class DroneEnv(gym.Env[np.ndarray, np.ndarray]):
     ``_build_task_scene``, ``_reset_task`` and ``_before_step``.
     """
 
+    #: an episode is the same whatever episodes this env flew before it (``reset(seed=...)``
+    #: gives it back bit for bit); a task that cannot promise it says so
+    replays_alone = True
+
     # an instance attribute in gymnasium.Env, so not a ClassVar here
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": physics.CONTROL_HZ}  # noqa: RUF012
     episode_steps: ClassVar[int] = 240

@@ -58,6 +58,12 @@ class HoverDownfallEnv(HoverEnv):
     """
 
     success_tolerance = 0.2
+    #: Not true here: Bullet keeps the world's dynamic bodies in an array that a duck leaves
+    #: when it is parked (mass 0) and rejoins at its end when dropped, so the solver's order,
+    #: and with it the last bits of the physics, follows the drops of the episodes before.
+    #: Datasets stay exact because a collection's batches are fixed (``data.collect``); a
+    #: single episode cannot be replayed alone (``datasets gap`` refuses these data).
+    replays_alone = False
 
     def __init__(self, drop_interval: float | None = 0.5, **kwargs: Any) -> None:
         if drop_interval is not None and not drop_interval > 0:

@@ -78,7 +78,7 @@ def use_saved_evaluations(runs: list[Run], episodes: int) -> None:
     """
     missing = []
     for run in runs:
-        if _online(run):  # a teach run: its evaluations are in its metrics.csv
+        if _online(run.algo):  # a teach run: its evaluations are in its metrics.csv
             continue
         found = final_evaluation(run.path, run.done, episodes)
         if found is None:
@@ -222,9 +222,10 @@ def results_table(runs: list[Run]) -> list[dict[str, Any]]:
     return rows
 
 
-def _online(run: Run) -> bool:
+def _online(algo: str) -> bool:
+    """Whether an algorithm trains online (``teach``: SAC); an unknown name does not."""
     try:
-        return registry.get(run.algo).online
+        return registry.get(algo).online
     except DroneOfflineError:
         return False
 
@@ -442,7 +443,7 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
             colour = ALGO_COLOURS.get(algo)
             style = styles[drawn.get(algo, 0) % len(styles)]
             drawn[algo] = drawn.get(algo, 0) + 1
-            online = algo in registry.names() and registry.get(algo).online
+            online = _online(algo)
             name = (
                 f"{algo} (online)"
                 if online

@@ -123,6 +123,16 @@ def test_collection_does_not_depend_on_the_number_of_workers() -> None:
     assert ep.truncations[-1] != ep.terminations[-1]
 
 
+def test_hover_downfall_collects_the_same_episodes_on_one_worker_as_on_three() -> None:
+    # HoverDownfall-v0's physics depends on the episodes flown before in the same env (its
+    # ducks), so the batches must not follow the worker count: with 16 episodes they used to be
+    # of 4 on one worker and of 2 on two, and the third episode of a batch came out different
+    one = collect_episodes("hover_downfall", "pid:std=0.1", 16, seed=200_000, noise=0.1, workers=1)
+    three = collect_episodes("hover_downfall", "pid:std=0.1", 16, seed=200_000, noise=0.1, workers=3)
+    for a, b in zip(one, three, strict=True):
+        np.testing.assert_array_equal(a.observations, b.observations)
+
+
 def test_existing_ids_are_never_overwritten() -> None:
     _write("hover-hand-v0", _hand_built([3], [True]))
     with pytest.raises(DatasetExistsError, match="next free version is 'hover-hand-v1'"):

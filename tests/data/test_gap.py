@@ -72,3 +72,10 @@ def test_gap_out_saves_the_report_and_never_replaces_a_file(tmp_path: Path) -> N
     again = runner.invoke(app, args)
     assert again.exit_code == 2 and "exists" in again.stderr
     assert out.read_text() == before
+
+
+def test_the_gap_refuses_a_task_whose_episodes_do_not_replay_alone() -> None:
+    make_dataset("hover_downfall-expert-v0", episodes=1, noise=0.0)
+    refused = runner.invoke(app, ["datasets", "gap", "hover_downfall-expert-v0", "--states", "2"])
+    assert refused.exit_code == 2 and "cannot be replayed alone" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1

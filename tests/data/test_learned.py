@@ -12,7 +12,14 @@ from typer.testing import CliRunner
 from droneoffline import teachers
 from droneoffline.cli import app
 from droneoffline.data import parse_dataset_id
-from droneoffline.data.learned import MEDIUM_V2_SEED, export, pick_medium, replay_episodes
+from droneoffline.data.learned import (
+    MEDIUM_V2_SEED,
+    export,
+    held_medium_recipe,
+    pick_held_medium,
+    pick_medium,
+    replay_episodes,
+)
 from droneoffline.data.recipes import load_recipes
 from droneoffline.data.storage import read_episodes
 from droneoffline.data.suite import build, content_hash
@@ -44,6 +51,35 @@ def test_pick_medium_takes_the_first_in_range_else_the_nearest_40() -> None:
     assert pick_medium(far) == (far[1], False)
 
 
+def test_the_held_medium_level_is_the_first_streak_in_range_crash_free_where_one_is() -> None:
+    def rows(*scores: tuple[float, float]) -> list[dict[str, float]]:
+        return [
+            {"step": 1000 * (k + 1), "normalized_score": v, "crash_rate": c}
+            for k, (v, c) in enumerate(scores)
+        ]
+
+    crashing = rows((35, 1), (40, 1), (45, 1), (20, 1), (36, 0), (41, 0), (44, 0))
+    held = pick_held_medium(crashing)
+    assert held is not None and (held["held_from"], held["step"], held["crash_free"]) == (5000, 7000, True)
+    never_free = rows((35, 1), (40, 0.5), (45, 1), (70, 0))
+    held = pick_held_medium(never_free)
+    assert held is not None and (held["step"], held["crash_free"]) == (3000, False)
+    assert pick_held_medium(rows((35, 0), (55, 0), (40, 0), (45, 0))) is None  # broken streaks only
+
+
+@pytest.mark.parametrize("task", ["hover", "zigzag"])
+def test_the_committed_medium_replay_v1_recipes_are_the_rule_applied_to_the_runs_checkpoints(
+    task: str,
+) -> None:
+    repo = Path(__file__).resolve().parents[2]
+    rows = json.loads(
+        (repo / "benchmarks" / "cpu" / "sac" / task / "seed-0" / "checkpoints.json").read_text()
+    )
+    held = pick_held_medium(rows)
+    assert held is not None
+    assert (repo / "datasets" / f"{task}-medium-replay-v1.toml").read_text() == held_medium_recipe(task, held)
+
+
 def test_a_teach_run_ships_replays_and_rebuilds_exactly(
     teach_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -56,12 +92,17 @@ def test_a_teach_run_ships_replays_and_rebuilds_exactly(
     assert json.loads((shipped / "hover.json").read_text())["medium"]["step"] == chosen["medium"]["step"]
     assert chosen["medium"]["step"] in (300, 600, 900)
     names = {p.stem for p in recipes.glob("*.toml")}
-    assert names == {
-        "hover-medium-v2",
-        "hover-medium-replay-v0",
-        "hover-full-replay-v0",
-        "hover-medium-expert-v2",
-    }
+    held = {"hover-medium-replay-v1"} if chosen["held_medium"] else set()  # a short run seldom holds it
+    assert (
+        names
+        == {
+            "hover-medium-v2",
+            "hover-medium-replay-v0",
+            "hover-full-replay-v0",
+            "hover-medium-expert-v2",
+        }
+        | held
+    )
 
     # the full replay is the run's buffer: every observation and reward comes back
     full = replay_episodes(recipes / "replay" / "hover-sac.npz", "hover")

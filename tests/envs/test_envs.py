@@ -188,3 +188,20 @@ def test_registration_is_json_serialisable_for_minari() -> None:
         env = gym.make(restored)
         env.reset(seed=0)
         env.close()
+
+
+@pytest.mark.parametrize("task", envs.TASKS)
+def test_an_episode_replays_alone_exactly_where_the_task_says_it_does(task: str) -> None:
+    from droneoffline.data.collect import rollout  # noqa: PLC0415  (the data stage, only here)
+    from droneoffline.teachers import make_teacher  # noqa: PLC0415
+
+    teacher = make_teacher("pid:std=0.1")
+    seeds = (200_000, 200_001, 200_002)  # hover_downfall's third episode here differs (measured)
+    shared = envs.make(task)
+    in_turn = [rollout(shared, teacher, s, 0.1) for s in seeds]
+    alone = [rollout(envs.make(task), teacher, s, 0.1) for s in seeds]
+    same = all(
+        a.observations.shape == b.observations.shape and np.array_equal(a.observations, b.observations)
+        for a, b in zip(in_turn, alone, strict=True)
+    )
+    assert same == envs.replays_alone(task)
