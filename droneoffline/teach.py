@@ -244,6 +244,18 @@ class _TeachRun:
             for t in range(len(rec.actions[k])):
                 self.buffer.append(rec.observations[k][t], rec.actions[k][t], float(rec.rewards[k][t]))
             self.buffer.clip_episode(rec.terminated[k])
+        if not envs.replays_alone(self.cfg.task):
+            # this task's episodes depend on the ones its env flew before (HoverDownfall-v0):
+            # fly the finished ones again, in order, so that the env is the unbroken run's
+            rec = self.record
+            for k in range(len(rec.actions)):
+                obs, _ = self.env.reset(seed=rec.seeds[k])
+                for action in rec.actions[k]:
+                    obs, *_ = self.env.step(action)
+                if not np.array_equal(obs, rec.observations[k][-1]):
+                    raise TrainingError(
+                        f"episode {k} of {self.out} does not replay: the run cannot resume exactly here"
+                    )
         # the episode in progress, replayed from its seed through the deterministic env
         self.obs, _ = self.env.reset(seed=seed)
         self.record.start(seed, self.obs)

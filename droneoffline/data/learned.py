@@ -72,30 +72,32 @@ def checkpoint_scores(
     if cache_path.exists():
         cache = {(r["step"], r["episodes"]): r for r in json.loads(cache_path.read_text())}
     rows = []
-    env = envs.make(task, disable_env_checker=True)
-    try:
-        for step, path in _policy_files(run_dir):
-            row = cache.get((step, episodes))
-            if row is None:
+    for step, path in _policy_files(run_dir):
+        row = cache.get((step, episodes))
+        if row is None:
+            # a fresh env for each checkpoint: its score must not depend on the ones flown before
+            # (on HoverDownfall-v0 an env's earlier episodes change its later ones)
+            env = envs.make(task, disable_env_checker=True)
+            try:
                 results = run_episodes(
                     env, _stochastic(f"sac:{path}", step), range(CHECK_SEED, CHECK_SEED + episodes)
                 )
-                s = summarise(results)
-                row = {
-                    "step": step,
-                    "episodes": episodes,
-                    "normalized_score": float(normalized_score(s.mean_return, refs)),
-                    "success_rate": s.success_rate,
-                    "crash_rate": s.crash_rate,
-                    "mean_length": s.mean_length,
-                }
-                cache[(step, episodes)] = row
-                write_text(cache_path, json.dumps(sorted(cache.values(), key=lambda r: r["step"]), indent=1))
-            rows.append(row)
-            if on_checkpoint:
-                on_checkpoint(row)
-    finally:
-        env.close()
+            finally:
+                env.close()
+            s = summarise(results)
+            row = {
+                "step": step,
+                "episodes": episodes,
+                "normalized_score": float(normalized_score(s.mean_return, refs)),
+                "success_rate": s.success_rate,
+                "crash_rate": s.crash_rate,
+                "mean_length": s.mean_length,
+            }
+            cache[(step, episodes)] = row
+            write_text(cache_path, json.dumps(sorted(cache.values(), key=lambda r: r["step"]), indent=1))
+        rows.append(row)
+        if on_checkpoint:
+            on_checkpoint(row)
     return rows
 
 
@@ -198,16 +200,18 @@ def export(
 
 def episodes_for(task: str, spec: str, transitions: int, seed: int = MEDIUM_V2_SEED) -> int:
     """How many episodes of ``spec``'s own stochastic policy, from ``seed`` on, first hold
-    ``transitions`` transitions: flown as ``datasets build`` will fly them."""
-    env = envs.make(task, disable_env_checker=True)
+    ``transitions`` transitions. Flown alone, each in a fresh env: on a task whose episodes
+    replay alone that is how ``datasets build`` flies them; on one whose do not (HoverDownfall-v0)
+    the count is an estimate, and the dataset holds about as many transitions."""
     teacher = make_teacher(spec)
     total = count = 0
-    try:
-        while total < transitions:
+    while total < transitions:
+        env = envs.make(task, disable_env_checker=True)
+        try:
             total += len(rollout(env, teacher, seed + count, None))
-            count += 1
-    finally:
-        env.close()
+        finally:
+            env.close()
+        count += 1
     return count
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from typer.testing import CliRunner
 
 from droneoffline.algos.registry import command_line
 from droneoffline.cli import app
-from droneoffline.runs import METRICS_FIELDS, RunConfig, checkpoint_dir, load_pickle
+from droneoffline.runs import METRICS_FIELDS, RunConfig, TrainingError, checkpoint_dir, load_pickle
 from droneoffline.teach import TeachConfig, _TeachRun, episode_seed, teach
 from droneoffline.teachers import TeacherSpecError, make_teacher
 from droneoffline.teachers.sac import squashed_sample
@@ -214,3 +215,34 @@ def test_updates_per_step_does_that_many_sac_updates_after_each_step(tmp_path: P
         assert json.loads((run / "config.json").read_text())["updates_per_step"] == n
     # updates start once the buffer holds more than a batch (256 transitions): steps 258-400
     assert counted == {1: 143, 2: 286}
+
+
+def test_a_task_whose_episodes_do_not_replay_alone_resumes_through_its_whole_history(tmp_path: Path) -> None:
+    # on hover_downfall the finished episodes are flown again before the one in progress; a
+    # record that does not replay is refused instead of resumed into another run
+    cfg = TeachConfig.resolve(
+        "hover_downfall", steps=500, eval_every=0, checkpoint_every=250, random_steps=500, update_start=400
+    )
+    run = tmp_path / "run"
+
+    def stop(step: int) -> None:
+        if step == 300:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        teach(cfg, run, on_step=stop)
+    ckpt = checkpoint_dir(run)
+    assert ckpt is not None
+    saved = dict(np.load(ckpt / "buffer.npz"))
+    assert len(saved["lengths"]) >= 2  # finished episodes to fly again
+    shutil.copytree(run, tmp_path / "bad")
+    bad = dict(saved)
+    bad["observations"] = bad["observations"].copy()
+    bad["observations"][int(saved["lengths"][0])] += 1.0  # episode 0's last observation
+    bad_ckpt = checkpoint_dir(tmp_path / "bad")
+    assert bad_ckpt is not None
+    np.savez(bad_ckpt / "buffer.npz", **bad)
+    with pytest.raises(TrainingError, match="does not replay"):
+        teach(cfg, tmp_path / "bad", resume=True)
+    teach(cfg, run, resume=True)
+    assert json.loads((run / "finished.json").read_text())["step"] == 500

@@ -340,3 +340,15 @@ def test_publish_without_the_hub_client_says_how_to_install_it(
     result = runner.invoke(app, ["datasets", "publish", "hover-expert-v0", "--remote", "hf://my-org"])
     assert result.exit_code == 2
     assert "pip install 'droneoffline[hub]'" in result.stderr
+
+
+def test_hover_downfall_rebuilds_to_its_recorded_hash_on_one_worker(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the recorded hashes were made with a 2-worker collection's batches; on this task the
+    # batches change the data (its episodes depend on the ones flown before them in an env),
+    # so a one-worker build is exact only because the batches no longer follow the workers
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "root"))
+    result = runner.invoke(app, ["datasets", "build", "hover_downfall-random-v0", "--workers", "1", "-q"])
+    assert result.exit_code == 0, result.output
+    assert "matches checksums" in result.stdout

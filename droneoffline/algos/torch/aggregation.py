@@ -142,8 +142,13 @@ class Aggregating:
     def set_run_state(self, state: dict[str, Any]) -> None:
         """Put back :meth:`run_state`; the aggregated episodes (seeded) go back into the buffer."""
         self._aggregated = 0
-        if state["aggregated"]:
-            self.aggregate(int(state["aggregated"]))
+        total = int(state["aggregated"])
+        # in the chunks training aggregated them: on a task whose episodes depend on the ones
+        # flown before them in an env (HoverDownfall-v0), one call for all would batch them
+        # differently (data.collect.batch_size) and give other episodes
+        per = int(self._config.aggregate_episodes) or total
+        while self._aggregated < total:
+            self.aggregate(min(per, total - self._aggregated))
         self._updates = int(state["updates"])
 
 
