@@ -129,9 +129,15 @@ def measured_section(recipe: Recipe, measured: dict[str, Any] | None) -> list[st
     if excluded is not None:
         lines.append(f"Action gap: not measured, {excluded}.")
     elif gap:
+        then = (
+            "the data's behaviour"
+            if recipe.noise is not None
+            else "the teacher's mean action (the data record no noise std: the gap does not follow "
+            "the teacher's own draws)"
+        )
         lines.append(
             f"Action gap ({gap_command(alias, gap)}; the discounted return after one action, then "
-            f"the data's behaviour): teacher minus the data's action {gap['gap_teacher_data']:+.2f} +- "
+            f"{then}): teacher minus the data's action {gap['gap_teacher_data']:+.2f} +- "
             f"{gap['gap_teacher_data_se']:.2f}, teacher minus a uniform action "
             f"{gap['gap_teacher_uniform']:+.2f} +- {gap['gap_teacher_uniform_se']:.2f} (standard "
             f"errors over {gap['states']} states), against a return noise of "
