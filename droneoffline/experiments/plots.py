@@ -433,7 +433,11 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for dataset in sorted({r.dataset for r in runs if not _joins_task(r.algo)} or {r.dataset for r in runs}):
+    # a figure per dataset; a task with only joining runs (SAC alone) gets one of its own
+    own = {r.dataset for r in runs if not _joins_task(r.algo)}
+    covered = {r.task for r in runs if r.dataset in own}
+    alone = {r.dataset for r in runs if _joins_task(r.algo) and r.task not in covered}
+    for dataset in sorted(own | alone):
         task = next(r.task for r in runs if r.dataset == dataset)
         members = [r for r in runs if r.dataset == dataset or (_joins_task(r.algo) and r.task == task)]
         fig, ax = plt.subplots(figsize=(6, 4))

@@ -219,6 +219,17 @@ def test_online_sac_is_a_row_of_results_and_a_line_in_its_tasks_figures(
     assert plotted.exit_code == 0, plotted.output
     # one figure, the dataset's: SAC joins it instead of getting a figure of its own
     assert sorted(p.name for p in (tmp_path / "plots").glob("*.png")) == ["curves_hover-expert-v0.png"]
+    # a task whose only run is SAC's still gets its figure beside the others'
+    teach(
+        TeachConfig.resolve("zigzag", steps=400, eval_every=200, eval_episodes=1, random_steps=100),
+        runs / "sac-zigzag",
+    )
+    both = runner.invoke(app, ["plot", str(runs), "--out", str(tmp_path / "both")])
+    assert both.exit_code == 0, both.output
+    assert sorted(p.name for p in (tmp_path / "both").glob("*.png")) == [
+        "curves_droneoffline_ZigZag-v0.png",
+        "curves_hover-expert-v0.png",
+    ]
     alone = runner.invoke(app, ["plot", str(runs / "sac"), "--out", str(tmp_path / "alone")])
     assert alone.exit_code == 0, alone.output  # SAC alone: a figure named after its env
     assert [p.name for p in (tmp_path / "alone").glob("*.png")] == ["curves_droneoffline_Hover-v0.png"]
