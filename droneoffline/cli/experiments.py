@@ -81,7 +81,7 @@ def plot(
     out: Annotated[Path | None, typer.Option(help="Folder for the PNGs (default: RUNS_DIR/plots).")] = None,
 ) -> None:
     """Learning curves per task: normalised score, mean +- std over seeds, a line per algorithm."""
-    from droneoffline.experiments.plots import plot_learning_curves  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.experiments.figures import plot_learning_curves  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     runs = _finished_runs(runs_dir)
     for path in plot_learning_curves(runs, out or runs_dir / "plots"):

@@ -1,4 +1,4 @@
-"""Learning curves and results tables from a folder of runs (mean +- std over seeds, IQM with CI)."""
+"""Runs and their results tables: final scores over seeds, IQM with CI, paired differences."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from scipy import stats
 from droneoffline.algos import registry
 from droneoffline.algos.aggregation import DEFAULT_TEACHER
 from droneoffline.algos.registry import format_value
-from droneoffline.data.ids import parse_dataset_id
 from droneoffline.errors import DroneOfflineError
 from droneoffline.evaluate import final_evaluation
 from droneoffline.runs import RunConfig
@@ -78,7 +77,7 @@ def use_saved_evaluations(runs: list[Run], episodes: int) -> None:
     """
     missing = []
     for run in runs:
-        if _online(run.algo):  # a teach run: its evaluations are in its metrics.csv
+        if trains_online(run.algo):  # a teach run: its evaluations are in its metrics.csv
             continue
         found = final_evaluation(run.path, run.done, episodes)
         if found is None:
@@ -177,7 +176,7 @@ def bootstrap_ci(
     return float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
-def _groups(runs: list[Run]) -> dict[tuple[str, str, str, str], list[Run]]:
+def group_runs(runs: list[Run]) -> dict[tuple[str, str, str, str], list[Run]]:
     """Runs by task, dataset, algorithm and settings label, in sorted order.
 
     The label names the settings in which runs of one dataset and algorithm differ (e.g.
@@ -199,7 +198,7 @@ def results_table(runs: list[Run]) -> list[dict[str, Any]]:
     """Per dataset, algorithm and settings: final normalised score mean, std, IQM and its 95% CI,
     success, seeds."""
     rows = []
-    for (task, dataset, algo, label), group in _groups(runs).items():
+    for (task, dataset, algo, label), group in group_runs(runs).items():
         final = np.array([r.final_score for r in group])
         lo, hi = bootstrap_ci(final)
         rows.append(
@@ -222,7 +221,7 @@ def results_table(runs: list[Run]) -> list[dict[str, Any]]:
     return rows
 
 
-def _online(algo: str) -> bool:
+def trains_online(algo: str) -> bool:
     """Whether an algorithm trains online (``teach``: SAC); an unknown name does not."""
     try:
         return registry.get(algo).online
@@ -254,7 +253,7 @@ def paired_table(runs: list[Run], baseline: str) -> list[dict[str, Any]]:
     updates; seeds that not all of them ran are left out, as are the baselines' own rows.
     """
     names = tuple(baseline.split(","))
-    groups = _groups(runs)
+    groups = group_runs(runs)
     rows = []
     for (task, dataset, algo, label), group in groups.items():
         if algo in names and all(is_plain(r) for r in group):
@@ -316,152 +315,3 @@ def add_paired(rows: list[dict[str, Any]], runs: list[Run], baseline: str) -> No
                 difference_ci_high=p["ci_high"],
                 wins=p["wins"],
             )
-
-
-ALGO_COLOURS = {
-    "bc": "tab:grey",
-    "bc-10": "tab:brown",
-    "cql": "tab:blue",
-    "exp-cql": "tab:green",
-    "adv-cql": "tab:red",
-    "sac": "tab:purple",
-    "iql": "tab:cyan",
-    "td3+bc": "tab:orange",
-}
-
-
-def _seeds(group: list[Run]) -> str:
-    return f"{len(group)} seed{'s' if len(group) > 1 else ''}"
-
-
-def _draw_mean_std(ax: Any, group: list[Run], colour: str | None, style: str, label: str) -> None:
-    """A group's normalised score against updates: the mean over its runs and a +- std band
-    (over the evaluations all of them reached)."""
-    n = min(len(r.steps) for r in group)
-    steps = group[0].steps[:n]
-    scores = np.array([r.scores[:n] for r in group])
-    ax.plot(steps, scores.mean(0), color=colour, ls=style, label=label)
-    ax.fill_between(
-        steps, scores.mean(0) - scores.std(0), scores.mean(0) + scores.std(0), color=colour, alpha=0.2
-    )
-
-
-def _finish(fig: Any, ax: Any, path: Path) -> Path:
-    """The expert's and random actions' levels, the legend; the figure saved to ``path`` and closed."""
-    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
-
-    ax.axhline(100, color="black", lw=0.8, ls=":")
-    ax.axhline(0, color="black", lw=0.8, ls=":")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-def _alias(dataset: str) -> str:
-    try:
-        return parse_dataset_id(dataset).alias
-    except DroneOfflineError:
-        return dataset
-
-
-def plot_exp_cql(runs: list[Run], out: Path) -> list[Path]:
-    """The paper's figure 4, one PNG per dataset that ADV-CQL trained on: ADV-CQL and CQL on it
-    beside EXP-CQL, CQL trained on the task's expert data (``<task>-expert-v0``, or runs of the
-    ``exp-cql`` algorithm). Plain runs only (each algorithm's default settings); a dataset whose
-    task has no EXP-CQL runs gets no figure."""
-    import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
-
-    paths = []
-    for dataset in sorted({r.dataset for r in runs if r.algo == "adv-cql" and is_plain(r)}):
-        first = next(r for r in runs if r.dataset == dataset and r.algo == "adv-cql" and is_plain(r))
-        task, length = first.task, (first.settings.get("preset"), first.settings.get("steps"))
-        # runs of the same preset and length as ADV-CQL's, so that the three lines compare
-        plain = [
-            r for r in runs if is_plain(r) and (r.settings.get("preset"), r.settings.get("steps")) == length
-        ]
-        # CQL on the expert data, each seed once: a cql run on expert-v0, else an exp-cql one
-        expert = [
-            r
-            for r in plain
-            if r.task == task and r.algo == "cql" and _alias(r.dataset) == f"{task}-expert-v0"
-        ]
-        have = {r.seed for r in expert}
-        expert += [r for r in plain if r.task == task and r.algo == "exp-cql" and r.seed not in have]
-        if not expert or _alias(dataset) == f"{task}-expert-v0":
-            continue
-        lines = [
-            ("ADV-CQL", [r for r in plain if r.dataset == dataset and r.algo == "adv-cql"], "adv-cql"),
-            ("CQL", [r for r in plain if r.dataset == dataset and r.algo == "cql"], "cql"),
-            (f"EXP-CQL (CQL on {task}-expert-v0)", expert, "exp-cql"),
-        ]
-        out.mkdir(parents=True, exist_ok=True)
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for name, group, colour in lines:
-            if group:
-                _draw_mean_std(ax, group, ALGO_COLOURS[colour], "-", f"{name} ({_seeds(group)})")
-        ax.set(
-            xlabel="updates", ylabel="normalised score", title=f"ADV-CQL, CQL and EXP-CQL: {_alias(dataset)}"
-        )
-        paths.append(_finish(fig, ax, out / f"exp_cql_{dataset.replace('/', '_')}.png"))
-    return paths
-
-
-def _joins_task(algo: str) -> bool:
-    """Whether an algorithm's runs join every figure of their task: EXP-CQL (it trains on the
-    task's expert data whatever the others get) and online SAC (it has no dataset)."""
-    algorithm = registry.get(algo) if algo in registry.names() else None
-    return algorithm is not None and (algorithm.dataset_kind is not None or algorithm.online)
-
-
-def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
-    """One PNG per dataset: normalised score against updates, mean +- std over seeds, a line per
-    algorithm and settings (see :func:`results_table`).
-
-    EXP-CQL trains on the task's expert data whatever the others get, and online SAC
-    (``teach``) on no dataset; their runs join every figure of their task, as the paper's
-    figures 3 and 4 compare them. SAC's steps are environment steps, one update each.
-    """
-    import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
-
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    # a figure per dataset; a task with only joining runs (SAC alone) gets one of its own
-    own = {r.dataset for r in runs if not _joins_task(r.algo)}
-    covered = {r.task for r in runs if r.dataset in own}
-    alone = {r.dataset for r in runs if _joins_task(r.algo) and r.task not in covered}
-    for dataset in sorted(own | alone):
-        task = next(r.task for r in runs if r.dataset == dataset)
-        members = [r for r in runs if r.dataset == dataset or (_joins_task(r.algo) and r.task == task)]
-        fig, ax = plt.subplots(figsize=(6, 4))
-        styles = ("-", "--", "-.", ":")
-        drawn: dict[str, int] = {}
-        for (_, group_dataset, algo, settings), group in _groups(members).items():
-            colour = ALGO_COLOURS.get(algo)
-            style = styles[drawn.get(algo, 0) % len(styles)]
-            drawn[algo] = drawn.get(algo, 0) + 1
-            online = _online(algo)
-            name = (
-                f"{algo} (online)"
-                if online
-                else algo
-                if group_dataset == dataset
-                else f"{algo} on {group_dataset}"
-            )
-            extra = f", {settings}" if settings else ""
-            _draw_mean_std(ax, group, colour, style, f"{name} ({_seeds(group)}{extra})")
-        ax.set(xlabel="updates", ylabel="normalised score", title=dataset)
-        lengths = [int(r.steps[-1]) for r in members if len(r.steps)]
-        if lengths and max(lengths) > 10 * min(lengths):
-            # online SAC's 200,000 steps beside 10,000 offline updates: both readable on a log axis
-            ax.set_xscale("log")
-            ax.set_xlabel("updates (log scale)")
-        paths.append(_finish(fig, ax, out / f"curves_{dataset.replace('/', '_')}.png"))
-    return paths

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from droneoffline.algos.registry import command_line, run_preset
+from droneoffline.experiments.figures import plot_exp_cql, plot_learning_curves
 from droneoffline.experiments.plots import (
     ResultsError,
     Run,
@@ -14,8 +15,6 @@ from droneoffline.experiments.plots import (
     find_runs,
     is_plain,
     paired_table,
-    plot_exp_cql,
-    plot_learning_curves,
     results_table,
     split_finished,
     use_saved_evaluations,

@@ -240,7 +240,8 @@ def test_figure_4_puts_adv_cql_and_cql_beside_cql_on_the_tasks_expert_data(
 ) -> None:
     from conftest import make_dataset  # noqa: PLC0415  (only this test)
 
-    from droneoffline.experiments.plots import find_runs, plot_exp_cql  # noqa: PLC0415  (only this test)
+    from droneoffline.experiments.figures import plot_exp_cql  # noqa: PLC0415  (only this test)
+    from droneoffline.experiments.plots import find_runs  # noqa: PLC0415  (only this test)
 
     medium = make_dataset("hover-medium-v1", episodes=2, noise=1.0)
     runs = tmp_path / "runs"
