@@ -368,7 +368,8 @@ def teach(
         write_config(out, dataclasses.asdict(cfg))
     (out / "policies").mkdir(exist_ok=True)
     metrics = MetricsLog(out / "metrics.csv", resume_step=run.step if resume else None)
-    started = time.perf_counter()
+    # a resumed run's clock goes on from its last row: `seconds` is the run's training time
+    started = time.perf_counter() - metrics.seconds_before
     interrupts = Interrupts()
     try:
         with interrupts:

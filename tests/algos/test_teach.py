@@ -67,6 +67,9 @@ def test_a_run_interrupted_mid_episode_resumes_to_the_unbroken_runs_weights_buff
         assert int(x["lengths"].sum()) + len(x["current_actions"]) == 700
     assert _rows(whole) == _rows(broken)
     assert [r["step"] for r in _rows(whole)] == ["300", "600"]
+    with (broken / "metrics.csv").open(newline="") as f:
+        seconds = [float(r["seconds"]) for r in csv.DictReader(f)]
+    assert seconds[1] > seconds[0]  # the clock goes on across the resume
     teachers = [make_teacher(f"sac:{run / 'teacher.d3'}") for run in (whole, broken)]
     obs = np.random.default_rng(0).uniform(-0.5, 0.5, (5, 24)).astype(np.float32)
     np.testing.assert_array_equal(
