@@ -60,6 +60,16 @@ def _settings(settings: dict[str, float]) -> str:
     return f"{temperature}, {settings.get('updates_per_step', 1)} update(s) a step"
 
 
+def _shipped_runs(task: str) -> list[tuple[str, dict]]:
+    """The shipped SAC runs of a task, by name (``NAME.json``): the task's own first, then others."""
+    runs = []
+    for record in sorted(SHIPPED_DIR.glob(f"{task}*.json")):
+        run = json.loads(record.read_text())
+        if run.get("task") == task:
+            runs.append((record.stem, run))
+    return sorted(runs, key=lambda r: (r[0] != task, r[0]))
+
+
 def teachers_page(episodes: int = 20) -> str:
     """The page's markdown, every teacher flown ``episodes`` episodes (seeds 0 to N-1)."""
     started = time.perf_counter()
@@ -70,7 +80,8 @@ def teachers_page(episodes: int = 20) -> str:
         "Every task has the privileged PID expert (it reads the simulator's state; its noisy form "
         "`pid:std=0.1` is the reference expert of the normalised score, 100). Where a SAC run has "
         "been trained and shipped (`droneoffline teach`, then `datasets from-teach`), its final "
-        "policy is the teacher `sac:<task>` and its medium checkpoint `sac:<task>-medium`. A teacher "
+        "policy is the teacher `sac:<task>` and its medium checkpoint `sac:<task>-medium`; a task's "
+        "other shipped runs are named `sac:<task>-<label>` (`datasets from-teach --name`). A teacher "
         "is a spec wherever the command line takes `--teacher`.",
         "",
         f"Flown by this build of the site on episode seeds 0-{episodes - 1} of each task "
@@ -84,9 +95,12 @@ def teachers_page(episodes: int = 20) -> str:
     for task in envs.TASKS:
         refs = _references(task)
         teachers = [(spec, stochastic) for spec, stochastic, _ in PID_TEACHERS]
-        if task in shipped:
-            teachers += [(f"sac:{task}", False), (f"sac:{task}", True)]
-        else:
+        names = [name for name, _ in _shipped_runs(task) if name in shipped]
+        if task in shipped and task not in names:
+            names.insert(0, task)
+        for name in names:
+            teachers += [(f"sac:{name}", False), (f"sac:{name}", True)]
+        if not names:
             notes.append(task)
         for spec, stochastic in teachers:
             r = _fly(task, spec, stochastic, episodes)
@@ -102,25 +116,23 @@ def teachers_page(episodes: int = 20) -> str:
     lines += [
         "## The SAC runs behind the shipped teachers",
         "",
-        "From each shipped run's record (`droneoffline/teachers/shipped/<task>.json`): the run's "
+        "From each shipped run's record (`droneoffline/teachers/shipped/<name>.json`): the run's "
         "length and seed, and its checkpoints' scores on 20 stochastic episodes of the offline "
         "runs' evaluation seeds, as `datasets from-teach` measured them.",
         "",
-        "| task | seed | steps | SAC settings | stopped early | final: normalised | final: success "
-        "| medium checkpoint |",
-        "|---|---|---|---|---|---|---|---|",
+        "| task | teacher | seed | steps | SAC settings | stopped early | final: normalised "
+        "| final: success | medium checkpoint |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for task in envs.TASKS:
-        record = SHIPPED_DIR / f"{task}.json"
-        if not record.is_file():
-            continue
-        run = json.loads(record.read_text())
-        medium, final = run["medium"], run["final"]
-        lines.append(
-            f"| {task} | {run['seed']} | {run['steps']:,} | {_settings(run.get('settings', {}))} | "
-            f"{'yes' if run['early_stop'] else 'no'} | "
-            f"{final['normalized_score']:.1f} | {final['success_rate']:.0%} | step {medium['step']:,}, "
-            f"{medium['normalized_score']:.1f} |"
-        )
+        for name, run in _shipped_runs(task):
+            medium, final = run["medium"], run["final"]
+            lines.append(
+                f"| {task} | `sac:{name}` | {run['seed']} | {run['steps']:,} | "
+                f"{_settings(run.get('settings', {}))} | "
+                f"{'yes' if run['early_stop'] else 'no'} | "
+                f"{final['normalized_score']:.1f} | {final['success_rate']:.0%} | step {medium['step']:,}, "
+                f"{medium['normalized_score']:.1f} |"
+            )
     lines += ["", f"*Flown in {time.perf_counter() - started:.0f} s by this build.*", ""]
     return "\n".join(lines)

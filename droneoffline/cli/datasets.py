@@ -339,14 +339,26 @@ def gap(
 def from_teach(
     run: Annotated[Path, typer.Argument(help="A finished `droneoffline teach` run folder.")],
     recipes: RecipesOption = None,
+    name: Annotated[
+        str | None,
+        typer.Option(
+            "--name",
+            help="What the run ships as (default: its task): teachers sac:NAME and sac:NAME-medium, "
+            "buffer replay/NAME-sac.npz. A second run of a task needs its own, such as hover-learned.",
+        ),
+    ] = None,
 ) -> None:
-    """Ship a SAC run's policies and buffer and write the recipes of its four learned-policy datasets.
+    """Ship a SAC run's policies and buffer and write the recipes of its learned-policy datasets.
 
     Flies every kept policy (20 stochastic episodes each, cached in RUN/checkpoints.json),
     takes the first that scores 30-50 normalised (else the nearest 40) as the medium
-    checkpoint, ships it and the final policy as teachers sac:<task>-medium and sac:<task>,
-    ships the buffer to <recipes>/replay/<task>-sac.npz, and writes <task>-medium-v2,
-    -medium-replay-v0, -full-replay-v0 and -medium-expert-v2; `datasets build` makes them.
+    checkpoint, ships it and the final policy as teachers sac:NAME-medium and sac:NAME,
+    ships the buffer to <recipes>/replay/NAME-sac.npz, and writes the recipes of medium,
+    medium-replay (to the medium checkpoint, and to where the run held that level),
+    full-replay and medium-expert; `datasets build` makes them. A task's first run takes
+    <task>-medium-v2, -medium-replay-v0/-v1, -full-replay-v0 and -medium-expert-v2; a run
+    with another --name the next free version of each kind. Exporting the same run again
+    rewrites its own files; a name shipped from another run is refused.
     """
     from droneoffline.data.learned import export  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.runs import RunConfig  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -365,7 +377,7 @@ def from_teach(
         if not config.is_file():
             raise DroneOfflineError(f"{run} is not a teach run (no config.json)")
         settings = RunConfig.from_json(json.loads(config.read_text())).settings
-        chosen = export(run, folder, on_checkpoint=progress, settings=settings)
+        chosen = export(run, folder, name=name, on_checkpoint=progress, settings=settings)
     medium = chosen["medium"]
     note = "" if medium["in_range"] else f" (none in 30-50: nearest {40})"
     typer.echo(
@@ -373,3 +385,6 @@ def from_teach(
         f"normalised {medium['normalized_score']:.1f}"
         f"{note}; final policy {chosen['final']['normalized_score']:.1f}; recipes in {folder}"
     )
+    typer.echo(f"  shipped sac:{chosen['name']} and sac:{chosen['name']}-medium; datasets:")
+    for role, alias in chosen["datasets"].items():
+        typer.echo(f"    {alias:<32}{role}")

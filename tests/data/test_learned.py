@@ -80,13 +80,20 @@ def test_the_committed_medium_replay_v1_recipes_are_the_rule_applied_to_the_runs
     assert (repo / "datasets" / f"{task}-medium-replay-v1.toml").read_text() == held_medium_recipe(task, held)
 
 
-def test_a_teach_run_ships_replays_and_rebuilds_exactly(
-    teach_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+@pytest.fixture
+def folders(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[Path, Path]:
+    """An empty shipped-teachers folder (the package's moved there) and an empty recipes folder."""
     shipped = tmp_path / "shipped"
     monkeypatch.setattr(teachers, "SHIPPED_DIR", shipped)
     recipes = tmp_path / "recipes"
     recipes.mkdir()
+    return shipped, recipes
+
+
+def test_a_teach_run_ships_replays_and_rebuilds_exactly(
+    teach_run: Path, folders: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    shipped, recipes = folders
     chosen = export(teach_run, recipes, shipped, medium_transitions=300)
     assert {p.name for p in shipped.iterdir()} == {"hover.pt", "hover-medium.pt", "hover.json"}
     assert json.loads((shipped / "hover.json").read_text())["medium"]["step"] == chosen["medium"]["step"]
@@ -164,3 +171,47 @@ def test_a_sac_teacher_collects_in_worker_processes_as_in_one(teach_run: Path) -
     assert [e.seed for e in two] == [11, 12, 13, 14]
     for a, b in zip(two, one, strict=True):
         np.testing.assert_array_equal(a.actions, b.actions)
+
+
+def test_a_second_run_of_a_task_ships_under_its_own_name_and_takes_the_next_versions(
+    teach_run: Path, folders: tuple[Path, Path]
+) -> None:
+    shipped, recipes = folders
+    first = export(teach_run, recipes, shipped, medium_transitions=300)
+    assert first["datasets"]["medium"] == "hover-medium-v2"
+    assert first["datasets"]["full-replay"] == "hover-full-replay-v0"
+    before = {p.name: p.read_bytes() for p in recipes.glob("*.toml")}
+    again = export(teach_run, recipes, shipped, medium_transitions=300)  # the same run: its own ids again
+    assert again["datasets"] == first["datasets"]
+    assert {p.name: p.read_bytes() for p in recipes.glob("*.toml")} == before
+
+    second = export(teach_run, recipes, shipped, name="hover-b", medium_transitions=300)
+    ids = second["datasets"]
+    assert (ids["medium"], ids["full-replay"], ids["medium-expert"]) == (
+        "hover-medium-v3",
+        "hover-full-replay-v1",
+        "hover-medium-expert-v3",
+    )
+    replays = [ids["medium-replay"], *([ids["held"]] if "held" in ids else [])]
+    start = sum(role in first["datasets"] for role in ("medium-replay", "held"))  # after the first run's
+    assert replays == [f"hover-medium-replay-v{v}" for v in range(start, start + len(replays))]
+    assert {p.name for p in shipped.iterdir()} >= {"hover-b.pt", "hover-b-medium.pt", "hover-b.json"}
+    loaded = load_recipes(recipes)
+    assert loaded[parse_dataset_id("hover-medium-v3")].teacher == "sac:hover-b-medium"
+    assert loaded[parse_dataset_id("hover-medium-expert-v3")].combine[0].alias == "hover-medium-v3"
+    assert loaded[parse_dataset_id("hover-full-replay-v1")].replay == recipes / "replay" / "hover-b-sac.npz"
+    for alias, text in before.items():  # the first run's recipes are untouched
+        assert (recipes / alias).read_bytes() == text
+
+    # a name shipped from another run is refused before anything is written
+    record = json.loads((shipped / "hover.json").read_text())
+    (shipped / "hover.json").write_text(json.dumps({**record, "seed": 7}))
+    files = {p: p.read_bytes() for p in [*shipped.iterdir(), *recipes.rglob("*.*")]}
+    result = runner.invoke(app, ["datasets", "from-teach", str(teach_run), "--recipes", str(recipes)])
+    assert result.exit_code == 2 and "already shipped from another run" in result.output
+    assert "Traceback" not in result.output
+    assert {p: p.read_bytes() for p in [*shipped.iterdir(), *recipes.rglob("*.*")]} == files
+    bad = runner.invoke(
+        app, ["datasets", "from-teach", str(teach_run), "--recipes", str(recipes), "--name", "zigzag-x"]
+    )
+    assert bad.exit_code == 2 and "--name 'zigzag-x'" in bad.output
