@@ -119,7 +119,8 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
 
     EXP-CQL trains on the task's expert data whatever the others get, and online SAC
     (``teach``) on no dataset; their runs join every figure of their task, as the paper's
-    figures 3 and 4 compare them. SAC's steps are environment steps, one update each.
+    figures 3 and 4 compare them. SAC's steps are environment steps (the x axis says so), one
+    update each or ``updates_per_step``.
     """
     import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
 
@@ -152,11 +153,17 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
             )
             extra = f", {settings}" if settings else ""
             _draw_mean_std(ax, group, colour, style, f"{name} ({_seeds(group)}{extra})")
-        ax.set(xlabel="updates", ylabel="normalised score", title=dataset)
+        # online SAC counts environment steps (a run may make more than one update a step)
+        xlabel = (
+            "updates; online SAC: environment steps"
+            if any(trains_online(r.algo) for r in members)
+            else "updates"
+        )
+        ax.set(xlabel=xlabel, ylabel="normalised score", title=dataset)
         lengths = [int(r.steps[-1]) for r in members if len(r.steps)]
         if lengths and max(lengths) > 10 * min(lengths):
             # online SAC's 200,000 steps beside 10,000 offline updates: both readable on a log axis
             ax.set_xscale("log")
-            ax.set_xlabel("updates (log scale)")
+            ax.set_xlabel(f"{xlabel} (log scale)")
         paths.append(_finish(fig, ax, out / f"curves_{dataset.replace('/', '_')}.png"))
     return paths
