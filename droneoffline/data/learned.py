@@ -263,6 +263,8 @@ def export(
     provenance |= {
         "medium": {**medium, "in_range": in_range},
         "final": final,
+        # where the run held the medium level (the held medium-replay cut), None if it never did
+        "held_medium": held,
         "datasets": {role: did.alias for role, did in ids.items()},
     }
     write_text(record_path, json.dumps(provenance, indent=1))
@@ -282,7 +284,7 @@ def export(
         held=held,
         settings=provenance["settings"],
     )
-    return {**provenance, "medium_v2_episodes": episodes, "held_medium": held}
+    return {**provenance, "medium_v2_episodes": episodes}
 
 
 def episodes_for(task: str, spec: str, transitions: int, seed: int = MEDIUM_V2_SEED) -> int:

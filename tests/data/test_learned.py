@@ -96,7 +96,9 @@ def test_a_teach_run_ships_replays_and_rebuilds_exactly(
     shipped, recipes = folders
     chosen = export(teach_run, recipes, shipped, medium_transitions=300)
     assert {p.name for p in shipped.iterdir()} == {"hover.pt", "hover-medium.pt", "hover.json"}
-    assert json.loads((shipped / "hover.json").read_text())["medium"]["step"] == chosen["medium"]["step"]
+    record = json.loads((shipped / "hover.json").read_text())
+    assert record["medium"]["step"] == chosen["medium"]["step"]
+    assert record["held_medium"] == pick_held_medium(json.loads((teach_run / "checkpoints.json").read_text()))
     assert chosen["medium"]["step"] in (300, 600, 900)
     names = {p.stem for p in recipes.glob("*.toml")}
     held = {"hover-medium-replay-v1"} if chosen["held_medium"] else set()  # a short run seldom holds it
