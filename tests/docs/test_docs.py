@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import json
 import os
 import re
 import shutil
@@ -156,6 +157,12 @@ def test_the_teachers_page_flies_every_pid_and_shipped_sac_teacher_of_each_task(
     for task in envs.TASKS:
         assert f"| {task} | `pid` | mean |" in page and f"| {task} | `pid:std=0.1` | sampled |" in page
         assert (f"| {task} | `sac:{task}` | mean |" in page) == (task in shipped)
+    from droneoffline.teachers import SHIPPED_DIR  # noqa: PLC0415
+
+    for record in SHIPPED_DIR.glob("*.json"):  # a task's other runs (datasets from-teach --name) too
+        run = json.loads(record.read_text())
+        assert f"| {run['task']} | `sac:{record.stem}` | mean |" in page
+        assert f"| {run['task']} | `sac:{record.stem}` | {run['seed']} | {run['steps']:,} |" in page
     missing = [t for t in envs.TASKS if t not in shipped]
     if missing:
         assert f"No SAC teacher is shipped yet for {', '.join(missing)}." in page
