@@ -118,6 +118,10 @@ def find_runs(root: Path) -> list[Run]:
             continue
         state = cfg_path.parent / "state.json"
         done = int(json.loads(state.read_text())["step"]) if state.exists() else int(rows[-1]["step"])
+        total = int(cfg.get("steps") or done)
+        end = cfg_path.parent / "finished.json"
+        if end.exists():  # a teach run that has ended, early where its stop rule held, at that step
+            total = min(total, int(json.loads(end.read_text())["step"]))
         runs.append(
             Run(
                 cfg_path.parent,
@@ -129,7 +133,7 @@ def find_runs(root: Path) -> list[Run]:
                 np.array([float(r["normalized_score"]) for r in rows]),
                 np.array([float(r["success_rate"]) for r in rows]),
                 done,
-                int(cfg.get("steps") or done),
+                total,
                 algo_settings(cfg),
                 crash=np.array([float(r.get("crash_rate") or "nan") for r in rows]),
                 seconds=float(rows[-1].get("seconds") or 0.0),

@@ -12,8 +12,10 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from droneoffline import teach as teach_module
 from droneoffline.algos.registry import command_line
 from droneoffline.cli import app
+from droneoffline.experiments.plots import find_runs
 from droneoffline.runs import METRICS_FIELDS, RunConfig, TrainingError, checkpoint_dir, load_pickle
 from droneoffline.teach import TeachConfig, _TeachRun, episode_seed, teach
 from droneoffline.teachers import TeacherSpecError, make_teacher
@@ -249,3 +251,16 @@ def test_a_task_whose_episodes_do_not_replay_alone_resumes_through_its_whole_his
         teach(cfg, tmp_path / "bad", resume=True)
     teach(cfg, run, resume=True)
     assert json.loads((run / "finished.json").read_text())["step"] == 500
+
+
+def test_a_run_that_stops_early_ends_there_and_counts_as_finished_in_results(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the stop rule (three evaluations in a row near the expert) loosened so that a short run meets it
+    monkeypatch.setattr(teach_module, "STOP_WITHIN", 1000.0)
+    out = tmp_path / "sac"
+    teach(_small(steps=3000), out)
+    assert json.loads((out / "finished.json").read_text()) == {"step": 900, "early_stop": True}
+    assert [r["step"] for r in _rows(out)] == ["300", "600", "900"]
+    (run,) = find_runs(tmp_path)
+    assert (run.done, run.total, run.finished) == (900, 900, True)
