@@ -67,17 +67,32 @@ def test_the_held_medium_level_is_the_first_streak_in_range_crash_free_where_one
     assert pick_held_medium(rows((35, 0), (55, 0), (40, 0), (45, 0))) is None  # broken streaks only
 
 
-@pytest.mark.parametrize("task", ["hover", "zigzag"])
-def test_the_committed_medium_replay_v1_recipes_are_the_rule_applied_to_the_runs_checkpoints(
-    task: str,
+@pytest.mark.parametrize(
+    ("folder", "name"),
+    [
+        ("hover", "hover"),
+        ("zigzag", "zigzag"),
+        ("takeoff", "takeoff"),
+        ("flythrugate", "flythrugate"),
+        ("hover-learned-temperature", "hover-learned"),
+        ("zigzag-learned-temperature", "zigzag-learned"),
+    ],
+)
+def test_the_committed_held_medium_recipes_are_the_rule_applied_to_the_runs_checkpoints(
+    folder: str, name: str
 ) -> None:
     repo = Path(__file__).resolve().parents[2]
     rows = json.loads(
-        (repo / "benchmarks" / "cpu" / "sac" / task / "seed-0" / "checkpoints.json").read_text()
+        (repo / "benchmarks" / "cpu" / "sac" / folder / "seed-0" / "checkpoints.json").read_text()
     )
+    record = json.loads((teachers.SHIPPED_DIR / f"{name}.json").read_text())
     held = pick_held_medium(rows)
-    assert held is not None
-    assert (repo / "datasets" / f"{task}-medium-replay-v1.toml").read_text() == held_medium_recipe(task, held)
+    assert held is not None and record["final"] == rows[-1]
+    # the records written before runs had names (nor their recipes their settings) name no datasets
+    alias = record.get("datasets", {}).get("held", f"{record['task']}-medium-replay-v1")
+    settings = record["settings"] if "datasets" in record else None
+    expected = held_medium_recipe(record["task"], held, alias, name, settings)
+    assert (repo / "datasets" / f"{alias}.toml").read_text() == expected
 
 
 @pytest.fixture
