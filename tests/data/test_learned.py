@@ -74,6 +74,7 @@ def test_the_held_medium_level_is_the_first_streak_in_range_crash_free_where_one
         ("zigzag", "zigzag"),
         ("takeoff", "takeoff"),
         ("flythrugate", "flythrugate"),
+        ("hover_downfall", "hover_downfall"),
         ("hover-learned-temperature", "hover-learned"),
         ("zigzag-learned-temperature", "zigzag-learned"),
     ],
