@@ -8,10 +8,9 @@ medium episodes followed by the expert-v0 ones.
 
 What the repository keeps of a run (``export``) is small: the policy weights of the chosen
 checkpoint and of the final policy (shipped teachers ``sac:<task>-medium`` and
-``sac:<task>``), and the buffer as its actions, episode lengths, reset seeds and end flags
-(``datasets/replay/<task>-sac.npz``). The env is deterministic, so replaying those actions
-from those seeds gives back every observation and reward: a build is exact without
-re-running SAC, which takes hours.
+``sac:<task>``), and the buffer as a replay file (``datasets/replay/<task>-sac.npz``; see
+``droneoffline.data.replay``), from which a build is exact without re-running SAC, which
+takes hours.
 """
 
 from __future__ import annotations
@@ -26,9 +25,10 @@ from typing import Any
 import numpy as np
 
 from droneoffline import envs, teachers
-from droneoffline.data.collect import CollectionError, Episode, replay_episode, rollout
+from droneoffline.data.collect import rollout
 from droneoffline.data.ids import DatasetId, parse_dataset_id
 from droneoffline.data.reference import normalized_score, reference_scores
+from droneoffline.data.replay import ship_buffer
 from droneoffline.envs.rollout import run_episodes, summarise
 from droneoffline.errors import DroneOfflineError
 from droneoffline.files import write_text, write_with
@@ -45,10 +45,6 @@ CHECK_SEED = 5_000_000
 MEDIUM_TRANSITIONS = 100_000
 #: First episode seed of medium-v2 (expert-v0 starts at 200,000, medium-v0/v1 at 100,000).
 MEDIUM_V2_SEED = 300_000
-
-
-class ReplayError(DroneOfflineError):
-    """A replay file that is missing, malformed, or that does not replay as it was recorded."""
 
 
 def _policy_files(run_dir: Path) -> list[tuple[int, Path]]:
@@ -270,7 +266,7 @@ def export(
     write_text(record_path, json.dumps(provenance, indent=1))
     replay = recipes_dir / "replay" / f"{name}-sac.npz"
     replay.parent.mkdir(parents=True, exist_ok=True)
-    _ship_buffer(run_dir / "checkpoint" / "buffer.npz", replay)
+    ship_buffer(run_dir / "checkpoint" / "buffer.npz", replay)
     episodes = episodes_for(task, f"sac:{shipped_dir / f'{name}-medium.pt'}", medium_transitions)
     _write_recipes(
         recipes_dir,
@@ -302,25 +298,6 @@ def episodes_for(task: str, spec: str, transitions: int, seed: int = MEDIUM_V2_S
             env.close()
         count += 1
     return count
-
-
-def _ship_buffer(source: Path, target: Path) -> None:
-    """The replay buffer as what a replay needs: actions, lengths, seeds, end flags; compressed."""
-    with np.load(source) as z:
-        arrays = {k: z[k] for k in ("actions", "lengths", "seeds", "terminated", "truncated")}
-        current = z["current_actions"]
-        if len(current):  # the episode in progress when the run ended: kept, cut there
-            arrays["actions"] = np.concatenate([arrays["actions"], current])
-            arrays["lengths"] = np.append(arrays["lengths"], len(current))
-            arrays["seeds"] = np.append(arrays["seeds"], int(z["current_seed"]))
-            arrays["terminated"] = np.append(arrays["terminated"], False)
-            arrays["truncated"] = np.append(arrays["truncated"], True)
-
-    def write(tmp: Path) -> None:
-        with tmp.open("wb") as f:
-            np.savez_compressed(f, **arrays)
-
-    write_with(target, write)
 
 
 _COUNTS = {2: "two", 3: "three", 4: "four", 5: "five"}
@@ -422,45 +399,3 @@ def _write_recipes(
         recipes[ids["held"].alias] = held_medium_recipe(task, held, ids["held"].alias, name, settings)
     for alias, text in recipes.items():
         write_text(recipes_dir / f"{alias}.toml", text)
-
-
-def replay_episodes(
-    path: Path, task: str, steps: int | None = None, on_episodes: Callable[[int], None] | None = None
-) -> list[Episode]:
-    """The episodes of a shipped replay buffer, replayed through the env, up to ``steps``
-    transitions (None: all); an episode that the cut falls in ends there, truncated."""
-    try:
-        with np.load(path) as z:
-            actions, lengths, seeds = z["actions"], z["lengths"], z["seeds"]
-            terminated = z["terminated"]
-    except (OSError, KeyError, ValueError) as err:
-        raise ReplayError(f"replay file {path} is unreadable: {err}") from None
-    if int(lengths.sum()) != len(actions):
-        raise ReplayError(
-            f"replay file {path}: {len(actions)} actions for episodes of {int(lengths.sum())} steps"
-        )
-    env = envs.make(task, disable_env_checker=True)
-    out: list[Episode] = []
-    start = 0
-    try:
-        for k, n in enumerate(int(x) for x in lengths):
-            take = n if steps is None else min(n, steps - start)
-            if take <= 0:
-                break
-            try:
-                episode = replay_episode(env, int(seeds[k]), actions[start : start + take])
-            except CollectionError as err:
-                raise ReplayError(f"replay file {path}, episode {k}: {err}") from None
-            if take == n and bool(episode.terminations[-1]) != bool(terminated[k]):
-                ended = "terminated" if episode.terminations[-1] else "ran on"
-                raise ReplayError(
-                    f"replay file {path}, episode {k}: replayed, it {ended} where the run's "
-                    f"{'terminated' if terminated[k] else 'did not'}"
-                )
-            out.append(episode)
-            start += n
-            if on_episodes:
-                on_episodes(1)
-    finally:
-        env.close()
-    return out

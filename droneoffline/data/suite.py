@@ -15,9 +15,9 @@ from droneoffline import envs
 from droneoffline.data.baselines import load_measured, measured_section
 from droneoffline.data.collect import Episode, collect_episodes
 from droneoffline.data.ids import DatasetId
-from droneoffline.data.learned import replay_episodes
 from droneoffline.data.recipes import Recipe, RecipeError, what_it_tests
 from droneoffline.data.reference import ReferenceScores, normalized_score, reference_scores
+from droneoffline.data.replay import replay_episodes
 from droneoffline.data.storage import (
     DATA_LICENSE,
     DatasetFileError,

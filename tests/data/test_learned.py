@@ -18,9 +18,9 @@ from droneoffline.data.learned import (
     held_medium_recipe,
     pick_held_medium,
     pick_medium,
-    replay_episodes,
 )
 from droneoffline.data.recipes import load_recipes
+from droneoffline.data.replay import replay_episodes
 from droneoffline.data.storage import read_episodes
 from droneoffline.data.suite import build, content_hash
 from droneoffline.teach import TeachConfig, teach

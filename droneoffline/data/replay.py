@@ -1,0 +1,84 @@
+"""The replay files of the learned kinds: a SAC run's buffer kept as what a replay needs, and read back.
+
+A run's buffer holds every observation it saw; the file keeps only its actions, episode
+lengths, reset seeds and end flags (``datasets/replay/<name>-sac.npz``). The envs are
+deterministic, so replaying those actions from those seeds gives back every observation and
+reward, and the episodes of a build are checked against the end flags as they are replayed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from droneoffline import envs
+from droneoffline.data.collect import CollectionError, Episode, replay_episode
+from droneoffline.errors import DroneOfflineError
+from droneoffline.files import write_with
+
+
+class ReplayError(DroneOfflineError):
+    """A replay file that is missing, malformed, or that does not replay as it was recorded."""
+
+
+def ship_buffer(source: Path, target: Path) -> None:
+    """The replay buffer as what a replay needs: actions, lengths, seeds, end flags; compressed."""
+    with np.load(source) as z:
+        arrays = {k: z[k] for k in ("actions", "lengths", "seeds", "terminated", "truncated")}
+        current = z["current_actions"]
+        if len(current):  # the episode in progress when the run ended: kept, cut there
+            arrays["actions"] = np.concatenate([arrays["actions"], current])
+            arrays["lengths"] = np.append(arrays["lengths"], len(current))
+            arrays["seeds"] = np.append(arrays["seeds"], int(z["current_seed"]))
+            arrays["terminated"] = np.append(arrays["terminated"], False)
+            arrays["truncated"] = np.append(arrays["truncated"], True)
+
+    def write(tmp: Path) -> None:
+        with tmp.open("wb") as f:
+            np.savez_compressed(f, **arrays)
+
+    write_with(target, write)
+
+
+def replay_episodes(
+    path: Path, task: str, steps: int | None = None, on_episodes: Callable[[int], None] | None = None
+) -> list[Episode]:
+    """The episodes of a shipped replay buffer, replayed through the env, up to ``steps``
+    transitions (None: all); an episode that the cut falls in ends there, truncated."""
+    try:
+        with np.load(path) as z:
+            actions, lengths, seeds = z["actions"], z["lengths"], z["seeds"]
+            terminated = z["terminated"]
+    except (OSError, KeyError, ValueError) as err:
+        raise ReplayError(f"replay file {path} is unreadable: {err}") from None
+    if int(lengths.sum()) != len(actions):
+        raise ReplayError(
+            f"replay file {path}: {len(actions)} actions for episodes of {int(lengths.sum())} steps"
+        )
+    env = envs.make(task, disable_env_checker=True)
+    out: list[Episode] = []
+    start = 0
+    try:
+        for k, n in enumerate(int(x) for x in lengths):
+            take = n if steps is None else min(n, steps - start)
+            if take <= 0:
+                break
+            try:
+                episode = replay_episode(env, int(seeds[k]), actions[start : start + take])
+            except CollectionError as err:
+                raise ReplayError(f"replay file {path}, episode {k}: {err}") from None
+            if take == n and bool(episode.terminations[-1]) != bool(terminated[k]):
+                ended = "terminated" if episode.terminations[-1] else "ran on"
+                raise ReplayError(
+                    f"replay file {path}, episode {k}: replayed, it {ended} where the run's "
+                    f"{'terminated' if terminated[k] else 'did not'}"
+                )
+            out.append(episode)
+            start += n
+            if on_episodes:
+                on_episodes(1)
+    finally:
+        env.close()
+    return out
