@@ -1,5 +1,20 @@
 """The one base class of the errors a user can cause (bad ids, specs, files); the CLI prints them."""
 
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
 
 class DroneOfflineError(ValueError):
     """An error in what the user asked for, reported as one line without a traceback."""
+
+
+def read_json(path: Path, what: str) -> Any:
+    """The JSON held in ``path``; a file that cannot be read or is not JSON is a
+    :class:`DroneOfflineError` that names it as ``what`` (e.g. "the run's config")."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise DroneOfflineError(f"{what} {path} is unreadable: {err}") from None

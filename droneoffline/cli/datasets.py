@@ -16,7 +16,7 @@ from droneoffline.data.baselines import load_measured
 from droneoffline.data.ids import parse_output_id
 from droneoffline.data.recipes import default_recipes_dir, load_recipes
 from droneoffline.data.storage import dataset_path, exists, metadata
-from droneoffline.errors import DroneOfflineError
+from droneoffline.errors import DroneOfflineError, read_json
 from droneoffline.files import write_text
 
 app = typer.Typer(
@@ -376,7 +376,7 @@ def from_teach(
         config = run / "config.json"
         if not config.is_file():
             raise DroneOfflineError(f"{run} is not a teach run (no config.json)")
-        settings = RunConfig.from_json(json.loads(config.read_text())).settings
+        settings = RunConfig.from_json(read_json(config, "the run's config")).settings
         chosen = export(run, folder, name=name, on_checkpoint=progress, settings=settings)
     medium = chosen["medium"]
     lo, hi = MEDIUM_RANGE

@@ -28,9 +28,9 @@ from droneoffline import envs, teachers
 from droneoffline.data.collect import rollout
 from droneoffline.data.ids import DatasetId, parse_dataset_id
 from droneoffline.data.reference import normalized_score, reference_scores
-from droneoffline.data.replay import ship_buffer
+from droneoffline.data.replay import buffer_arrays, write_replay
 from droneoffline.envs.rollout import run_episodes, summarise
-from droneoffline.errors import DroneOfflineError
+from droneoffline.errors import DroneOfflineError, read_json
 from droneoffline.files import write_text, write_with
 from droneoffline.teachers import make_teacher
 
@@ -62,13 +62,12 @@ def checkpoint_scores(
     The results are cached in ``RUN/checkpoints.json`` (a checkpoint already scored with as
     many episodes is not flown again).
     """
-    config = json.loads((run_dir / "config.json").read_text())
-    task = config["task"]
+    task = read_json(run_dir / "config.json", "the run's config")["task"]
     refs = reference_scores(task)
     cache_path = run_dir / "checkpoints.json"
     cache = {}
     if cache_path.exists():
-        cache = {(r["step"], r["episodes"]): r for r in json.loads(cache_path.read_text())}
+        cache = {(r["step"], r["episodes"]): r for r in read_json(cache_path, "the checkpoint scores")}
     rows = []
     for step, path in _policy_files(run_dir):
         row = cache.get((step, episodes))
@@ -170,32 +169,65 @@ def check_name(name: str, task: str) -> None:
         raise DroneOfflineError(f"--name {name!r}: names ending in -medium are the medium checkpoints'")
 
 
+def _claimed(shipped_dir: Path, name: str) -> dict[str, str]:
+    """The dataset aliases that the other shipped runs' records claim, each with its run's name.
+
+    A record that names no datasets (the first runs' records) claims :data:`FIRST_IDS` of its
+    task, which is what those runs took.
+    """
+    claimed: dict[str, str] = {}
+    for path in sorted(shipped_dir.glob("*.json")):
+        if path.stem == name:
+            continue
+        record = read_json(path, "the shipped record")
+        aliases = record.get("datasets") or {
+            role: DatasetId(record["task"], kind, version).alias
+            for role, (kind, version) in FIRST_IDS.items()
+        }
+        claimed |= dict.fromkeys(aliases.values(), path.stem)
+    return claimed
+
+
 def dataset_ids(
-    recipes_dir: Path, task: str, name: str, record: dict[str, Any] | None
+    recipes_dir: Path,
+    task: str,
+    name: str,
+    record: dict[str, Any] | None,
+    claimed: dict[str, str] | None = None,
 ) -> dict[str, DatasetId]:
     """The ids of a run's datasets, by role (:data:`FIRST_IDS`' keys).
 
     Those its shipped record names; else, for a run named after its task, :data:`FIRST_IDS`;
-    else the next free version of each kind among the recipes in ``recipes_dir`` (the two
-    medium-replay roles take two in a row).
+    a role still without one takes the next free version of its kind, past the recipes in
+    ``recipes_dir`` and the ids the other runs' records claim (``claimed``; the two
+    medium-replay roles take two in a row). An id that another run claims is refused.
     """
+    claimed = claimed or {}
     if record and "datasets" in record:
-        return {role: parse_dataset_id(alias) for role, alias in record["datasets"].items()}
-    if name == task:
-        return {role: DatasetId(task, kind, version) for role, (kind, version) in FIRST_IDS.items()}
+        ids = {role: parse_dataset_id(alias) for role, alias in record["datasets"].items()}
+    elif name == task:
+        ids = {role: DatasetId(task, kind, version) for role, (kind, version) in FIRST_IDS.items()}
+    else:
+        ids = {}
     taken: dict[str, int] = {}
-    for path in recipes_dir.glob(f"{task}-*.toml"):
+    for alias in [p.stem for p in recipes_dir.glob(f"{task}-*.toml")] + list(claimed):
         try:
-            did = parse_dataset_id(path.stem)
+            did = parse_dataset_id(alias)
         except DroneOfflineError:
             continue
         if did.task == task:
             taken[did.kind] = max(taken.get(did.kind, -1), did.version)
-    ids = {}
+    for did in ids.values():
+        taken[did.kind] = max(taken.get(did.kind, -1), did.version)
     for role, (kind, _) in FIRST_IDS.items():
-        version = taken.get(kind, -1) + 1
-        taken[kind] = version
-        ids[role] = DatasetId(task, kind, version)
+        if role not in ids:
+            taken[kind] = taken.get(kind, -1) + 1
+            ids[role] = DatasetId(task, kind, taken[kind])
+    theirs = [f"{did.alias} (sac:{claimed[did.alias]})" for did in ids.values() if did.alias in claimed]
+    if theirs:
+        raise DroneOfflineError(
+            f"{', '.join(theirs)} already belong to another shipped run; give this run its own --name"
+        )
     return ids
 
 
@@ -213,20 +245,27 @@ def export(
 
     ``name`` (default: the task) names what is shipped: the teachers ``sac:NAME`` and
     ``sac:NAME-medium``, the record ``NAME.json``, the buffer ``replay/NAME-sac.npz``. A name
-    already shipped from another run is refused (nothing is written); the same run again
-    rewrites its own files and recipes. ``shipped_dir``: default the package's shipped teachers.
+    already shipped from another run, or ids another run's record claims, are refused (nothing
+    is written); the same run again rewrites its own files and recipes. Everything is checked
+    and measured before the first file is written, and the record, which says what the run
+    shipped, is written last. ``shipped_dir``: default the package's shipped teachers.
     ``settings``: the run's SAC settings, recorded.
 
     Returns what was chosen: the medium checkpoint, its score, the final policy's score, the ids.
     """
     if not (run_dir / "finished.json").exists():
         raise DroneOfflineError(f"{run_dir} is not a finished teach run (no finished.json)")
-    config = json.loads((run_dir / "config.json").read_text())
+    config = read_json(run_dir / "config.json", "the run's config")
+    finished = read_json(run_dir / "finished.json", "the run's end record")
+    missing = [k for k in ("task", "seed", "preset") if k not in config] + (
+        [] if {"step", "early_stop"} <= set(finished) else ["finished.json's step"]
+    )
+    if missing:
+        raise DroneOfflineError(f"{run_dir} is not a teach run this version reads (no {', '.join(missing)})")
     task = config["task"]
     name = name or task
     check_name(name, task)
     shipped_dir = shipped_dir or teachers.SHIPPED_DIR  # looked up when called (tests move it)
-    finished = json.loads((run_dir / "finished.json").read_text())
     provenance: dict[str, Any] = {
         "task": task,
         "name": name,
@@ -238,36 +277,31 @@ def export(
         "settings": dict(settings or {}),
     }
     record_path = shipped_dir / f"{name}.json"
-    record = json.loads(record_path.read_text()) if record_path.exists() else None
+    record = read_json(record_path, "the shipped record") if record_path.exists() else None
     if record is not None and any(record.get(k) != provenance[k] for k in _SAME_RUN):
         theirs = ", ".join(f"{k} {record.get(k)}" for k in _SAME_RUN)
         raise DroneOfflineError(
             f"sac:{name} is already shipped from another run ({theirs}); give this run its own --name"
         )
-    ids = dataset_ids(recipes_dir, task, name, record)
+    claimed = _claimed(shipped_dir, name) if shipped_dir.is_dir() else {}
+    ids = dataset_ids(recipes_dir, task, name, record, claimed)
+    buffer = buffer_arrays(run_dir / "checkpoint" / "buffer.npz")
     rows = checkpoint_scores(run_dir, on_checkpoint=on_checkpoint)
     medium, in_range = pick_medium(rows)
     final = rows[-1]
     held = pick_held_medium(rows)
     if held is None:
         ids.pop("held", None)
-    shipped_dir.mkdir(parents=True, exist_ok=True)
     medium_src = run_dir / "policies" / f"step-{medium['step']:07d}.pt"
-    write_with(shipped_dir / f"{name}-medium.pt", lambda tmp: shutil.copyfile(medium_src, tmp))
     final_src = run_dir / "policies" / f"step-{final['step']:07d}.pt"
+    episodes = episodes_for(task, f"sac:{medium_src}", medium_transitions)
+    # measured and checked: from here on only writes, the record last
+    shipped_dir.mkdir(parents=True, exist_ok=True)
+    write_with(shipped_dir / f"{name}-medium.pt", lambda tmp: shutil.copyfile(medium_src, tmp))
     write_with(shipped_dir / f"{name}.pt", lambda tmp: shutil.copyfile(final_src, tmp))
-    provenance |= {
-        "medium": {**medium, "in_range": in_range},
-        "final": final,
-        # where the run held the medium level (the held medium-replay cut), None if it never did
-        "held_medium": held,
-        "datasets": {role: did.alias for role, did in ids.items()},
-    }
-    write_text(record_path, json.dumps(provenance, indent=1))
-    replay = recipes_dir / "replay" / f"{name}-sac.npz"
+    replay = recipes_dir / replay_file(name)
     replay.parent.mkdir(parents=True, exist_ok=True)
-    ship_buffer(run_dir / "checkpoint" / "buffer.npz", replay)
-    episodes = episodes_for(task, f"sac:{shipped_dir / f'{name}-medium.pt'}", medium_transitions)
+    write_replay(buffer, replay)
     _write_recipes(
         recipes_dir,
         task,
@@ -280,6 +314,14 @@ def export(
         held=held,
         settings=provenance["settings"],
     )
+    provenance |= {
+        "medium": {**medium, "in_range": in_range},
+        "final": final,
+        # where the run held the medium level (the held medium-replay cut), None if it never did
+        "held_medium": held,
+        "datasets": {role: did.alias for role, did in ids.items()},
+    }
+    write_text(record_path, json.dumps(provenance, indent=1))
     return {**provenance, "medium_v2_episodes": episodes}
 
 
@@ -314,6 +356,25 @@ def _run_words(task: str, name: str, settings: dict[str, Any]) -> str:
     return f"one seeded SAC run on {task} (sac:{name}; {given})"
 
 
+def replay_file(name: str) -> str:
+    """Where a shipped run's buffer lies, relative to the recipes folder."""
+    return f"replay/{name}-sac.npz"
+
+
+def _recipe(comment: str, fields: dict[str, Any], description: str) -> str:
+    """A recipe's text: its comment lines, its fields as TOML, its description last."""
+    lines = [f"# {line}" for line in comment.split("\n")]
+    lines += [f"{key} = {json.dumps(value)}" for key, value in fields.items()]
+    lines.append(f"description = {json.dumps(description)}")
+    return "\n".join(lines) + "\n"
+
+
+def _replay_fields(task: str, name: str, steps: int | None = None) -> dict[str, Any]:
+    fields: dict[str, Any] = {"task": task, "kind": "medium-replay" if steps else "full-replay"}
+    fields["replay"] = replay_file(name)
+    return fields | ({"steps": steps} if steps else {})
+
+
 def held_medium_recipe(
     task: str,
     held: dict[str, Any],
@@ -329,16 +390,15 @@ def held_medium_recipe(
     lo, hi = MEDIUM_RANGE
     crashes = "none of their episodes crashing" if held["crash_free"] else "no such streak without crashes"
     times = _COUNTS.get(MEDIUM_STREAK, str(MEDIUM_STREAK))
-    return (
-        f"# {alias}: every transition of the SAC run's replay buffer up to step\n"
-        f"# {step}, where the level of the medium kind was held: the checkpoints of steps {first}-{step}\n"
-        f"# all scored {lo:g}-{hi:g} normalised ({CHECK_EPISODES} stochastic episodes each), "
-        f"{MEDIUM_STREAK} in a row, {crashes}.\n"
-        f'task = "{task}"\nkind = "medium-replay"\nreplay = "replay/{name}-sac.npz"\n'
-        f"steps = {step}\n"
-        f'description = "The replay buffer of {_run_words(task, name, settings or {})} up to step {step}, '
-        f"where its checkpoints had scored a third of the expert {times} times in a row: what a learning "
-        'agent saw until it held that level."\n'
+    return _recipe(
+        f"{alias}: every transition of the SAC run's replay buffer up to step\n"
+        f"{step}, where the level of the medium kind was held: the checkpoints of steps {first}-{step}\n"
+        f"all scored {lo:g}-{hi:g} normalised ({CHECK_EPISODES} stochastic episodes each), "
+        f"{MEDIUM_STREAK} in a row, {crashes}.",
+        _replay_fields(task, name, step),
+        f"The replay buffer of {_run_words(task, name, settings or {})} up to step {step}, where its "
+        f"checkpoints had scored a third of the expert {times} times in a row: what a learning agent "
+        "saw until it held that level.",
     )
 
 
@@ -361,38 +421,34 @@ def _write_recipes(
         if in_range
         else f"no checkpoint scores {lo:g}-{hi:g} normalised; the one nearest {MEDIUM_TARGET:g}"
     )
-    score = f"{medium['normalized_score']:.1f}"
+    score, step = f"{medium['normalized_score']:.1f}", medium["step"]
     run = _run_words(task, name, settings)
-    replay = f"replay/{name}-sac.npz"
     m, mr, fr, me = (ids[r].alias for r in ("medium", "medium-replay", "full-replay", "medium-expert"))
     recipes = {
-        m: (
-            f"# {m}: the SAC run's checkpoint at step {medium['step']} ({how}: {score}),\n"
-            "# rolled out with its own stochastic policy, tanh(mu + sigma * eps).\n"
-            f'task = "{task}"\nkind = "medium"\nteacher = "sac:{name}-medium"\nepisodes = {episodes}\n'
-            f"seed = {MEDIUM_V2_SEED}\n"
-            f'description = "A SAC policy part-way through learning {task} (step {medium["step"]} of '
-            f"{run}, normalised score {score}), flown with its own stochastic policy "
-            f'({episodes} episodes)."\n'
+        m: _recipe(
+            f"{m}: the SAC run's checkpoint at step {step} ({how}: {score}),\n"
+            "rolled out with its own stochastic policy, tanh(mu + sigma * eps).",
+            {"task": task, "kind": "medium", "teacher": f"sac:{name}-medium", "episodes": episodes}
+            | {"seed": MEDIUM_V2_SEED},
+            f"A SAC policy part-way through learning {task} (step {step} of {run}, normalised score "
+            f"{score}), flown with its own stochastic policy ({episodes} episodes).",
         ),
-        mr: (
-            f"# {mr}: every transition of the SAC run's replay buffer up to step\n"
-            f"# {medium['step']}, the medium checkpoint: random exploration, then the learning policy.\n"
-            f'task = "{task}"\nkind = "medium-replay"\nreplay = "{replay}"\n'
-            f"steps = {medium['step']}\n"
-            f'description = "The replay buffer of {run} up to its medium checkpoint '
-            f'(step {medium["step"]}): what a learning agent saw on its way to a third of the expert."\n'
+        mr: _recipe(
+            f"{mr}: every transition of the SAC run's replay buffer up to step\n"
+            f"{step}, the medium checkpoint: random exploration, then the learning policy.",
+            _replay_fields(task, name, step),
+            f"The replay buffer of {run} up to its medium checkpoint (step {step}): what a learning "
+            "agent saw on its way to a third of the expert.",
         ),
-        fr: (
-            f"# {fr}: the SAC run's whole replay buffer ({steps} steps).\n"
-            f'task = "{task}"\nkind = "full-replay"\nreplay = "{replay}"\n'
-            f'description = "The whole replay buffer of {run} ({steps} steps), '
-            'from random exploration to the final policy."\n'
+        fr: _recipe(
+            f"{fr}: the SAC run's whole replay buffer ({steps} steps).",
+            _replay_fields(task, name),
+            f"The whole replay buffer of {run} ({steps} steps), from random exploration to the final policy.",
         ),
-        me: (
-            f"# {me}: {m} followed by {task}-expert-v0, as D4RL's medium-expert.\n"
-            f'task = "{task}"\nkind = "medium-expert"\ncombine = ["{m}", "{task}-expert-v0"]\n'
-            f'description = "The episodes of {m} followed by those of {task}-expert-v0."\n'
+        me: _recipe(
+            f"{me}: {m} followed by {task}-expert-v0, as D4RL's medium-expert.",
+            {"task": task, "kind": "medium-expert", "combine": [m, f"{task}-expert-v0"]},
+            f"The episodes of {m} followed by those of {task}-expert-v0.",
         ),
     }
     if held is not None:

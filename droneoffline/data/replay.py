@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,17 +24,28 @@ class ReplayError(DroneOfflineError):
     """A replay file that is missing, malformed, or that does not replay as it was recorded."""
 
 
-def ship_buffer(source: Path, target: Path) -> None:
-    """The replay buffer as what a replay needs: actions, lengths, seeds, end flags; compressed."""
-    with np.load(source) as z:
-        arrays = {k: z[k] for k in ("actions", "lengths", "seeds", "terminated", "truncated")}
-        current = z["current_actions"]
-        if len(current):  # the episode in progress when the run ended: kept, cut there
-            arrays["actions"] = np.concatenate([arrays["actions"], current])
-            arrays["lengths"] = np.append(arrays["lengths"], len(current))
-            arrays["seeds"] = np.append(arrays["seeds"], int(z["current_seed"]))
-            arrays["terminated"] = np.append(arrays["terminated"], False)
-            arrays["truncated"] = np.append(arrays["truncated"], True)
+def buffer_arrays(source: Path) -> dict[str, Any]:
+    """A teach run's saved buffer (``checkpoint/buffer.npz``) as what a replay needs: actions,
+    episode lengths, reset seeds, end flags; the episode in progress when the run ended is
+    kept, cut there."""
+    try:
+        with np.load(source) as z:
+            arrays = {k: z[k] for k in ("actions", "lengths", "seeds", "terminated", "truncated")}
+            current = z["current_actions"]
+            current_seed = int(z["current_seed"]) if len(current) else 0
+    except (OSError, KeyError, ValueError) as err:
+        raise ReplayError(f"the run's buffer {source} is unreadable: {err}") from None
+    if len(current):
+        arrays["actions"] = np.concatenate([arrays["actions"], current])
+        arrays["lengths"] = np.append(arrays["lengths"], len(current))
+        arrays["seeds"] = np.append(arrays["seeds"], current_seed)
+        arrays["terminated"] = np.append(arrays["terminated"], False)
+        arrays["truncated"] = np.append(arrays["truncated"], True)
+    return arrays
+
+
+def write_replay(arrays: dict[str, Any], target: Path) -> None:
+    """Write :func:`buffer_arrays`' result as a compressed replay file, atomically."""
 
     def write(tmp: Path) -> None:
         with tmp.open("wb") as f:

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from droneoffline import teachers
 from droneoffline.cli import app
-from droneoffline.data import parse_dataset_id
+from droneoffline.data import learned, parse_dataset_id
 from droneoffline.data.learned import (
     MEDIUM_V2_SEED,
     export,
@@ -195,7 +195,20 @@ def test_a_second_run_of_a_task_ships_under_its_own_name_and_takes_the_next_vers
     teach_run: Path, folders: tuple[Path, Path]
 ) -> None:
     shipped, recipes = folders
+    # scores for the run's three checkpoints, as `from-teach` caches them: the run holds the
+    # medium level (three in a row in range, crash-free), so both medium-replay roles are taken
+    cache = [
+        {"step": step, "episodes": 20, "normalized_score": score, "success_rate": 0.0}
+        | {"crash_rate": 0.0, "mean_length": 240.0}
+        for step, score in [(300, 35.0), (600, 40.0), (900, 45.0)]
+    ]
+    (teach_run / "checkpoints.json").write_text(json.dumps(cache))
     first = export(teach_run, recipes, shipped, medium_transitions=300)
+    assert first["held_medium"]["step"] == 900 and first["held_medium"]["held_from"] == 300
+    assert (first["datasets"]["medium-replay"], first["datasets"]["held"]) == (
+        "hover-medium-replay-v0",
+        "hover-medium-replay-v1",
+    )
     assert first["datasets"]["medium"] == "hover-medium-v2"
     assert first["datasets"]["full-replay"] == "hover-full-replay-v0"
     before = {p.name: p.read_bytes() for p in recipes.glob("*.toml")}
@@ -210,9 +223,7 @@ def test_a_second_run_of_a_task_ships_under_its_own_name_and_takes_the_next_vers
         "hover-full-replay-v1",
         "hover-medium-expert-v3",
     )
-    replays = [ids["medium-replay"], *([ids["held"]] if "held" in ids else [])]
-    start = sum(role in first["datasets"] for role in ("medium-replay", "held"))  # after the first run's
-    assert replays == [f"hover-medium-replay-v{v}" for v in range(start, start + len(replays))]
+    assert (ids["medium-replay"], ids["held"]) == ("hover-medium-replay-v2", "hover-medium-replay-v3")
     assert {p.name for p in shipped.iterdir()} >= {"hover-b.pt", "hover-b-medium.pt", "hover-b.json"}
     loaded = load_recipes(recipes)
     assert loaded[parse_dataset_id("hover-medium-v3")].teacher == "sac:hover-b-medium"
@@ -233,3 +244,34 @@ def test_a_second_run_of_a_task_ships_under_its_own_name_and_takes_the_next_vers
         app, ["datasets", "from-teach", str(teach_run), "--recipes", str(recipes), "--name", "zigzag-x"]
     )
     assert bad.exit_code == 2 and "--name 'zigzag-x'" in bad.output
+
+
+def test_export_refuses_ids_another_run_took_and_writes_nothing_until_all_is_measured(
+    teach_run: Path, folders: tuple[Path, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    shipped, recipes = folders
+    # a named run shipped first takes the first free version of each kind: v0 here
+    named = export(teach_run, recipes, shipped, name="hover-a", medium_transitions=300)
+    assert named["datasets"]["full-replay"] == "hover-full-replay-v0"
+    files = {p: p.read_bytes() for p in [*shipped.iterdir(), *recipes.rglob("*.*")]}
+    # the task's own run would take hover-medium-replay-v0 and hover-full-replay-v0: hover-a's
+    taken = runner.invoke(app, ["datasets", "from-teach", str(teach_run), "--recipes", str(recipes)])
+    assert taken.exit_code == 2 and "hover-full-replay-v0 (sac:hover-a)" in taken.output
+    assert "Traceback" not in taken.output
+    assert {p: p.read_bytes() for p in [*shipped.iterdir(), *recipes.rglob("*.*")]} == files
+
+    # stopped while it measures the medium data: nothing of the new name is shipped or written
+    def stopped(*args: object, **kwargs: object) -> int:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(learned, "episodes_for", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        export(teach_run, recipes, shipped, name="hover-b", medium_transitions=300)
+    assert {p: p.read_bytes() for p in [*shipped.iterdir(), *recipes.rglob("*.*")]} == files
+
+    # a run folder whose config is not JSON: one line, exit 2
+    (teach_run / "config.json").write_text("{not json")
+    broken = runner.invoke(
+        app, ["datasets", "from-teach", str(teach_run), "--recipes", str(recipes), "--name", "hover-c"]
+    )
+    assert broken.exit_code == 2 and "the run's config" in broken.output and "Traceback" not in broken.output
