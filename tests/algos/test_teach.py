@@ -53,6 +53,14 @@ def test_a_run_interrupted_mid_episode_resumes_to_the_unbroken_runs_weights_buff
         teach(cfg, broken, on_step=stop)
     assert json.loads((broken / "state.json").read_text())["step"] == 450
     assert not (broken / "teacher.d3").exists()
+    # the step-300 row says the run had trained a million seconds: the resumed clock starts there
+    with (broken / "metrics.csv").open(newline="") as f:
+        reader = csv.DictReader(f)
+        fields, kept = reader.fieldnames or [], [{**r, "seconds": "1000000.0"} for r in reader]
+    with (broken / "metrics.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(kept)
     teach(cfg, broken, resume=True)
 
     a = torch.load(whole / "policies" / "step-0000600.pt", weights_only=True)
@@ -71,7 +79,7 @@ def test_a_run_interrupted_mid_episode_resumes_to_the_unbroken_runs_weights_buff
     assert [r["step"] for r in _rows(whole)] == ["300", "600"]
     with (broken / "metrics.csv").open(newline="") as f:
         seconds = [float(r["seconds"]) for r in csv.DictReader(f)]
-    assert seconds[1] > seconds[0]  # the clock goes on across the resume
+    assert seconds[0] == 1e6 and seconds[1] > 1e6  # the clock goes on across the resume
     teachers = [make_teacher(f"sac:{run / 'teacher.d3'}") for run in (whole, broken)]
     obs = np.random.default_rng(0).uniform(-0.5, 0.5, (5, 24)).astype(np.float32)
     np.testing.assert_array_equal(
