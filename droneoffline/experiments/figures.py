@@ -109,8 +109,11 @@ def plot_exp_cql(runs: list[Run], out: Path) -> list[Path]:
 def _joins_task(algo: str) -> bool:
     """Whether an algorithm's runs join every figure of their task: EXP-CQL (it trains on the
     task's expert data whatever the others get) and online SAC (it has no dataset)."""
-    algorithm = registry.get(algo) if algo in registry.names() else None
-    return algorithm is not None and (algorithm.dataset_kind is not None or algorithm.online)
+    try:
+        algorithm = registry.get(algo)
+    except DroneOfflineError:  # an algorithm this version does not know joins nothing
+        return False
+    return algorithm.dataset_kind is not None or algorithm.online
 
 
 def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
@@ -129,11 +132,15 @@ def plot_learning_curves(runs: list[Run], out: Path) -> list[Path]:
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    # a figure per dataset; a task with only joining runs (SAC alone) gets one of its own
+    # a figure per dataset; a task with only joining runs (SAC, EXP-CQL) gets one of its own,
+    # named after the first of their datasets
     own = {r.dataset for r in runs if not _joins_task(r.algo)}
     covered = {r.task for r in runs if r.dataset in own}
-    alone = {r.dataset for r in runs if _joins_task(r.algo) and r.task not in covered}
-    for dataset in sorted(own | alone):
+    alone: dict[str, str] = {}
+    for r in sorted(runs, key=lambda r: r.dataset):
+        if _joins_task(r.algo) and r.task not in covered:
+            alone.setdefault(r.task, r.dataset)
+    for dataset in sorted(own | set(alone.values())):
         task = next(r.task for r in runs if r.dataset == dataset)
         members = [r for r in runs if r.dataset == dataset or (_joins_task(r.algo) and r.task == task)]
         fig, ax = plt.subplots(figsize=(6, 4))

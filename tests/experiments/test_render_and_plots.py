@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -233,6 +234,13 @@ def test_online_sac_is_a_row_of_results_and_a_line_in_its_tasks_figures(
     alone = runner.invoke(app, ["plot", str(runs / "sac"), "--out", str(tmp_path / "alone")])
     assert alone.exit_code == 0, alone.output  # SAC alone: a figure named after its env
     assert [p.name for p in (tmp_path / "alone").glob("*.png")] == ["curves_droneoffline_Hover-v0.png"]
+    # SAC and EXP-CQL, both joining runs, alone for their task: still one figure, not one each
+    joining = tmp_path / "joining"
+    shutil.copytree(runs / "sac", joining / "sac")
+    train(RunConfig.resolve("exp-cql", hover_expert, steps=4, eval_every=2, eval_episodes=1), joining / "exp")
+    joined = runner.invoke(app, ["plot", str(joining), "--out", str(tmp_path / "joined")])
+    assert joined.exit_code == 0, joined.output
+    assert [p.name for p in (tmp_path / "joined").glob("*.png")] == ["curves_droneoffline_Hover-v0.png"]
 
 
 def test_figure_4_puts_adv_cql_and_cql_beside_cql_on_the_tasks_expert_data(
