@@ -27,9 +27,13 @@ def test_the_results_page_is_the_report_of_the_committed_runs(
     )
     committed = REPO / "docs" / "results.md"
     assert made.read_text() == committed.read_text(), "run `make results-page` and commit docs/results.md"
-    for figure in re.findall(r"\]\((figures/[^)]+)\)", committed.read_text()):
+    linked = re.findall(r"\]\((figures/[^)]+)\)", committed.read_text())
+    for figure in linked:
         assert (committed.parent / figure).is_file(), figure
         assert (tmp_path / figure).is_file(), figure
+    # the figures folder holds the page's figures and no others (none left from older runs)
+    kept = {f"figures/{p.name}" for p in (committed.parent / "figures").iterdir()}
+    assert kept == set(linked), f"not on the page: {sorted(kept - set(linked))}"
 
 
 def test_the_readmes_summary_table_is_made_from_the_committed_runs(monkeypatch: pytest.MonkeyPatch) -> None:
