@@ -159,7 +159,9 @@ def test_the_teachers_page_flies_every_pid_and_shipped_sac_teacher_of_each_task(
         assert (f"| {task} | `sac:{task}` | mean |" in page) == (task in shipped)
     from droneoffline.teachers import SHIPPED_DIR  # noqa: PLC0415
 
-    for record in SHIPPED_DIR.glob("*.json"):  # a task's other runs (datasets from-teach --name) too
+    records = sorted(SHIPPED_DIR.glob("*.json"))
+    assert len(records) == len(shipped) // 2  # a record a run, which ships sac:NAME and sac:NAME-medium
+    for record in records:  # a task's other runs (datasets from-teach --name) too
         run = json.loads(record.read_text())
         assert f"| {run['task']} | `sac:{record.stem}` | mean |" in page
         assert f"| {run['task']} | `sac:{record.stem}` | {run['seed']} | {run['steps']:,} |" in page
