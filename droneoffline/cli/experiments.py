@@ -83,7 +83,8 @@ def plot(
     """Learning curves per task: normalised score, mean +- std over seeds, a line per algorithm."""
     from droneoffline.experiments.figures import plot_learning_curves  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
-    runs = _finished_runs(runs_dir)
+    with user_errors():
+        runs = _finished_runs(runs_dir)
     for path in plot_learning_curves(runs, out or runs_dir / "plots"):
         typer.echo(f"wrote {path}")
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +14,7 @@ from scipy import stats
 from droneoffline.algos import registry
 from droneoffline.algos.aggregation import DEFAULT_TEACHER
 from droneoffline.algos.registry import format_value
-from droneoffline.errors import DroneOfflineError
+from droneoffline.errors import DroneOfflineError, read_json
 from droneoffline.evaluate import final_evaluation
 from droneoffline.runs import RunConfig
 
@@ -111,17 +110,17 @@ def find_runs(root: Path) -> list[Run]:
         metrics = cfg_path.parent / "metrics.csv"
         if not metrics.exists():
             continue
-        cfg = json.loads(cfg_path.read_text())
+        cfg = read_json(cfg_path, "the run config")
         with metrics.open() as f:
             rows = [r for r in csv.DictReader(f) if r.get("normalized_score")]
         if not rows:
             continue
         state = cfg_path.parent / "state.json"
-        done = int(json.loads(state.read_text())["step"]) if state.exists() else int(rows[-1]["step"])
+        done = int(read_json(state, "the run state")["step"]) if state.exists() else int(rows[-1]["step"])
         total = int(cfg.get("steps") or done)
         end = cfg_path.parent / "finished.json"
         if end.exists():  # a teach run that has ended, early where its stop rule held, at that step
-            total = min(total, int(json.loads(end.read_text())["step"]))
+            total = min(total, int(read_json(end, "the run's end record")["step"]))
         runs.append(
             Run(
                 cfg_path.parent,

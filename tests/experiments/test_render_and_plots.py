@@ -149,6 +149,13 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     assert (runs / "plots" / "curves_hover-expert-v0.png").stat().st_size > 5000
     empty = runner.invoke(app, ["results", str(tmp_path / "nothing")])
     assert empty.exit_code == 2 and "no finished runs" in empty.stderr
+    broken = tmp_path / "broken" / "run"  # a run whose config.json is not JSON
+    broken.mkdir(parents=True)
+    shutil.copy(runs / "bc-0" / "metrics.csv", broken)
+    (broken / "config.json").write_text("{not json")
+    for command in ("results", "plot", "report"):
+        refused = runner.invoke(app, [command, str(broken.parent)])
+        assert refused.exit_code == 2 and "config.json is unreadable" in refused.stderr, command
 
     report = tmp_path / "report" / "report.md"
     recorded = json.loads((runs / "bc-0" / "versions.json").read_text())
