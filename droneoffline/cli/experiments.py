@@ -319,6 +319,13 @@ def report(
         Path | None,
         typer.Option(help="A `droneoffline transfer` folder: its fine-tuning runs make the transfer figure."),
     ] = None,
+    table: Annotated[
+        Path | None,
+        typer.Option(
+            help="A reference-table plan (benchmarks/table.toml): the page opens with the seeds "
+            "finished in each of its cells and the runs left."
+        ),
+    ] = None,
 ) -> None:
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
     from droneoffline.experiments.cards import measured_baselines, write_cards  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -327,7 +334,7 @@ def report(
     with user_errors():
         # the cards' figures are gathered (and their inputs checked) before anything is written
         measured = measured_baselines(runs_dir, gaps, cards_into, evaluation or 20) if cards_into else None
-        path = write_report(runs_dir, out, evaluation, transfer)
+        path = write_report(runs_dir, out, evaluation, transfer, table)
         if summary_into is not None:
             write_summary(summary_into, runs_dir, evaluation)
         changed = (

@@ -24,6 +24,7 @@ def test_the_results_page_is_the_report_of_the_committed_runs(
         tmp_path / "results.md",
         evaluation=20,
         transfer=transfer if transfer.is_dir() else None,
+        table=Path("benchmarks/table.toml"),
     )
     committed = REPO / "docs" / "results.md"
     assert made.read_text() == committed.read_text(), "run `make results-page` and commit docs/results.md"
