@@ -323,7 +323,7 @@ def report(
         Path | None,
         typer.Option(
             help="A reference-table plan (benchmarks/table.toml): the page opens with the seeds "
-            "finished in each of its cells and the runs left."
+            "finished in each of its cells and the runs left; the summary has its datasets alone."
         ),
     ] = None,
 ) -> None:
@@ -336,7 +336,7 @@ def report(
         measured = measured_baselines(runs_dir, gaps, cards_into, evaluation or 20) if cards_into else None
         path = write_report(runs_dir, out, evaluation, transfer, table)
         if summary_into is not None:
-            write_summary(summary_into, runs_dir, evaluation)
+            write_summary(summary_into, runs_dir, evaluation, table)
         changed = (
             write_cards(cards_into, runs_dir, gaps, evaluation or 20) if cards_into is not None else None
         )

@@ -246,15 +246,20 @@ def plain_cpu_runs(runs_dir: Path, algos: tuple[str, ...], evaluation: int | Non
     return runs
 
 
-def headline_table(runs_dir: Path, evaluation: int | None = None) -> str:
+def headline_table(runs_dir: Path, evaluation: int | None = None, table: Path | None = None) -> str:
     """Per dataset, each baseline's mean final normalised score over its seeds, a markdown table
-    for the README: plain runs (the algorithms' default settings) of the cpu preset's length."""
+    for the README: plain runs (the algorithms' default settings) of the cpu preset's length;
+    with a reference-table plan (``table``), the plan's datasets alone, in its order."""
     runs = plain_cpu_runs(runs_dir, HEADLINE_ALGOS, evaluation)
+    order = sorted({r.dataset for r in runs})
+    if table is not None:
+        order = [d for d in load_plan(table).datasets if d in order]
+        runs = [r for r in runs if r.dataset in order]
     if not runs:
         raise ResultsError(f"no finished runs of {', '.join(HEADLINE_ALGOS)} under {runs_dir}")
     algos = [a for a in HEADLINE_ALGOS if any(r.algo == a for r in runs)]
     lines = ["| dataset | " + " | ".join(algos) + " |", "|---|" + "---|" * len(algos)]
-    for dataset in sorted({r.dataset for r in runs}):
+    for dataset in order:
         cells = []
         for algo in algos:
             scores = [r.final_score for r in runs if r.dataset == dataset and r.algo == algo]
@@ -263,12 +268,14 @@ def headline_table(runs_dir: Path, evaluation: int | None = None) -> str:
     return "\n".join(lines)
 
 
-def write_summary(readme: Path, runs_dir: Path, evaluation: int | None = None) -> None:
+def write_summary(
+    readme: Path, runs_dir: Path, evaluation: int | None = None, table: Path | None = None
+) -> None:
     """Put :func:`headline_table` between the summary markers of ``readme``."""
     text = readme.read_text()
     if SUMMARY_BEGIN not in text or SUMMARY_END not in text:
         raise ResultsError(f"{readme} has no results summary markers ({SUMMARY_BEGIN} ... {SUMMARY_END})")
     head, rest = text.split(SUMMARY_BEGIN, 1)
     _, tail = rest.split(SUMMARY_END, 1)
-    table = headline_table(runs_dir, evaluation)
-    write_text(readme, f"{head}{SUMMARY_BEGIN}\n{table}\n{SUMMARY_END}{tail}")
+    made = headline_table(runs_dir, evaluation, table)
+    write_text(readme, f"{head}{SUMMARY_BEGIN}\n{made}\n{SUMMARY_END}{tail}")

@@ -41,7 +41,8 @@ def test_the_readmes_summary_table_is_made_from_the_committed_runs(monkeypatch: 
     monkeypatch.chdir(REPO)
     text = (REPO / "README.md").read_text()
     block = text.split(SUMMARY_BEGIN, 1)[1].split(SUMMARY_END, 1)[0].strip()
-    assert block == headline_table(Path("benchmarks/cpu"), evaluation=20), "run `make results-page`"
+    made = headline_table(Path("benchmarks/cpu"), evaluation=20, table=Path("benchmarks/table.toml"))
+    assert block == made, "run `make results-page`"
 
 
 def test_the_cards_measured_sections_are_made_from_the_committed_runs_and_gap_reports(
@@ -56,3 +57,14 @@ def test_the_cards_measured_sections_are_made_from_the_committed_runs_and_gap_re
     (recipes / "replay").symlink_to(REPO / "datasets" / "replay")
     changed = write_cards(recipes, Path("benchmarks/cpu"), Path("benchmarks/gap"))
     assert not changed, f"run `make results-page` and commit {', '.join(p.name for p in changed)}"
+
+
+def test_with_a_plan_the_summary_has_the_plans_datasets_in_its_order(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(REPO)
+    plan = tmp_path / "table.toml"
+    datasets = ["zigzag-medium-replay-v0", "hover-expert-v0", "hover-nothing-v9"]  # the last: no runs
+    plan.write_text(f"seeds = [0]\n[[group]]\ndatasets = {datasets}\nalgos = ['bc']\n".replace("'", '"'))
+    rows = headline_table(Path("benchmarks/cpu"), evaluation=20, table=plan).splitlines()[2:]
+    assert [row.split(" | ")[0].lstrip("| ") for row in rows] == datasets[:2]
