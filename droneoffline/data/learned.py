@@ -231,6 +231,31 @@ def dataset_ids(
     return ids
 
 
+def _provenance(run_dir: Path, name: str | None, settings: dict[str, Any] | None) -> dict[str, Any]:
+    """What a shipped record says of the run it came from, read from the finished run's files."""
+    if not (run_dir / "finished.json").exists():
+        raise DroneOfflineError(f"{run_dir} is not a finished teach run (no finished.json)")
+    config = read_json(run_dir / "config.json", "the run's config")
+    finished = read_json(run_dir / "finished.json", "the run's end record")
+    missing = [k for k in ("task", "seed", "preset") if k not in config] + (
+        [] if {"step", "early_stop"} <= set(finished) else ["finished.json's step"]
+    )
+    if missing:
+        raise DroneOfflineError(f"{run_dir} is not a teach run this version reads (no {', '.join(missing)})")
+    task = config["task"]
+    check_name(name or task, task)
+    return {
+        "task": task,
+        "name": name or task,
+        "seed": config["seed"],
+        "preset": config["preset"],
+        "steps": finished["step"],
+        "early_stop": finished["early_stop"],
+        # the SAC settings the run was made with (temperature, updates per step), as given
+        "settings": dict(settings or {}),
+    }
+
+
 def export(
     run_dir: Path,
     recipes_dir: Path,
@@ -253,29 +278,9 @@ def export(
 
     Returns what was chosen: the medium checkpoint, its score, the final policy's score, the ids.
     """
-    if not (run_dir / "finished.json").exists():
-        raise DroneOfflineError(f"{run_dir} is not a finished teach run (no finished.json)")
-    config = read_json(run_dir / "config.json", "the run's config")
-    finished = read_json(run_dir / "finished.json", "the run's end record")
-    missing = [k for k in ("task", "seed", "preset") if k not in config] + (
-        [] if {"step", "early_stop"} <= set(finished) else ["finished.json's step"]
-    )
-    if missing:
-        raise DroneOfflineError(f"{run_dir} is not a teach run this version reads (no {', '.join(missing)})")
-    task = config["task"]
-    name = name or task
-    check_name(name, task)
+    provenance = _provenance(run_dir, name, settings)
+    task, name = provenance["task"], provenance["name"]
     shipped_dir = shipped_dir or teachers.SHIPPED_DIR  # looked up when called (tests move it)
-    provenance: dict[str, Any] = {
-        "task": task,
-        "name": name,
-        "seed": config["seed"],
-        "preset": config["preset"],
-        "steps": finished["step"],
-        "early_stop": finished["early_stop"],
-        # the SAC settings the run was made with (temperature, updates per step), as given
-        "settings": dict(settings or {}),
-    }
     record_path = shipped_dir / f"{name}.json"
     record = read_json(record_path, "the shipped record") if record_path.exists() else None
     if record is not None and any(record.get(k) != provenance[k] for k in _SAME_RUN):
@@ -310,7 +315,7 @@ def export(
         medium,
         in_range=in_range,
         episodes=episodes,
-        steps=finished["step"],
+        steps=provenance["steps"],
         held=held,
         settings=provenance["settings"],
     )
