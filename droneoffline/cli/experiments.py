@@ -90,8 +90,11 @@ def plot(
 
 
 def _print_results(rows: list[dict[str, Any]], baseline: str | None) -> None:
+    # as wide as the longest dataset name (flythrugate-medium-replay-v0 is 28), a space after it
+    name = max([26, *(len(str(r["dataset"])) + 2 for r in rows)])
     head = (
-        f"{'dataset':<26}{'algo':<10}{'seeds':>6}{'mean':>8}{'std':>7}{'IQM':>8}{'95% CI':>17}{'success':>9}"
+        f"{'dataset':<{name}}{'algo':<10}{'seeds':>6}{'mean':>8}{'std':>7}{'IQM':>8}{'95% CI':>17}"
+        f"{'success':>9}"
     )
     width = max(10, len(baseline or "") + 6)
     if baseline is not None:
@@ -101,7 +104,7 @@ def _print_results(rows: list[dict[str, Any]], baseline: str | None) -> None:
     for r in rows:
         ci = f"[{r['iqm_ci_low']:.1f}, {r['iqm_ci_high']:.1f}]"
         line = (
-            f"{r['dataset']:<26}{r['algo']:<10}{r['seeds']:>6}{r['mean']:>8.1f}{r['std']:>7.1f}"
+            f"{r['dataset']:<{name}}{r['algo']:<10}{r['seeds']:>6}{r['mean']:>8.1f}{r['std']:>7.1f}"
             f"{r['iqm']:>8.1f}{ci:>17}{r['success_rate']:>9.0%}"
         )
         if "mean_difference" in r:
