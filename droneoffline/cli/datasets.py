@@ -360,7 +360,8 @@ def from_teach(
     with another --name the next free version of each kind. Exporting the same run again
     rewrites its own files; a name shipped from another run is refused.
     """
-    from droneoffline.data.learned import MEDIUM_RANGE, MEDIUM_TARGET, export  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.data.learned import export  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.data.medium import MEDIUM_TARGET, range_words  # noqa: PLC0415
     from droneoffline.runs import RunConfig  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
@@ -379,8 +380,7 @@ def from_teach(
         settings = RunConfig.from_json(read_json(config, "the run's config")).settings
         chosen = export(run, folder, name=name, on_checkpoint=progress, settings=settings)
     medium = chosen["medium"]
-    lo, hi = MEDIUM_RANGE
-    note = "" if medium["in_range"] else f" (none in {lo:g}-{hi:g}: nearest {MEDIUM_TARGET:g})"
+    note = "" if medium["in_range"] else f" (none in {range_words()}: nearest {MEDIUM_TARGET:g})"
     typer.echo(
         f"{chosen['task']}: medium checkpoint step {medium['step']}, "
         f"normalised {medium['normalized_score']:.1f}"

@@ -10,7 +10,8 @@ What the repository keeps of a run (``export``) is small: the policy weights of 
 checkpoint and of the final policy (shipped teachers ``sac:<task>-medium`` and
 ``sac:<task>``), and the buffer as a replay file (``datasets/replay/<task>-sac.npz``; see
 ``droneoffline.data.replay``), from which a build is exact without re-running SAC, which
-takes hours.
+takes hours. Which checkpoint is the medium one: ``droneoffline.data.medium``; the recipes'
+text: ``droneoffline.data.learned_recipes``.
 """
 
 from __future__ import annotations
@@ -22,126 +23,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from droneoffline import envs, teachers
 from droneoffline.data.collect import rollout
 from droneoffline.data.ids import DatasetId, parse_dataset_id
-from droneoffline.data.reference import normalized_score, reference_scores
+from droneoffline.data.learned_recipes import MEDIUM_V2_SEED, replay_file, write_recipes
+from droneoffline.data.medium import checkpoint_scores, pick_held_medium, pick_medium
 from droneoffline.data.replay import buffer_arrays, write_replay
-from droneoffline.envs.rollout import run_episodes, summarise
 from droneoffline.errors import DroneOfflineError, read_json
 from droneoffline.files import write_text, write_with
 from droneoffline.teachers import make_teacher
 
-#: A medium checkpoint scores in this range of normalised points over its stochastic episodes;
-MEDIUM_RANGE = (30.0, 50.0)
-#: where no checkpoint does, the one nearest this is taken (the card says so).
-MEDIUM_TARGET = 40.0
-#: Stochastic episodes per checkpoint, on the evaluation seeds of every run.
-CHECK_EPISODES = 20
-CHECK_SEED = 5_000_000
 #: medium-v2 holds at least this many transitions.
 MEDIUM_TRANSITIONS = 100_000
-#: First episode seed of medium-v2 (expert-v0 starts at 200,000, medium-v0/v1 at 100,000).
-MEDIUM_V2_SEED = 300_000
-
-
-def _policy_files(run_dir: Path) -> list[tuple[int, Path]]:
-    files = sorted((run_dir / "policies").glob("step-*.pt"))
-    return [(int(p.stem.split("-")[1]), p) for p in files]
-
-
-def checkpoint_scores(
-    run_dir: Path,
-    episodes: int = CHECK_EPISODES,
-    on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
-) -> list[dict[str, Any]]:
-    """Each kept policy of a teach run, flown stochastically on ``episodes`` evaluation seeds.
-
-    The results are cached in ``RUN/checkpoints.json`` (a checkpoint already scored with as
-    many episodes is not flown again).
-    """
-    task = read_json(run_dir / "config.json", "the run's config")["task"]
-    refs = reference_scores(task)
-    cache_path = run_dir / "checkpoints.json"
-    cache = {}
-    if cache_path.exists():
-        cache = {(r["step"], r["episodes"]): r for r in read_json(cache_path, "the checkpoint scores")}
-    rows = []
-    for step, path in _policy_files(run_dir):
-        row = cache.get((step, episodes))
-        if row is None:
-            # a fresh env for each checkpoint: its score must not depend on the ones flown before
-            # (on HoverDownfall-v0 an env's earlier episodes change its later ones)
-            env = envs.make(task, disable_env_checker=True)
-            try:
-                results = run_episodes(
-                    env, _stochastic(f"sac:{path}", step), range(CHECK_SEED, CHECK_SEED + episodes)
-                )
-            finally:
-                env.close()
-            s = summarise(results)
-            row = {
-                "step": step,
-                "episodes": episodes,
-                "normalized_score": float(normalized_score(s.mean_return, refs)),
-                "success_rate": s.success_rate,
-                "crash_rate": s.crash_rate,
-                "mean_length": s.mean_length,
-            }
-            cache[(step, episodes)] = row
-            write_text(cache_path, json.dumps(sorted(cache.values(), key=lambda r: r["step"]), indent=1))
-        rows.append(row)
-        if on_checkpoint:
-            on_checkpoint(row)
-    return rows
-
-
-def _stochastic(spec: str, seed: int) -> Callable[[np.ndarray], np.ndarray]:
-    teacher = make_teacher(spec)
-    rng = np.random.default_rng([seed, 0x5EED])
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        return teacher.act(obs, deterministic=False, rng=rng)
-
-    return act
-
-
-def pick_medium(rows: list[dict[str, Any]]) -> tuple[dict[str, Any], bool]:
-    """The first checkpoint in :data:`MEDIUM_RANGE`, else the one nearest :data:`MEDIUM_TARGET`;
-    and whether it is in the range."""
-    if not rows:
-        raise DroneOfflineError("the run kept no policies to choose from")
-    lo, hi = MEDIUM_RANGE
-    for row in rows:
-        if lo <= row["normalized_score"] <= hi:
-            return row, True
-    return min(rows, key=lambda r: abs(r["normalized_score"] - MEDIUM_TARGET)), False
-
-
-#: checkpoints in a row in MEDIUM_RANGE that mean the run holds the medium level (the cut of
-#: ``medium-replay-v1``, the first redesign the medium-replay check tried: docs' notes)
-MEDIUM_STREAK = 3
-
-
-def pick_held_medium(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """The checkpoint at which the run had held the medium level, crash-free where it could.
-
-    The last of the first :data:`MEDIUM_STREAK` checkpoints in a row that score in
-    :data:`MEDIUM_RANGE` with no crash in their 20 episodes; where no such streak exists (the
-    policy still crashes at that level), the first such streak whatever the crashes; None where
-    there is neither. ``held_from`` is the streak's first checkpoint.
-    """
-    lo, hi = MEDIUM_RANGE
-    for crash_free in (True, False):
-        streak: list[dict[str, Any]] = []
-        for row in rows:
-            held = lo <= row["normalized_score"] <= hi and (not crash_free or row.get("crash_rate") == 0)
-            streak = [*streak, row] if held else []
-            if len(streak) == MEDIUM_STREAK:
-                return {**row, "held_from": streak[0]["step"], "crash_free": crash_free}
-    return None
 
 
 #: The ids a task's first shipped run takes (its record names them from then on): by role,
@@ -307,7 +200,7 @@ def export(
     replay = recipes_dir / replay_file(name)
     replay.parent.mkdir(parents=True, exist_ok=True)
     write_replay(buffer, replay)
-    _write_recipes(
+    write_recipes(
         recipes_dir,
         task,
         name,
@@ -345,118 +238,3 @@ def episodes_for(task: str, spec: str, transitions: int, seed: int = MEDIUM_V2_S
             env.close()
         count += 1
     return count
-
-
-_COUNTS = {2: "two", 3: "three", 4: "four", 5: "five"}
-
-
-def _run_words(task: str, name: str, settings: dict[str, Any]) -> str:
-    """How a recipe names its run: "one seeded SAC run on hover" (and its settings if given)."""
-    if not settings:
-        return f"one seeded SAC run on {task}"
-    given = ", ".join(
-        f"{k.replace('_', ' ')} {v:g}" if isinstance(v, float) else f"{k.replace('_', ' ')} {v}"
-        for k, v in sorted(settings.items())
-    )
-    return f"one seeded SAC run on {task} (sac:{name}; {given})"
-
-
-def replay_file(name: str) -> str:
-    """Where a shipped run's buffer lies, relative to the recipes folder."""
-    return f"replay/{name}-sac.npz"
-
-
-def _recipe(comment: str, fields: dict[str, Any], description: str) -> str:
-    """A recipe's text: its comment lines, its fields as TOML, its description last."""
-    lines = [f"# {line}" for line in comment.split("\n")]
-    lines += [f"{key} = {json.dumps(value)}" for key, value in fields.items()]
-    lines.append(f"description = {json.dumps(description)}")
-    return "\n".join(lines) + "\n"
-
-
-def _replay_fields(task: str, name: str, steps: int | None = None) -> dict[str, Any]:
-    fields: dict[str, Any] = {"task": task, "kind": "medium-replay" if steps else "full-replay"}
-    fields["replay"] = replay_file(name)
-    return fields | ({"steps": steps} if steps else {})
-
-
-def held_medium_recipe(
-    task: str,
-    held: dict[str, Any],
-    alias: str | None = None,
-    name: str | None = None,
-    settings: dict[str, Any] | None = None,
-) -> str:
-    """The recipe of the buffer up to where the run held the medium level (``medium-replay-v1``
-    for a task's first run)."""
-    alias = alias or f"{task}-medium-replay-v1"
-    name = name or task
-    step, first = held["step"], held["held_from"]
-    lo, hi = MEDIUM_RANGE
-    crashes = "none of their episodes crashing" if held["crash_free"] else "no such streak without crashes"
-    times = _COUNTS.get(MEDIUM_STREAK, str(MEDIUM_STREAK))
-    return _recipe(
-        f"{alias}: every transition of the SAC run's replay buffer up to step\n"
-        f"{step}, where the level of the medium kind was held: the checkpoints of steps {first}-{step}\n"
-        f"all scored {lo:g}-{hi:g} normalised ({CHECK_EPISODES} stochastic episodes each), "
-        f"{MEDIUM_STREAK} in a row, {crashes}.",
-        _replay_fields(task, name, step),
-        f"The replay buffer of {_run_words(task, name, settings or {})} up to step {step}, where its "
-        f"checkpoints had scored a third of the expert {times} times in a row: what a learning agent "
-        "saw until it held that level.",
-    )
-
-
-def _write_recipes(
-    recipes_dir: Path,
-    task: str,
-    name: str,
-    ids: dict[str, DatasetId],
-    medium: dict[str, Any],
-    *,
-    in_range: bool,
-    episodes: int,
-    steps: int,
-    held: dict[str, Any] | None,
-    settings: dict[str, Any],
-) -> None:
-    lo, hi = MEDIUM_RANGE
-    how = (
-        f"the first checkpoint whose {CHECK_EPISODES} stochastic episodes score {lo:g}-{hi:g} normalised"
-        if in_range
-        else f"no checkpoint scores {lo:g}-{hi:g} normalised; the one nearest {MEDIUM_TARGET:g}"
-    )
-    score, step = f"{medium['normalized_score']:.1f}", medium["step"]
-    run = _run_words(task, name, settings)
-    m, mr, fr, me = (ids[r].alias for r in ("medium", "medium-replay", "full-replay", "medium-expert"))
-    recipes = {
-        m: _recipe(
-            f"{m}: the SAC run's checkpoint at step {step} ({how}: {score}),\n"
-            "rolled out with its own stochastic policy, tanh(mu + sigma * eps).",
-            {"task": task, "kind": "medium", "teacher": f"sac:{name}-medium", "episodes": episodes}
-            | {"seed": MEDIUM_V2_SEED},
-            f"A SAC policy part-way through learning {task} (step {step} of {run}, normalised score "
-            f"{score}), flown with its own stochastic policy ({episodes} episodes).",
-        ),
-        mr: _recipe(
-            f"{mr}: every transition of the SAC run's replay buffer up to step\n"
-            f"{step}, the medium checkpoint: random exploration, then the learning policy.",
-            _replay_fields(task, name, step),
-            f"The replay buffer of {run} up to its medium checkpoint (step {step}): what a learning "
-            "agent saw on its way to a third of the expert.",
-        ),
-        fr: _recipe(
-            f"{fr}: the SAC run's whole replay buffer ({steps} steps).",
-            _replay_fields(task, name),
-            f"The whole replay buffer of {run} ({steps} steps), from random exploration to the final policy.",
-        ),
-        me: _recipe(
-            f"{me}: {m} followed by {task}-expert-v0, as D4RL's medium-expert.",
-            {"task": task, "kind": "medium-expert", "combine": [m, f"{task}-expert-v0"]},
-            f"The episodes of {m} followed by those of {task}-expert-v0.",
-        ),
-    }
-    if held is not None:
-        recipes[ids["held"].alias] = held_medium_recipe(task, held, ids["held"].alias, name, settings)
-    for alias, text in recipes.items():
-        write_text(recipes_dir / f"{alias}.toml", text)

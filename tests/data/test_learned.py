@@ -12,13 +12,9 @@ from typer.testing import CliRunner
 from droneoffline import teachers
 from droneoffline.cli import app
 from droneoffline.data import learned, parse_dataset_id
-from droneoffline.data.learned import (
-    MEDIUM_V2_SEED,
-    export,
-    held_medium_recipe,
-    pick_held_medium,
-    pick_medium,
-)
+from droneoffline.data.learned import export
+from droneoffline.data.learned_recipes import MEDIUM_V2_SEED, held_medium_recipe, write_recipes
+from droneoffline.data.medium import pick_held_medium, pick_medium
 from droneoffline.data.recipes import load_recipes
 from droneoffline.data.replay import replay_episodes
 from droneoffline.data.storage import read_episodes
@@ -94,6 +90,39 @@ def test_the_committed_held_medium_recipes_are_the_rule_applied_to_the_runs_chec
     settings = record["settings"] if "datasets" in record else None
     expected = held_medium_recipe(record["task"], held, alias, name, settings)
     assert (repo / "datasets" / f"{alias}.toml").read_text() == expected
+
+
+def _named_records() -> list[Path]:
+    return [p for p in sorted(teachers.SHIPPED_DIR.glob("*.json")) if "datasets" in json.loads(p.read_text())]
+
+
+@pytest.mark.parametrize("record_path", _named_records(), ids=lambda p: p.stem)
+def test_every_named_runs_committed_recipes_regenerate_byte_identical_from_its_record(
+    record_path: Path, tmp_path: Path
+) -> None:
+    """What ``export`` would write from a shipped record is what the repository holds: the
+    recipes are the record's choices in words, not text edited since."""
+    repo = Path(__file__).resolve().parents[2]
+    record = json.loads(record_path.read_text())
+    ids = {role: parse_dataset_id(alias) for role, alias in record["datasets"].items()}
+    medium = (repo / "datasets" / f"{ids['medium'].alias}.toml").read_text()
+    episodes = next(int(line.split("=")[1]) for line in medium.splitlines() if line.startswith("episodes ="))
+    write_recipes(
+        tmp_path,
+        record["task"],
+        record["name"],
+        ids,
+        record["medium"],
+        in_range=record["medium"]["in_range"],
+        episodes=episodes,
+        steps=record["steps"],
+        held=record["held_medium"],
+        settings=record["settings"],
+    )
+    written = sorted(p.name for p in tmp_path.glob("*.toml"))
+    assert written == sorted(f"{did.alias}.toml" for did in ids.values())
+    for name in written:
+        assert (tmp_path / name).read_text() == (repo / "datasets" / name).read_text(), name
 
 
 @pytest.fixture
