@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 from droneoffline.algos.registry import command_line, run_preset
+from droneoffline.errors import read_json
 from droneoffline.experiments.figures import plot_exp_cql, plot_learning_curves
 from droneoffline.experiments.plots import (
     ResultsError,
@@ -44,14 +44,14 @@ def run_versions_table(runs: list[Run]) -> list[tuple[str, str]]:
 
 def command_of(run: Run) -> str:
     """The ``droneoffline train`` command that reproduces a run, from its config.json."""
-    return command_line(RunConfig.from_json(json.loads((run.path / "config.json").read_text())))
+    return command_line(RunConfig.from_json(read_json(run.path / "config.json", "the run's config")))
 
 
 def _trained_to_the_end(run: Path) -> bool:
     """Whether a run's metrics reach the updates its config asks for (a kept copy has no state)."""
     with (run / "metrics.csv").open(newline="") as f:
         steps = [int(row["step"]) for row in csv.DictReader(f) if row.get("step")]
-    return bool(steps) and steps[-1] >= int(json.loads((run / "config.json").read_text())["steps"])
+    return bool(steps) and steps[-1] >= int(read_json(run / "config.json", "the run's config")["steps"])
 
 
 def transfer_runs(folder: Path, stage: str = "finetune") -> list[Path]:
@@ -204,7 +204,7 @@ def _transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> lis
     from droneoffline.experiments.transfer import plot_transfer  # noqa: PLC0415  (matplotlib: slow to import)
 
     def datasets(runs: list[Path]) -> str:
-        names = sorted({json.loads((r / "config.json").read_text())["dataset"] for r in runs})
+        names = sorted({read_json(r / "config.json", "the run's config")["dataset"] for r in runs})
         return ", ".join(f"`{n}`" for n in names) or "(none kept)"
 
     lines = [
