@@ -183,7 +183,7 @@ def group_runs(runs: list[Run]) -> dict[tuple[str, str, str, str], list[Run]]:
     """Runs by task, dataset, algorithm and settings label, in sorted order.
 
     The label names the settings in which runs of one dataset and algorithm differ (e.g.
-    ``steps=20000``), and is empty where they all share their settings.
+    ``steps=20000``; an empty value is ``none``), and is empty where they all share their settings.
     """
     variants: dict[tuple[str, str, str], set[tuple]] = {}
     for r in runs:
@@ -192,7 +192,8 @@ def group_runs(runs: list[Run]) -> dict[tuple[str, str, str, str], list[Run]]:
     for r in runs:
         seen = [dict(v) for v in variants[(r.task, r.dataset, r.algo)]]
         varying = [k for k in r.settings if len({repr(v.get(k)) for v in seen}) > 1]
-        label = ", ".join(f"{k}={format_value(r.settings[k])}" for k in varying)
+        # an empty setting (no teacher) reads as "none", not as a dangling "teacher="
+        label = ", ".join(f"{k}={format_value(r.settings[k]) or 'none'}" for k in varying)
         groups.setdefault((r.task, r.dataset, r.algo, label), []).append(r)
     return dict(sorted(groups.items()))
 

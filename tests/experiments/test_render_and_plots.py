@@ -13,7 +13,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
-from droneoffline.experiments.plots import bootstrap_ci, iqm
+from droneoffline.experiments.plots import Run, bootstrap_ci, group_runs, iqm
 from droneoffline.runs import RunConfig
 from droneoffline.train import train
 
@@ -274,3 +274,26 @@ def test_figure_4_puts_adv_cql_and_cql_beside_cql_on_the_tasks_expert_data(
     page = (tmp_path / "page" / "report.md").read_text()
     assert f"![exp_cql_{medium}](figures/exp_cql_{medium}.png)" in page
     assert (tmp_path / "page" / "figures" / f"exp_cql_{medium}.png").is_file()
+
+
+def test_runs_apart_in_their_settings_are_labelled_by_what_differs_and_no_teacher_reads_none() -> None:
+    def run(seed: int, teacher: str, every: int) -> Run:
+        settings = {"steps": 10, "preset": "cpu", "teacher": teacher, "aggregate_every": every}
+        one = np.array([1.0])
+        return Run(
+            Path(f"r{seed}{every}"),
+            "hover",
+            "bc",
+            "hover-medium-replay-v0",
+            seed,
+            one,
+            one,
+            one,
+            settings=settings,
+        )
+
+    groups = group_runs([run(0, "", 0), run(1, "", 0), run(0, "pid:std=0.1", 2000)])
+    assert {label: len(g) for (*_, label), g in groups.items()} == {
+        "teacher=none, aggregate_every=0": 2,
+        "teacher=pid:std=0.1, aggregate_every=2000": 1,
+    }
