@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import Any
 
 from droneoffline.algos.registry import command_line, run_preset
 from droneoffline.errors import read_json
@@ -141,26 +142,18 @@ def write_report(
             "Runs of one dataset and algorithm that differ in their settings are kept apart: the "
             "settings column names what differs (e.g. BC with aggregation beside plain BC).",
         ]
-    paired = paired_table(runs, "bc")
-    if paired:
-        lines += [
-            "",
-            "### Paired with BC",
-            "",
-            "Each algorithm's final normalised score minus plain BC's (no aggregation) on the same seed "
-            "(same dataset, preset and updates); the mean with a 95% percentile-bootstrap interval, "
-            "and the seeds won.",
-            "",
-            "| dataset | algo | settings | seeds | minus BC | 95% CI | wins | differences |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
-        for p in paired:
-            diffs = ", ".join(f"{d:+.1f}" for d in p["differences"])
-            lines.append(
-                f"| {p['dataset']} | {p['algo']} | {p['settings']} | {len(p['seeds'])} | "
-                f"{p['mean_difference']:+.1f} | [{p['ci_low']:+.1f}, {p['ci_high']:+.1f}] | "
-                f"{p['wins']}/{len(p['seeds'])} | {diffs} |"
-            )
+    lines += _paired_section(
+        paired_table(runs, "bc"),
+        "Paired with BC",
+        "plain BC's (no aggregation)",
+        "minus BC",
+    )
+    lines += _paired_section(
+        paired_table(runs, "bc,bc-10"),
+        "Paired with the better of BC and 10%-BC",
+        "the better of plain BC's and 10%-BC's (CORL's filtered BC), seed by seed,",
+        "minus best",
+    )
     lines += ["", "## Learning curves", ""]
     for fig in figures:
         lines += [f"![{fig.stem}]({fig.relative_to(out.parent)})", ""]
@@ -279,3 +272,27 @@ def write_summary(
     _, tail = rest.split(SUMMARY_END, 1)
     made = headline_table(runs_dir, evaluation, table)
     write_text(readme, f"{head}{SUMMARY_BEGIN}\n{made}\n{SUMMARY_END}{tail}")
+
+
+def _paired_section(paired: list[dict[str, Any]], title: str, against: str, column: str) -> list[str]:
+    """A paired-differences table of the page (none where nothing pairs)."""
+    if not paired:
+        return []
+    lines = [
+        "",
+        f"### {title}",
+        "",
+        f"Each algorithm's final normalised score minus {against} on the same seed (same dataset, "
+        "preset and updates); the mean with a 95% percentile-bootstrap interval, and the seeds won.",
+        "",
+        f"| dataset | algo | settings | seeds | {column} | 95% CI | wins | differences |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for p in paired:
+        diffs = ", ".join(f"{d:+.1f}" for d in p["differences"])
+        lines.append(
+            f"| {p['dataset']} | {p['algo']} | {p['settings']} | {len(p['seeds'])} | "
+            f"{p['mean_difference']:+.1f} | [{p['ci_low']:+.1f}, {p['ci_high']:+.1f}] | "
+            f"{p['wins']}/{len(p['seeds'])} | {diffs} |"
+        )
+    return lines

@@ -169,6 +169,8 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
         and "| hover-expert-v0 | cql | initial_temperature=1 | 2 |" in text
     )
     assert "### Paired with BC" in text and "| hover-expert-v0 | cql | initial_temperature=0.5 | 1 |" in text
+    # no 10%-BC runs here: nothing pairs with the better of BC and 10%-BC, and the page has no such table
+    assert "### Paired with the better of BC and 10%-BC" not in text
     assert "![curves_hover-expert-v0](figures/curves_hover-expert-v0.png)" in text
     assert (report.parent / "figures" / "curves_hover-expert-v0.png").exists()
     assert "droneoffline train --algo cql --dataset hover-expert-v0 --seed 1 --steps 6" in text
