@@ -151,7 +151,7 @@ def write_report(
     lines += _paired_section(
         paired_table(runs, "bc,bc-10"),
         "Paired with the better of BC and 10%-BC",
-        "the better of plain BC's and 10%-BC's (CORL's filtered BC), seed by seed,",
+        "the better of plain BC's and 10%-BC's (CORL's filtered BC)",
         "minus best",
     )
     lines += ["", "## Learning curves", ""]
