@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from droneoffline import teachers
@@ -24,9 +26,11 @@ from droneoffline.teach import TeachConfig, teach
 runner = CliRunner()
 
 
-@pytest.fixture
-def teach_run(tmp_path: Path) -> Path:
-    run = tmp_path / "teach"
+@pytest.fixture(scope="module")
+def finished_teach_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One short teach run for the module (about 40 s); tests get copies of it."""
+    torch.set_num_threads(1)
+    run = tmp_path_factory.mktemp("teach") / "run"
     cfg = TeachConfig.resolve(
         "hover",
         steps=900,
@@ -38,6 +42,12 @@ def teach_run(tmp_path: Path) -> Path:
     )
     teach(cfg, run)
     return run
+
+
+@pytest.fixture
+def teach_run(finished_teach_run: Path, tmp_path: Path) -> Path:
+    """A test's own copy of the finished run (exports cache checkpoint scores in it)."""
+    return Path(shutil.copytree(finished_teach_run, tmp_path / "teach"))
 
 
 def test_pick_medium_takes_the_first_in_range_else_the_nearest_40() -> None:
