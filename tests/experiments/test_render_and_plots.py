@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from scipy import stats
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
@@ -52,6 +53,26 @@ def test_iqm_and_its_bootstrap_interval() -> None:
     assert iqm(values) == pytest.approx(np.mean([10.0, 15.0, 20.0, 25.0]))
     lo, hi = bootstrap_ci(values)
     assert lo <= iqm(values) <= hi
+
+
+@pytest.mark.parametrize("stat", ["iqm", "mean"])
+def test_the_bootstrap_reduces_all_resamples_at_once_to_the_interval_of_one_at_a_time(stat: str) -> None:
+    one_at_a_time = {"iqm": lambda x: float(stats.trim_mean(x, 0.25)), "mean": lambda x: float(np.mean(x))}[
+        stat
+    ]
+    rng = np.random.default_rng(7)
+    for size in (2, 3, 5, 10):
+        values = rng.normal(20.0, 8.0, size)
+        slow = stats.bootstrap(
+            (values,),
+            one_at_a_time,
+            n_resamples=2000,
+            method="percentile",
+            vectorized=False,
+            rng=np.random.default_rng(0),
+        ).confidence_interval
+        fast = bootstrap_ci(values) if stat == "iqm" else bootstrap_ci(values, stat=np.mean)
+        assert fast == (slow.low, slow.high)
 
 
 def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
