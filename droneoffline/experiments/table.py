@@ -1,23 +1,32 @@
 """The reference table's plan (``benchmarks/table.toml``) and how much of it the finished runs cover.
 
 A plan names groups of datasets and algorithms, each to be run at the plan's seeds on its
-preset; a group with ``aggregate = true`` asks for the algorithms with the teacher's episodes
-aggregated into the data (BC as the paper runs it, CQL as ADV-CQL at advice weight 0). The
-results page shows, per dataset and column, the seeds finished, and what is left.
+preset, for the preset's number of updates (or the plan's ``steps``); a group with
+``aggregate = true`` asks for BC or CQL with the teacher's episodes aggregated into the data as
+ADV-CQL aggregates them (BC as the paper runs it, CQL as ADV-CQL at advice weight 0). A run
+counts in a cell only with its algorithm's default settings (the aggregation aside, in an
+aggregating column). The results page shows, per dataset and column, the seeds finished, and
+what is left.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from droneoffline.algos import registry
+from droneoffline.algos.aggregation import DEFAULT_TEACHER
 from droneoffline.data.ids import parse_dataset_id
 from droneoffline.errors import DroneOfflineError
 from droneoffline.experiments.plots import ResultsError, Run, is_plain
+
+#: the algorithms an ``aggregate = true`` group may name, and the settings of their aggregation
+AGGREGATING = ("bc", "cql")
+_AGGREGATION = ("teacher", "aggregate_every", "aggregate_episodes", "aggregate_from")
 
 
 @dataclass(frozen=True)
@@ -36,6 +45,8 @@ class Column:
 class TablePlan:
     seeds: tuple[int, ...]
     preset: str
+    #: updates a run must have made to count; None: the preset's for the run's task
+    steps: int | None
     #: the (dataset, column) cells in the plan's order
     cells: tuple[tuple[str, Column], ...]
 
@@ -52,7 +63,7 @@ def load_plan(path: Path) -> TablePlan:
     """Read a plan; anything malformed is a :class:`ResultsError` naming the file."""
     try:
         raw: dict[str, Any] = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as err:
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
         raise ResultsError(f"table plan {path} is unreadable: {err}") from None
 
     def bad(what: str) -> ResultsError:
@@ -62,26 +73,45 @@ def load_plan(path: Path) -> TablePlan:
     if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
         raise bad("`seeds` must be a list of seeds, e.g. [0, 1, 2]")
     preset = raw.get("preset", "cpu")
+    if preset not in registry.PRESETS:
+        raise bad(f"unknown preset {preset!r}; valid: {', '.join(registry.PRESETS)}")
+    steps = raw.get("steps")
+    if steps is not None and (not isinstance(steps, int) or isinstance(steps, bool) or steps < 1):
+        raise bad("`steps`, where given, must be a positive number of updates")
     groups = raw.get("group")
     if not isinstance(groups, list) or not groups:
         raise bad("no [[group]] of datasets and algos")
     cells: list[tuple[str, Column]] = []
     for k, group in enumerate(groups, 1):
-        datasets, algos = group.get("datasets"), group.get("algos")
-        if not isinstance(datasets, list) or not datasets or not isinstance(algos, list) or not algos:
-            raise bad(f"group {k} needs `datasets` and `algos` lists")
-        for algo in algos:
-            try:
-                registry.get(str(algo), offline=True)
-            except DroneOfflineError as err:
-                raise bad(f"group {k}: {err}") from None
-        for dataset in datasets:
-            try:
-                alias = parse_dataset_id(str(dataset)).alias
-            except DroneOfflineError as err:
-                raise bad(f"group {k}: {err}") from None
-            cells += [(alias, Column(str(a), bool(group.get("aggregate", False)))) for a in algos]
-    return TablePlan(tuple(sorted(set(seeds))), str(preset), tuple(dict.fromkeys(cells)))
+        cells += _group_cells(k, group, bad)
+    return TablePlan(tuple(sorted(set(seeds))), str(preset), steps, tuple(dict.fromkeys(cells)))
+
+
+def _group_cells(k: int, group: Any, bad: Callable[[str], ResultsError]) -> list[tuple[str, Column]]:
+    """The cells of the plan's ``k``-th group; a malformed group is ``bad``'s error."""
+    cells: list[tuple[str, Column]] = []
+    if not isinstance(group, dict):
+        raise bad(f"group {k} is not a table of `datasets` and `algos`")
+    datasets, algos = group.get("datasets"), group.get("algos")
+    if not isinstance(datasets, list) or not datasets or not isinstance(algos, list) or not algos:
+        raise bad(f"group {k} needs `datasets` and `algos` lists")
+    aggregate = group.get("aggregate", False)
+    if not isinstance(aggregate, bool):
+        raise bad(f"group {k}: `aggregate` must be true or false")
+    for algo in algos:
+        try:
+            registry.get(str(algo), offline=True)
+        except DroneOfflineError as err:
+            raise bad(f"group {k}: {err}") from None
+        if aggregate and algo not in AGGREGATING:
+            raise bad(f"group {k}: only {' and '.join(AGGREGATING)} run with aggregation here, not {algo!r}")
+    for dataset in datasets:
+        try:
+            alias = parse_dataset_id(str(dataset)).alias
+        except DroneOfflineError as err:
+            raise bad(f"group {k}: {err}") from None
+        cells += [(alias, Column(str(a), aggregate)) for a in algos]
+    return cells
 
 
 def _alias(dataset: str) -> str | None:
@@ -91,21 +121,31 @@ def _alias(dataset: str) -> str | None:
         return None  # an online run's env, not a dataset
 
 
-def _column_of(run: Run) -> Column | None:
+def _column_of(run: Run, preset: str) -> Column | None:
     if is_plain(run):
         return Column(run.algo)
-    if run.settings.get("aggregate_every") and run.algo in ("bc", "cql"):
-        return Column(run.algo, aggregate=True)
-    return None
+    if run.algo not in AGGREGATING:
+        return None
+    # aggregating as ADV-CQL does on this preset (its live teacher, every and how many episodes)
+    adv = {**registry.get("adv-cql").defaults(preset), "teacher": DEFAULT_TEACHER}
+    if any(run.settings.get(k) != adv[k] for k in _AGGREGATION):
+        return None
+    own = registry.get(run.algo).defaults(preset)
+    rest = replace(run, settings={**run.settings, **{k: own[k] for k in _AGGREGATION if k in run.settings}})
+    return Column(run.algo, aggregate=True) if is_plain(rest) else None
 
 
 def coverage(plan: TablePlan, runs: list[Run]) -> dict[tuple[str, Column], list[Run]]:
-    """The finished runs of each cell: of its dataset, column and preset, at the plan's seeds."""
+    """The finished runs of each cell: of its dataset, column, preset and length, at the plan's seeds."""
     found: dict[tuple[str, Column], list[Run]] = {cell: [] for cell in plan.cells}
+    preset = registry.run_preset(plan.preset)
     for run in runs:
         if str(run.settings.get("preset", "cpu")) != plan.preset or run.seed not in plan.seeds:
             continue
-        column, alias = _column_of(run), _alias(run.dataset)
+        steps = plan.steps if plan.steps is not None else preset.steps_for(run.task)
+        if run.settings.get("steps") != steps:
+            continue
+        column, alias = _column_of(run, plan.preset), _alias(run.dataset)
         if column is not None and alias is not None and (alias, column) in found:
             found[(alias, column)].append(run)
     return found

@@ -17,6 +17,7 @@ runner = CliRunner()
 
 PLAN = """
 seeds = [0, 1, 2]
+steps = 4
 [[group]]
 datasets = ["hover-expert-v0"]
 algos = ["bc", "td3+bc"]
@@ -38,6 +39,10 @@ def test_the_page_opens_with_each_cells_finished_seeds(hover_expert: str, tmp_pa
     found = coverage(plan, find_runs(runs))
     assert sorted(r.seed for r in found[("hover-expert-v0", Column("bc"))]) == [0, 1]
     assert found[("hover-expert-v0", Column("td3+bc"))] == []
+    # without `steps` a cell wants the preset's 10,000 updates: these 4-update runs count nowhere
+    full = tmp_path / "full.toml"
+    full.write_text(PLAN.replace("steps = 4\n", ""))
+    assert all(not cell for cell in coverage(load_plan(full), find_runs(runs)).values())
 
     page = tmp_path / "page" / "results.md"
     made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--table", str(plan_file)])
@@ -57,6 +62,20 @@ def test_the_page_opens_with_each_cells_finished_seeds(hover_expert: str, tmp_pa
         ("seeds = [0, 1]\n", "no [[group]]"),
         ('seeds = [0]\n[[group]]\ndatasets = ["hover"]\nalgos = ["bc"]\n', "group 1"),
         ("seeds = [0\n", "unreadable"),
+        (
+            'seeds = [0]\npreset = "gpu"\n[[group]]\ndatasets = ["hover-expert-v0"]\nalgos = ["bc"]\n',
+            "unknown preset",
+        ),
+        ('seeds = [0]\nsteps = 0\n[[group]]\ndatasets = ["hover-expert-v0"]\nalgos = ["bc"]\n', "`steps`"),
+        ("seeds = [0]\ngroup = [1]\n", "group 1 is not a table"),
+        (
+            'seeds = [0]\n[[group]]\ndatasets = ["hover-expert-v0"]\nalgos = ["iql"]\naggregate = true\n',
+            "only bc and cql run with aggregation",
+        ),
+        (
+            'seeds = [0]\n[[group]]\ndatasets = ["hover-expert-v0"]\nalgos = ["bc"]\naggregate = "false"\n',
+            "`aggregate` must be true or false",
+        ),
     ],
 )
 def test_a_bad_plan_is_one_line(plan: str, message: str, tmp_path: Path) -> None:
@@ -70,3 +89,33 @@ def test_a_bad_plan_is_one_line(plan: str, message: str, tmp_path: Path) -> None
     )
     assert refused.exit_code == 2 and "table plan" in refused.stderr
     assert not (tmp_path / "page.md").exists()
+
+
+def test_a_plan_that_is_not_text_is_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "table.toml"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
+    with pytest.raises(ResultsError, match="unreadable"):
+        load_plan(path)
+
+
+def test_the_aggregation_column_takes_bc_aggregating_as_adv_cql_does_and_nothing_else(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    runs = tmp_path / "runs"
+    short = dict(steps=4, eval_every=2, eval_episodes=1)
+    as_adv_cql = {"teacher": "pid:std=0.1", "aggregate_every": 2000}
+    variants = {
+        "paper-bc": as_adv_cql,  # the column's run (4 updates: it never reaches an aggregation)
+        "fewer-episodes": {**as_adv_cql, "aggregate_episodes": 3},
+        "other-teacher": {**as_adv_cql, "teacher": "pid"},
+    }
+    for seed, (name, settings) in enumerate(variants.items()):
+        cfg = RunConfig.resolve("bc", hover_expert, seed=seed, settings=settings, **short)  # type: ignore[arg-type]
+        train(cfg, runs / name / "bc" / f"seed-{seed}")
+    plan_file = tmp_path / "table.toml"
+    plan_file.write_text(PLAN.replace('"bc", "td3+bc"', '"bc"') + "aggregate = true\n")
+    found = coverage(load_plan(plan_file), find_runs(runs))
+    assert [r.path.parent.parent.name for r in found[("hover-expert-v0", Column("bc", aggregate=True))]] == [
+        "paper-bc"
+    ]
+    assert found[("hover-expert-v0", Column("bc", aggregate=True))][0].seed == 0
