@@ -8,6 +8,7 @@ reward, and the episodes of a build are checked against the end flags as they ar
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,11 @@ class ReplayError(DroneOfflineError):
     """A replay file that is missing, malformed, or that does not replay as it was recorded."""
 
 
+#: what np.load raises on a file that is not a readable .npz: missing, truncated (not a zip),
+#: pickled (refused), a bare .npy array (no context manager), a member missing
+_UNREADABLE = (OSError, KeyError, ValueError, TypeError, AttributeError, zipfile.BadZipFile)
+
+
 def buffer_arrays(source: Path) -> dict[str, Any]:
     """A teach run's saved buffer (``checkpoint/buffer.npz``) as what a replay needs: actions,
     episode lengths, reset seeds, end flags; the episode in progress when the run ended is
@@ -33,7 +39,7 @@ def buffer_arrays(source: Path) -> dict[str, Any]:
             arrays = {k: z[k] for k in ("actions", "lengths", "seeds", "terminated", "truncated")}
             current = z["current_actions"]
             current_seed = int(z["current_seed"]) if len(current) else 0
-    except (OSError, KeyError, ValueError) as err:
+    except _UNREADABLE as err:
         raise ReplayError(f"the run's buffer {source} is unreadable: {err}") from None
     if len(current):
         arrays["actions"] = np.concatenate([arrays["actions"], current])
@@ -63,7 +69,7 @@ def replay_episodes(
         with np.load(path) as z:
             actions, lengths, seeds = z["actions"], z["lengths"], z["seeds"]
             terminated = z["terminated"]
-    except (OSError, KeyError, ValueError) as err:
+    except _UNREADABLE as err:
         raise ReplayError(f"replay file {path} is unreadable: {err}") from None
     if int(lengths.sum()) != len(actions):
         raise ReplayError(
