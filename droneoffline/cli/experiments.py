@@ -90,7 +90,7 @@ def plot(
 
 
 def _print_results(rows: list[dict[str, Any]], baseline: str | None) -> None:
-    # as wide as the longest dataset name (flythrugate-medium-replay-v0 is 28), a space after it
+    # as wide as the longest dataset name (flythrugate-medium-replay-v0 is 28), two spaces after it
     name = max([26, *(len(str(r["dataset"])) + 2 for r in rows)])
     head = (
         f"{'dataset':<{name}}{'algo':<10}{'seeds':>6}{'mean':>8}{'std':>7}{'IQM':>8}{'95% CI':>17}"

@@ -3,7 +3,9 @@
 ``droneoffline.data.learned.export`` writes one recipe per kind of the run (medium, medium-replay,
 the held medium-replay cut, full-replay, medium-expert) under ``datasets/``; a recipe's comment
 says how its cut was chosen, its description is what the dataset card shows. The committed
-recipes of the shipped runs regenerate byte-identical from their records.
+recipes of every named run (a record that names its datasets) regenerate byte-identical from
+its record; the first runs' recipes (hover, zigzag, takeoff) were written before recipes named
+a run's settings and stay as they were.
 """
 
 from __future__ import annotations
