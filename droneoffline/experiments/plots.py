@@ -171,6 +171,8 @@ def bootstrap_ci(
     one resample at a time, about 300 times faster. One value has no spread to resample: its
     interval is the value itself.
     """
+    if stat is iqm:  # the public IQM reduces one sample; this is the same statistic over an axis
+        stat = _iqm_along
     v = np.asarray(values, dtype=float)
     if len(v) < 2 or np.all(v == v[0]):
         one = float(stat(v, axis=-1))

@@ -53,6 +53,7 @@ def test_iqm_and_its_bootstrap_interval() -> None:
     assert iqm(values) == pytest.approx(np.mean([10.0, 15.0, 20.0, 25.0]))
     lo, hi = bootstrap_ci(values)
     assert lo <= iqm(values) <= hi
+    assert bootstrap_ci(values, stat=iqm) == (lo, hi)  # the public IQM names the same statistic
 
 
 @pytest.mark.parametrize("stat", ["iqm", "mean"])
