@@ -9,9 +9,9 @@ import re
 import gymnasium as gym
 
 from droneoffline import envs
-from droneoffline.envs import base, physics
+from droneoffline.envs import base, observation, physics
 
-#: what each of the 24 observation values is, in order (their divisors are base.OBS_SCALE)
+#: what each of the 24 observation values is, in order (their divisors are observation.OBS_SCALE)
 OBS_NAMES = (
     *("x", "y", "z"),
     *("qx", "qy", "qz", "qw"),
@@ -39,11 +39,11 @@ def _markdown(doc: str) -> str:
 
 
 def observation_table() -> str:
-    assert len(OBS_NAMES) == base.KIN_DIM == len(base.OBS_SCALE)
+    assert len(OBS_NAMES) == observation.KIN_DIM == len(observation.OBS_SCALE)
     rows = ["| index | value | divided by | in `state20` |", "|---|---|---|---|"]
-    for i, (name, scale) in enumerate(zip(OBS_NAMES, base.OBS_SCALE, strict=True)):
+    for i, (name, scale) in enumerate(zip(OBS_NAMES, observation.OBS_SCALE, strict=True)):
         divisor = "pi" if math.isclose(scale, math.pi) else f"{scale:g}"
-        rows.append(f"| {i} | {name} | {divisor} | {'yes' if i < base.STATE20_DIM else 'no'} |")
+        rows.append(f"| {i} | {name} | {divisor} | {'yes' if i < observation.STATE20_DIM else 'no'} |")
     return "\n".join(rows)
 
 
@@ -99,7 +99,7 @@ def task_page(task: str, gif: str | None, gif_note: str) -> str:
         "## Observation layout",
         "",
         '`obs_mode="kin"` gives all 24 values, float32, each divided by its scale '
-        '(`droneoffline.envs.base.OBS_SCALE`) and clipped to [-1, 1]; `obs_mode="state20"` the first 20.',
+        '(`droneoffline.envs.observation.OBS_SCALE`) and clipped to [-1, 1]; `obs_mode="state20"` the first 20.',
         "",
         observation_table(),
         "",

@@ -7,12 +7,21 @@ error output. Imported first by ``droneoffline.envs``, so later ``import pybulle
 from __future__ import annotations
 
 import ctypes
+import importlib.util
 import os
 import sys
 
 
 def import_pybullet_quietly() -> None:
+    """Import pybullet with its banner silenced; where it is not installed, do nothing (the
+    teachers, the algorithms and their updates need no PyBullet; making an env then fails)."""
     if "pybullet" in sys.modules:
+        return
+    try:
+        installed = importlib.util.find_spec("pybullet") is not None
+    except (ImportError, ValueError):
+        installed = False
+    if not installed:
         return
     try:
         fd = sys.stderr.fileno()

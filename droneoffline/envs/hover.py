@@ -24,7 +24,7 @@ class HoverEnv(DroneEnv):
 
     ## Observation Space
     ``Box(-1, 1, (24,), float32)`` (``obs_mode="kin"``) or the first 20 values
-    (``"state20"``); see ``droneoffline.envs.base.OBS_SCALE``.
+    (``"state20"``); see ``droneoffline.envs.observation.OBS_SCALE``.
 
     ## Rewards
     ``exp(-2 * d)``, d the distance to (0, 0, 1).

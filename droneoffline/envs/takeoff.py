@@ -26,7 +26,7 @@ class TakeoffEnv(DroneEnv):
     ``Box(-1, 1, (24,), float32)`` with ``obs_mode="kin"``: position (3), quaternion (4),
     roll/pitch/yaw (3), linear velocity (3), angular velocity (3), last action (4), target
     minus position (3) and fraction of episode time left (1), each divided by
-    ``droneoffline.envs.base.OBS_SCALE`` and clipped. ``obs_mode="state20"`` gives the first 20.
+    ``droneoffline.envs.observation.OBS_SCALE`` and clipped. ``obs_mode="state20"`` gives the first 20.
 
     ## Rewards
     ``exp(-2 * |z - 1|)`` every step, in (0, 1].

@@ -26,7 +26,7 @@ class ZigZagEnv(DroneEnv):
 
     ## Observation Space
     ``Box(-1, 1, (24,), float32)`` (``obs_mode="kin"``) or the first 20 values
-    (``"state20"``); see ``droneoffline.envs.base.OBS_SCALE``.
+    (``"state20"``); see ``droneoffline.envs.observation.OBS_SCALE``.
 
     ## Rewards
     ``exp(-2 * d)``, d the distance to the current waypoint.

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from droneoffline.envs import physics
-from droneoffline.envs.base import KIN_DIM, OBS_SCALE
+from droneoffline.envs.observation import KIN_DIM, OBS_SCALE
 from droneoffline.teachers.base import GaussianTeacher, as_batch
 
 # Observation slices of the "kin" layout (see droneoffline.envs.base).
