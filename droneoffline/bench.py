@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import tempfile
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pybullet as p
-import pybullet_data
 
 from droneoffline import envs
 from droneoffline.algos import load_d3rlpy, registry
@@ -19,11 +18,12 @@ from droneoffline.data.collect import default_workers
 from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_arrays
 from droneoffline.data.storage import minari_root
 from droneoffline.envs import physics
-from droneoffline.envs.base import urdf_path
+from droneoffline.errors import DroneOfflineError
 from droneoffline.experiments.sweep import SweepOptions, plan, run_sweep
+from droneoffline.files import write_with
 from droneoffline.runs import RunConfig
 from droneoffline.teachers import PIDTeacher
-from droneoffline.train import build_for, train
+from droneoffline.train import build_for, check_device, train
 
 
 def bench_env(task: str = "hover", steps: int = 20_000, seed: int = 0) -> dict[str, Any]:
@@ -74,6 +74,11 @@ def bench_env(task: str = "hover", steps: int = 20_000, seed: int = 0) -> dict[s
 
 def _bare_pybullet_loop(steps: int) -> float:
     """Control steps per second of a loop making only the env's PyBullet calls, for comparison."""
+    import pybullet as p  # noqa: PLC0415  (only the env benchmarks need PyBullet; a GPU machine may lack it)
+    import pybullet_data  # noqa: PLC0415
+
+    from droneoffline.envs.base import urdf_path  # noqa: PLC0415
+
     c = p.connect(p.DIRECT)
     try:
         p.setGravity(0, 0, -physics.GRAVITY, physicsClientId=c)
@@ -136,14 +141,42 @@ def bench_collect(task: str = "hover", episodes: int = 200, workers: int | None 
     }
 
 
-def _bench_buffer(episodes: int = 20) -> Any:
+def bench_buffer_arrays(episodes: int = 20) -> dict[str, np.ndarray]:
+    """The data ``bench train`` samples its batches from: hover episodes of the PID teacher."""
+    return episodes_to_arrays(collect_episodes("hover", "pid:std=0.1", episodes, seed=0, workers=1))
 
-    eps = collect_episodes("hover", "pid:std=0.1", episodes, seed=0, workers=1)
-    return arrays_to_replay_buffer(episodes_to_arrays(eps))
+
+def save_bench_buffer(path: Path) -> int:
+    """Write :func:`bench_buffer_arrays` to ``path`` (``.npz``), for a machine without PyBullet
+    to time updates on (``bench train --buffer``); returns the transitions written."""
+    arrays = bench_buffer_arrays()
+
+    def write(tmp: Path) -> None:
+        with tmp.open("wb") as f:
+            np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
+
+    write_with(path, write)
+    return len(arrays["actions"])
+
+
+def _bench_buffer(path: Path | None) -> Any:
+    if path is None:
+        return arrays_to_replay_buffer(bench_buffer_arrays())
+    try:
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, TypeError, AttributeError, zipfile.BadZipFile) as err:
+        raise DroneOfflineError(f"bench buffer {path} is unreadable: {err}") from None
+    missing = {"observations", "actions", "rewards", "terminals", "timeouts"} - set(arrays)
+    if missing:
+        raise DroneOfflineError(
+            f"bench buffer {path} lacks {', '.join(sorted(missing))}: make it with --save-buffer"
+        )
+    return arrays_to_replay_buffer(arrays)
 
 
 def _round_robin_updates_per_s(
-    algos: dict[str, Any], buffer: Any, counts: dict[str, int], rounds: int = 4
+    algos: dict[str, Any], buffer: Any, counts: dict[str, int], rounds: int = 4, sync: Any = None
 ) -> dict[str, float]:
     """Updates per second of each algorithm, timed in turns so that drifts of a noisy machine
     (frequency, other load) fall on all of them alike and their ratios stay fair."""
@@ -158,38 +191,65 @@ def _round_robin_updates_per_s(
     for r in range(rounds):
         for name, algo in algos.items():
             share = batches[name][r::rounds]
+            if sync:
+                sync()  # a GPU's queued work is not this algorithm's
             start = time.perf_counter()
             for batch in share:
                 algo.update(batch)
+            if sync:
+                sync()
             elapsed[name] += time.perf_counter() - start
             done[name] += len(share)
     return {name: done[name] / elapsed[name] for name in algos}
 
 
-def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0) -> list[dict[str, Any]]:
-    """Updates per second of BC, CQL, ADV-CQL, TD3+BC, IQL and SAC on each preset's networks (one thread).
+#: what ``bench train`` times, in order ("stock-cql": d3rlpy's own CQL, for the ratio)
+TRAIN_ALGOS = ("bc", "cql", "adv-cql", "td3+bc", "iql", "sac")
+
+
+def bench_train(
+    presets: tuple[str, ...] = ("cpu", "paper"),
+    scale: float = 1.0,
+    *,
+    algos: tuple[str, ...] = TRAIN_ALGOS,
+    device: str = "cpu:0",
+    buffer: Path | None = None,
+) -> list[dict[str, Any]]:
+    """Updates per second of ``algos`` on each preset's networks (one thread), on ``device``.
 
     ADV-CQL's update includes the live PID teacher query and the posterior step. Stock
     d3rlpy CQL is ``CQLConfig()`` with only the networks and the batch size of the preset
-    (its own defaults otherwise: 10 sampled actions, learned temperature). Batches are
-    sampled before timing, so the figures are the updates alone, and the algorithms are
-    timed in turns (four rounds) so that their ratios come from the same conditions.
+    (its own defaults otherwise: 10 sampled actions, learned temperature), timed where CQL is.
+    Batches are sampled before timing, so the figures are the updates alone, and the
+    algorithms are timed in turns (four rounds) so that their ratios come from the same
+    conditions; on a GPU each turn waits for the device before and after. ``buffer``: the
+    data's arrays saved by :func:`save_bench_buffer` (default: collected here, with PyBullet).
     """
     import torch  # noqa: PLC0415  (torch: slow to import)
     from d3rlpy.models.encoders import VectorEncoderFactory  # noqa: PLC0415  (torch: slow to import)
 
     d3rlpy = load_d3rlpy()
+    unknown = [a for a in algos if a not in TRAIN_ALGOS]
+    if unknown or not algos:
+        raise DroneOfflineError(
+            f"bench train times {', '.join(TRAIN_ALGOS)}; not {', '.join(unknown) or 'none'}"
+        )
+    device = check_device(device)
+    on_gpu = device.startswith("cuda")
+    where = {"device": device} | ({"gpu": torch.cuda.get_device_name(device)} if on_gpu else {})
+    sync = torch.cuda.synchronize if on_gpu else None
 
     torch.set_num_threads(1)
-    buffer = _bench_buffer()
+    data = _bench_buffer(buffer)
     rows: list[dict[str, Any]] = []
     counts = {
         "cpu": {"bc": 300, "cql": 40, "adv-cql": 40, "td3+bc": 100, "iql": 100, "sac": 60, "stock-cql": 40},
         "paper": {"bc": 30, "cql": 4, "adv-cql": 4, "td3+bc": 8, "iql": 8, "sac": 6, "stock-cql": 4},
     }
+    timed = (*algos, "stock-cql") if "cql" in algos else algos
     for name in presets:
-        algos: dict[str, Any] = {}
-        for algo_name in ("bc", "cql", "adv-cql", "td3+bc", "iql", "sac", "stock-cql"):
+        made: dict[str, Any] = {}
+        for algo_name in timed:
             d3rlpy.seed(0)
             if algo_name == "stock-cql":
                 encoder = VectorEncoderFactory(hidden_units=list(HIDDEN_UNITS[name]))
@@ -197,36 +257,36 @@ def bench_train(presets: tuple[str, ...] = ("cpu", "paper"), scale: float = 1.0)
                     batch_size=BATCH_SIZE[name],
                     actor_encoder_factory=encoder,
                     critic_encoder_factory=encoder,
-                ).create()
+                ).create(device=device)
             else:
-                algo = registry.get(algo_name).make_config(name, {}, {}).create()
-            build_for(algo, buffer)
+                algo = registry.get(algo_name).make_config(name, {}, {}).create(device=device)
+            build_for(algo, data)
             if algo_name == "adv-cql":
                 algo.attach_teacher(PIDTeacher())
-            algos[algo_name] = algo
-        n = {k: max(4, int(v * scale)) for k, v in counts[name].items()}
-        speeds = _round_robin_updates_per_s(algos, buffer, n)
-        for algo_name in ("bc", "cql", "adv-cql", "td3+bc", "iql", "sac"):
+            made[algo_name] = algo
+        n = {k: max(4, int(v * scale)) for k, v in counts[name].items() if k in made}
+        speeds = _round_robin_updates_per_s(made, data, n, sync=sync)
+        for algo_name in algos:
             rows.append(
                 {
                     "bench": "train",
                     "algo": algo_name,
                     "preset": name,
-                    "batch_size": algos[algo_name].config.batch_size,
+                    **where,
+                    "batch_size": made[algo_name].config.batch_size,
                     "hidden_units": list(HIDDEN_UNITS[name]),
                     "updates": n[algo_name],
                     "updates_per_s": round(speeds[algo_name], 2),
                 }
             )
-        rows.append(
-            {
-                "bench": "train",
-                "preset": name,
-                "adv_cql_over_cql": round(speeds["cql"] / speeds["adv-cql"], 3),
-                "cql_over_stock_d3rlpy": round(speeds["stock-cql"] / speeds["cql"], 3),
-                "stock_d3rlpy_cql_updates_per_s": round(speeds["stock-cql"], 2),
-            }
-        )
+        ratios: dict[str, Any] = {}
+        if "cql" in speeds and "adv-cql" in speeds:
+            ratios["adv_cql_over_cql"] = round(speeds["cql"] / speeds["adv-cql"], 3)
+        if "cql" in speeds:
+            ratios["cql_over_stock_d3rlpy"] = round(speeds["stock-cql"] / speeds["cql"], 3)
+            ratios["stock_d3rlpy_cql_updates_per_s"] = round(speeds["stock-cql"], 2)
+        if ratios:
+            rows.append({"bench": "train", "preset": name, **where, **ratios})
     return rows
 
 

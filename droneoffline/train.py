@@ -48,9 +48,12 @@ def check_device(device: str) -> str:
     import torch  # noqa: PLC0415  (heavy)
 
     if device.startswith("cuda"):
+        number = device.partition(":")[2] or "0"
+        if device.partition(":")[0] != "cuda" or not number.isdigit():
+            raise TrainingError(f"unknown device {device!r}; valid: cpu, cuda:N")
         if not torch.cuda.is_available():
             raise TrainingError(f"device {device!r}: this torch has no CUDA (use --device cpu)")
-        index = int(device.partition(":")[2] or 0)
+        index = int(number)
         if index >= torch.cuda.device_count():
             raise TrainingError(f"device {device!r}: only {torch.cuda.device_count()} CUDA device(s) here")
     elif device.partition(":")[0] != "cpu":

@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from droneoffline.bench import bench_collect, bench_env, bench_sweep, bench_train
+from droneoffline.bench import (
+    TRAIN_ALGOS,
+    bench_collect,
+    bench_env,
+    bench_sweep,
+    bench_train,
+    save_bench_buffer,
+)
 from droneoffline.cli._common import quiet_d3rlpy, user_errors
+from droneoffline.errors import DroneOfflineError
 
 app = typer.Typer(
     help="Benchmarks: print what they timed on this machine, as JSON lines.", no_args_is_help=True
@@ -44,16 +53,47 @@ def train(
         list[str] | None, typer.Option(help="Preset(s) to time (default: cpu and paper).")
     ] = None,
     scale: Annotated[float, typer.Option(min=0.01, help="Multiply the number of timed updates.")] = 1.0,
+    algos: Annotated[
+        str, typer.Option(help="Algorithms to time, comma-separated (stock d3rlpy CQL comes with cql).")
+    ] = ",".join(TRAIN_ALGOS),
+    device: Annotated[str, typer.Option(help="cpu or cuda:N: where the updates run.")] = "cpu:0",
+    buffer: Annotated[
+        Path | None,
+        typer.Option(
+            help="Sample batches from this file (made by --save-buffer) instead of collecting "
+            "the data here: for a machine without PyBullet."
+        ),
+    ] = None,
+    save_buffer: Annotated[
+        Path | None,
+        typer.Option(help="Only write the data the batches come from to this .npz file, and stop."),
+    ] = None,
 ) -> None:
-    """Updates per second of BC, CQL, ADV-CQL and SAC, one torch thread; ADV-CQL and CQL time ratios."""
+    """Updates per second of BC, CQL, ADV-CQL, TD3+BC, IQL and SAC, one torch thread; ADV-CQL and CQL
+    time ratios. On a GPU (--device cuda:0) without PyBullet, time from a --buffer made here."""
     from droneoffline.algos import run_preset  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     with user_errors():
+        if save_buffer is not None:
+            if save_buffer.exists():
+                raise DroneOfflineError(f"{save_buffer} exists: give another --save-buffer path")
+            typer.echo(
+                json.dumps(
+                    {
+                        "bench": "buffer",
+                        "path": str(save_buffer),
+                        "transitions": save_bench_buffer(save_buffer),
+                    }
+                )
+            )
+            return
         names = tuple(preset or ("cpu", "paper"))
         for name in names:
             run_preset(name)
-        rows = bench_train(names, scale=scale)
+        rows = bench_train(
+            names, scale=scale, algos=tuple(a for a in algos.split(",") if a), device=device, buffer=buffer
+        )
     for row in rows:
         typer.echo(json.dumps(row))
 

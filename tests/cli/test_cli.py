@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -97,3 +98,72 @@ def test_bench_train_times_every_offline_baseline_and_sac() -> None:
     assert set(timed) == {"bc", "cql", "adv-cql", "td3+bc", "iql", "sac"}
     assert all(r["updates_per_s"] > 0 and r["preset"] == "cpu" for r in timed.values())
     assert rows[-1]["adv_cql_over_cql"] > 0
+
+
+_WITHOUT_PYBULLET = """
+import sys
+from importlib.abc import MetaPathFinder
+
+
+class NotInstalled(MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("pybullet", "pybullet_data", "pybullet_utils", "minari", "ray"):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return None
+
+
+sys.meta_path.insert(0, NotInstalled())
+sys.argv = ["droneoffline", *sys.argv[1:]]
+from droneoffline.cli import main
+
+main()
+"""
+
+
+def test_bench_train_times_from_a_saved_buffer_where_pybullet_minari_and_ray_are_not_installed(
+    tmp_path: Path,
+) -> None:
+    """What a GPU machine without PyBullet runs: the batches come from a file made here."""
+    saved = tmp_path / "bench-buffer.npz"
+    made = runner.invoke(app, ["bench", "train", "--save-buffer", str(saved)])
+    assert made.exit_code == 0, made.output
+    assert json.loads(made.stdout)["transitions"] == 4800 and saved.is_file()
+    again = runner.invoke(app, ["bench", "train", "--save-buffer", str(saved)])
+    assert again.exit_code == 2 and "exists" in again.stderr
+    script = tmp_path / "without.py"
+    script.write_text(_WITHOUT_PYBULLET)
+    args = [
+        "bench",
+        "train",
+        "--preset",
+        "cpu",
+        "--scale",
+        "0.05",
+        "--algos",
+        "bc,adv-cql",
+        "--buffer",
+        str(saved),
+    ]
+    done = subprocess.run(
+        [sys.executable, str(script), *args], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    rows = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+    assert [r["algo"] for r in rows if "algo" in r] == ["bc", "adv-cql"]
+    assert all(r["device"] == "cpu:0" and r["updates_per_s"] > 0 for r in rows if "algo" in r)
+    assert "adv_cql_over_cql" not in rows[-1]  # no CQL timed, no ratio to it
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--algos", "bc,dqn"], "not dqn"),
+        (["--device", "cuda:x"], "unknown device"),
+        (["--device", "tpu"], "unknown device"),
+        (["--buffer", "nowhere.npz"], "bench buffer nowhere.npz is unreadable"),
+    ],
+)
+def test_bench_train_bad_input_is_one_line(args: list[str], message: str) -> None:
+    result = runner.invoke(app, ["bench", "train", "--preset", "cpu", *args])
+    assert result.exit_code == 2 and message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
