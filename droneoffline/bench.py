@@ -75,9 +75,9 @@ def bench_env(task: str = "hover", steps: int = 20_000, seed: int = 0) -> dict[s
 def _bare_pybullet_loop(steps: int) -> float:
     """Control steps per second of a loop making only the env's PyBullet calls, for comparison."""
     import pybullet as p  # noqa: PLC0415  (only the env benchmarks need PyBullet; a GPU machine may lack it)
-    import pybullet_data  # noqa: PLC0415
+    import pybullet_data  # noqa: PLC0415  (the same)
 
-    from droneoffline.envs.base import urdf_path  # noqa: PLC0415
+    from droneoffline.envs.base import urdf_path  # noqa: PLC0415  (the same: the env module imports PyBullet)
 
     c = p.connect(p.DIRECT)
     try:

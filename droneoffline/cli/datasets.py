@@ -361,7 +361,7 @@ def from_teach(
     rewrites its own files; a name shipped from another run is refused.
     """
     from droneoffline.data.learned import export  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
-    from droneoffline.data.medium import MEDIUM_TARGET, range_words  # noqa: PLC0415
+    from droneoffline.data.medium import MEDIUM_TARGET, range_words  # noqa: PLC0415  (the same)
     from droneoffline.runs import RunConfig  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
