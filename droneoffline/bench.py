@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import tempfile
 import time
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +15,7 @@ from droneoffline.algos.networks import BATCH_SIZE, HIDDEN_UNITS
 from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset
 from droneoffline.data.collect import default_workers
 from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_arrays
+from droneoffline.data.replay import UNREADABLE_NPZ
 from droneoffline.data.storage import minari_root
 from droneoffline.envs import physics
 from droneoffline.errors import DroneOfflineError
@@ -165,7 +165,7 @@ def _bench_buffer(path: Path | None) -> Any:
     try:
         with np.load(path) as z:
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, TypeError, AttributeError, zipfile.BadZipFile) as err:
+    except UNREADABLE_NPZ as err:
         raise DroneOfflineError(f"bench buffer {path} is unreadable: {err}") from None
     missing = {"observations", "actions", "rewards", "terminals", "timeouts"} - set(arrays)
     if missing:

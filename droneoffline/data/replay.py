@@ -27,7 +27,7 @@ class ReplayError(DroneOfflineError):
 
 #: what np.load raises on a file that is not a readable .npz: missing, truncated (not a zip),
 #: pickled (refused), a bare .npy array (no context manager), a member missing
-_UNREADABLE = (OSError, KeyError, ValueError, TypeError, AttributeError, zipfile.BadZipFile)
+UNREADABLE_NPZ = (OSError, KeyError, ValueError, TypeError, AttributeError, zipfile.BadZipFile)
 
 
 def buffer_arrays(source: Path) -> dict[str, Any]:
@@ -39,7 +39,7 @@ def buffer_arrays(source: Path) -> dict[str, Any]:
             arrays = {k: z[k] for k in ("actions", "lengths", "seeds", "terminated", "truncated")}
             current = z["current_actions"]
             current_seed = int(z["current_seed"]) if len(current) else 0
-    except _UNREADABLE as err:
+    except UNREADABLE_NPZ as err:
         raise ReplayError(f"the run's buffer {source} is unreadable: {err}") from None
     if len(current):
         arrays["actions"] = np.concatenate([arrays["actions"], current])
@@ -69,7 +69,7 @@ def replay_episodes(
         with np.load(path) as z:
             actions, lengths, seeds = z["actions"], z["lengths"], z["seeds"]
             terminated = z["terminated"]
-    except _UNREADABLE as err:
+    except UNREADABLE_NPZ as err:
         raise ReplayError(f"replay file {path} is unreadable: {err}") from None
     if int(lengths.sum()) != len(actions):
         raise ReplayError(
