@@ -14,7 +14,7 @@ from droneoffline.algos import load_d3rlpy, registry
 from droneoffline.algos.networks import BATCH_SIZE, HIDDEN_UNITS
 from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset
 from droneoffline.data.collect import default_workers
-from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_arrays
+from droneoffline.data.convert import BUFFER_ARRAYS, arrays_to_replay_buffer, episodes_to_arrays
 from droneoffline.data.replay import UNREADABLE_NPZ
 from droneoffline.data.storage import minari_root
 from droneoffline.envs import physics
@@ -167,7 +167,7 @@ def _bench_buffer(path: Path | None) -> Any:
             arrays = {k: z[k] for k in z.files}
     except UNREADABLE_NPZ as err:
         raise DroneOfflineError(f"bench buffer {path} is unreadable: {err}") from None
-    missing = {"observations", "actions", "rewards", "terminals", "timeouts"} - set(arrays)
+    missing = set(BUFFER_ARRAYS) - set(arrays)
     if missing:
         raise DroneOfflineError(
             f"bench buffer {path} lacks {', '.join(sorted(missing))}: make it with --save-buffer"
@@ -225,10 +225,10 @@ def bench_train(
     conditions; on a GPU each turn waits for the device before and after. ``buffer``: the
     data's arrays saved by :func:`save_bench_buffer` (default: collected here, with PyBullet).
     """
+    d3rlpy = load_d3rlpy()  # first: it imports d3rlpy without the old gym's banner
     import torch  # noqa: PLC0415  (torch: slow to import)
     from d3rlpy.models.encoders import VectorEncoderFactory  # noqa: PLC0415  (torch: slow to import)
 
-    d3rlpy = load_d3rlpy()
     unknown = [a for a in algos if a not in TRAIN_ALGOS]
     if unknown or not algos:
         raise DroneOfflineError(

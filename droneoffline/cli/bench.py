@@ -78,6 +78,8 @@ def train(
         if save_buffer is not None:
             if save_buffer.exists():
                 raise DroneOfflineError(f"{save_buffer} exists: give another --save-buffer path")
+            if not save_buffer.parent.is_dir():
+                raise DroneOfflineError(f"no folder {save_buffer.parent} for --save-buffer {save_buffer}")
             typer.echo(
                 json.dumps(
                     {
@@ -92,7 +94,11 @@ def train(
         for name in names:
             run_preset(name)
         rows = bench_train(
-            names, scale=scale, algos=tuple(a for a in algos.split(",") if a), device=device, buffer=buffer
+            names,
+            scale=scale,
+            algos=tuple(dict.fromkeys(a.strip() for a in algos.split(",") if a.strip())),
+            device=device,
+            buffer=buffer,
         )
     for row in rows:
         typer.echo(json.dumps(row))

@@ -75,6 +75,10 @@ def to_replay_buffer(dataset: Any, observation_slice: slice | None = None) -> An
     return arrays_to_replay_buffer(to_arrays(dataset), observation_slice)
 
 
+#: the arrays :func:`arrays_to_replay_buffer` reads
+BUFFER_ARRAYS = ("observations", "actions", "rewards", "terminals", "timeouts")
+
+
 def arrays_to_replay_buffer(arrays: dict[str, np.ndarray], observation_slice: slice | None = None) -> Any:
     """A d3rlpy ``ReplayBuffer`` from :func:`episodes_to_arrays`'s arrays."""
     d3rlpy = heavy.d3rlpy()

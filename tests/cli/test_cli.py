@@ -148,10 +148,10 @@ def test_bench_train_times_from_a_saved_buffer_where_pybullet_minari_and_ray_are
         [sys.executable, str(script), *args], capture_output=True, text=True, timeout=300, check=False
     )
     assert done.returncode == 0, done.stderr
+    assert "Gym has been unmaintained" not in done.stderr  # d3rlpy's old-gym banner stays quiet
     rows = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
-    assert [r["algo"] for r in rows if "algo" in r] == ["bc", "adv-cql"]
-    assert all(r["device"] == "cpu:0" and r["updates_per_s"] > 0 for r in rows if "algo" in r)
-    assert "adv_cql_over_cql" not in rows[-1]  # no CQL timed, no ratio to it
+    assert [r.get("algo") for r in rows] == ["bc", "adv-cql"]  # no ratio row: no CQL was timed
+    assert all(r["device"] == "cpu:0" and r["updates_per_s"] > 0 for r in rows)
 
 
 @pytest.mark.parametrize(
@@ -160,7 +160,10 @@ def test_bench_train_times_from_a_saved_buffer_where_pybullet_minari_and_ray_are
         (["--algos", "bc,dqn"], "not dqn"),
         (["--device", "cuda:x"], "unknown device"),
         (["--device", "tpu"], "unknown device"),
+        (["--device", "cpu:x"], "unknown device"),
+        (["--device", "cuda:\u00b2"], "unknown device"),  # a digit to str.isdigit, not to int()
         (["--buffer", "nowhere.npz"], "bench buffer nowhere.npz is unreadable"),
+        (["--save-buffer", "nowhere/b.npz"], "no folder nowhere for --save-buffer"),
     ],
 )
 def test_bench_train_bad_input_is_one_line(args: list[str], message: str) -> None:
