@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 import time
 from collections.abc import Callable
@@ -47,17 +48,14 @@ def check_device(device: str) -> str:
     """``device`` if torch can use it here, else a :class:`TrainingError` in one line."""
     import torch  # noqa: PLC0415  (heavy)
 
-    if device.startswith("cuda"):
-        number = device.partition(":")[2] or "0"
-        if device.partition(":")[0] != "cuda" or not number.isdigit():
-            raise TrainingError(f"unknown device {device!r}; valid: cpu, cuda:N")
+    form = re.fullmatch(r"(cpu|cuda)(?::([0-9]+))?", device, flags=re.ASCII)
+    if form is None:
+        raise TrainingError(f"unknown device {device!r}; valid: cpu, cpu:N, cuda, cuda:N")
+    if form.group(1) == "cuda":
         if not torch.cuda.is_available():
             raise TrainingError(f"device {device!r}: this torch has no CUDA (use --device cpu)")
-        index = int(number)
-        if index >= torch.cuda.device_count():
+        if int(form.group(2) or 0) >= torch.cuda.device_count():
             raise TrainingError(f"device {device!r}: only {torch.cuda.device_count()} CUDA device(s) here")
-    elif device.partition(":")[0] != "cpu":
-        raise TrainingError(f"unknown device {device!r}; valid: cpu, cuda:N")
     return device
 
 
