@@ -9,6 +9,7 @@ reward, and the episodes of a build are checked against the end flags as they ar
 from __future__ import annotations
 
 import zipfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -25,9 +26,19 @@ class ReplayError(DroneOfflineError):
     """A replay file that is missing, malformed, or that does not replay as it was recorded."""
 
 
-#: what np.load raises on a file that is not a readable .npz: missing, truncated (not a zip),
-#: pickled (refused), a bare .npy array (no context manager), a member missing
-UNREADABLE_NPZ = (OSError, KeyError, ValueError, TypeError, AttributeError, zipfile.BadZipFile)
+#: what np.load raises on a file that is not a readable .npz: missing, empty (no data left),
+#: truncated (not a zip), pickled (refused), a bare .npy array (no context manager), a member
+#: missing, a compressed member whose bytes are damaged (zlib passes through zipfile unwrapped)
+UNREADABLE_NPZ = (
+    OSError,
+    EOFError,
+    KeyError,
+    ValueError,
+    TypeError,
+    AttributeError,
+    zipfile.BadZipFile,
+    zlib.error,
+)
 
 
 def buffer_arrays(source: Path) -> dict[str, Any]:

@@ -24,10 +24,18 @@ def _good(path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("broken", ["truncated", "npy", "member missing", "missing"])
+@pytest.mark.parametrize("broken", ["truncated", "empty", "damaged", "npy", "member missing", "missing"])
 def test_an_unreadable_buffer_or_replay_file_is_one_error_naming_it(broken: str, tmp_path: Path) -> None:
     path = tmp_path / "buffer.npz"
-    if broken == "truncated":
+    if broken == "empty":
+        path.write_bytes(b"")
+    elif broken == "damaged":  # bytes of a compressed member overwritten: zlib's own error
+        actions = np.random.default_rng(0).normal(size=(2000, 4)).astype(np.float32)
+        np.savez_compressed(path, actions=actions)
+        data = bytearray(path.read_bytes())
+        data[200:264] = b"\xff" * 64
+        path.write_bytes(bytes(data))
+    elif broken == "truncated":
         data = _good(tmp_path / "whole.npz").read_bytes()
         path.write_bytes(data[: len(data) // 2])
     elif broken == "npy":
