@@ -220,7 +220,8 @@ def sweep(
         Path | None,
         typer.Option(
             help="Copy each finished run's small files (config, metrics, evaluations, versions; no "
-            "model) here, in the same layout, e.g. benchmarks/cpu."
+            "model) here, in the same layout, e.g. benchmarks/cpu; runs already kept here are not "
+            "trained again, and another run's files here are never overwritten."
         ),
     ] = None,
     settings: dict[str, Any] | None = None,
@@ -232,8 +233,8 @@ def sweep(
     """
     from droneoffline.algos import run_preset  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.data import resolve  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
-    from droneoffline.experiments.keep import keep as keep_run  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.experiments.sweep import (  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+        Keep,
         SweepError,
         SweepOptions,
         parse_seeds,
@@ -280,11 +281,18 @@ def sweep(
             name = f"{result.get('dataset', result['task'])}/{result['algo']}/seed-{result['seed']}"
             shown = score if score is None else f"{score:.1f}"
             typer.echo(f"  [{count['done']}] {name}: normalised score {shown}{resumed}")
-            if keep is not None:
-                kept = keep_run(Path(str(result["run_dir"])), out, keep)
-                typer.echo(f"      kept {kept}")
+            if "kept" in result:
+                typer.echo(f"      kept {result['kept']}")
 
-        results = run_sweep(runs, options, address=address, num_cpus=num_cpus, on_result=report)
+        results = run_sweep(
+            runs,
+            options,
+            address=address,
+            num_cpus=num_cpus,
+            on_result=report,
+            keep=None if keep is None else Keep(out, keep),
+            on_kept=lambda copy: typer.echo(f"  kept {copy} (finished earlier)"),
+        )
     typer.echo(
         f"done: {len(results)} runs trained, {len(runs) - len(results)} already finished; "
         f"`droneoffline results {out}` for the table"

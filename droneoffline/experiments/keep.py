@@ -25,12 +25,38 @@ def is_finished(run_dir: Path, cfg: RunConfig) -> bool:
     return saved_step(run_dir) >= cfg.steps and has_final_evaluation(run_dir, cfg.steps)
 
 
+class KeepError(DroneOfflineError):
+    """A copy that would overwrite another run's files."""
+
+
+#: The files that tell one run from another: a run copied again (resumed, evaluated once more)
+#: has the same ones, a different run of the same name does not.
+IDENTITY_FILES = ("config.json", "metrics.csv")
+
+
+def conflict(run_dir: Path, target: Path) -> str | None:
+    """Why ``target`` cannot take a copy of ``run_dir``: it holds another run's files
+    (None: it holds nothing yet, or a copy of this very run)."""
+    for name in IDENTITY_FILES:
+        theirs, mine = target / name, run_dir / name
+        if theirs.is_file() and (not mine.is_file() or mine.read_bytes() != theirs.read_bytes()):
+            return (
+                f"{target} holds another run ({name} differs from {mine}): "
+                "remove it or keep into another folder"
+            )
+    return None
+
+
 def keep(run_dir: Path, runs_root: Path, dest: Path) -> Path:
     """Copy one run's small files to ``dest``, at its path under ``runs_root``; returns the copy.
 
-    Each file is written beside its place and renamed in, so a copy is never half-made.
+    Each file is written beside its place and renamed in, so a copy is never half-made. A
+    copy there of another run (other config or metrics) is never overwritten: :class:`KeepError`.
     """
     target = dest / run_dir.relative_to(runs_root)
+    why = conflict(run_dir, target)
+    if why:
+        raise KeepError(why)
     target.mkdir(parents=True, exist_ok=True)
     for name in SMALL_FILES:
         source = run_dir / name
@@ -44,8 +70,11 @@ def _copy(source: Path, tmp: Path) -> None:
 
 
 def keep_finished(runs_root: Path, dest: Path) -> list[Path]:
-    """Every finished run under ``runs_root`` (a folder with a config.json), copied to ``dest``."""
-    kept = []
+    """Every finished run under ``runs_root`` (a folder with a config.json), copied to ``dest``.
+
+    Nothing is copied where any copy would overwrite another run's files (:class:`KeepError`).
+    """
+    finished = []
     for config in sorted(runs_root.rglob("config.json")):
         run_dir = config.parent
         if dest.resolve() in run_dir.resolve().parents:
@@ -55,5 +84,9 @@ def keep_finished(runs_root: Path, dest: Path) -> list[Path]:
         except DroneOfflineError:  # not an offline run's config (a teach run has its own)
             continue
         if is_finished(run_dir, cfg):
-            kept.append(keep(run_dir, runs_root, dest))
-    return kept
+            finished.append(run_dir)
+    for run_dir in finished:
+        why = conflict(run_dir, dest / run_dir.relative_to(runs_root))
+        if why:
+            raise KeepError(f"{why}; nothing was copied")
+    return [keep(run_dir, runs_root, dest) for run_dir in finished]

@@ -1,7 +1,9 @@
 """Sweeps over tasks x algorithms x seeds, each run a Ray task: a local instance or a cluster.
 
 Run directories are ``OUT/<task>/<algo>/seed-<seed>``, so a sweep that is started again
-skips the runs that finished and resumes the ones that were interrupted.
+skips the runs that finished and resumes the ones that were interrupted. A sweep that keeps
+its runs' small files elsewhere (``--keep benchmarks/cpu``) also skips the runs already kept
+there, so a fresh out folder never trains a committed seed again.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from droneoffline.evaluate import (
     has_final_evaluation,
     save_evaluation,
 )
+from droneoffline.experiments.keep import conflict
+from droneoffline.experiments.keep import keep as keep_run
 from droneoffline.runs import RunConfig, checkpoint_dir, saved_step
 from droneoffline.train import default_device, train_or_resume
 
@@ -177,33 +181,76 @@ def finished(run_dir: Path, steps: int, final_episodes: int = 0) -> bool:
     return not final_episodes or has_final_evaluation(run_dir, steps, final_episodes)
 
 
+@dataclass(frozen=True)
+class Keep:
+    """Where a sweep copies each finished run's small files: ``into``, at the run's path under ``out``."""
+
+    out: Path
+    into: Path
+
+    def copy_of(self, run: PlannedRun) -> Path:
+        return self.into / run.run_dir.relative_to(self.out)
+
+
+def _other_settings(run_dir: Path, cfg: Any, instead: str) -> str | None:
+    """How the run in ``run_dir`` was made differently from ``cfg`` (None: no run there, or the same).
+
+    A setting an older config.json lacks counts as the default it was made with.
+    """
+    path = run_dir / "config.json"
+    if not path.exists():
+        return None
+    try:
+        saved = RunConfig.from_json(json.loads(path.read_text()))
+    except (OSError, ValueError, TypeError, KeyError):
+        raise SweepError(f"{path} is not a run config: remove {run_dir} or {instead}") from None
+    mine, theirs = _checked(cfg), _checked(saved)
+    diff = [
+        f"{k}={theirs.get(k)!r} (this sweep: {mine.get(k)!r})"
+        for k in mine.keys() | theirs.keys()
+        if mine.get(k) != theirs.get(k)
+    ]
+    return ", ".join(sorted(diff)) or None
+
+
 def check_existing(runs: list[PlannedRun], configs: list[Any]) -> None:
     """Refuse a sweep whose out folder holds a run of the same name made with other settings.
 
-    Resuming such a run would train it to its own settings and mix it into the results. A
-    setting an older config.json lacks counts as the default it was made with.
+    Resuming such a run would train it to its own settings and mix it into the results.
     """
 
     for run, cfg in zip(runs, configs, strict=True):
-        path = run.run_dir / "config.json"
-        if not path.exists():
-            continue
-        try:
-            saved = RunConfig.from_json(json.loads(path.read_text()))
-        except (OSError, ValueError, TypeError, KeyError):
-            raise SweepError(
-                f"{path} is not a run config: remove {run.run_dir} or use another --out"
-            ) from None
-        mine, theirs = _checked(cfg), _checked(saved)
-        diff = [
-            f"{k}={theirs.get(k)!r} (this sweep: {mine.get(k)!r})"
-            for k in mine.keys() | theirs.keys()
-            if mine.get(k) != theirs.get(k)
-        ]
+        diff = _other_settings(run.run_dir, cfg, "use another --out")
         if diff:
-            raise SweepError(
-                f"{run.run_dir} was made with {', '.join(sorted(diff))}: remove it or use another --out"
-            )
+            raise SweepError(f"{run.run_dir} was made with {diff}: remove it or use another --out")
+
+
+def check_kept(runs: list[PlannedRun], configs: list[Any], keep: Keep, final_episodes: int) -> set[Path]:
+    """The run folders whose copy under ``keep.into`` is finished already: nothing to train or keep.
+
+    A finished copy has an evaluation of the final model (on ``final_episodes`` episodes, where
+    not 0). Anything there that keeping would overwrite stops the sweep before a run starts: a
+    copy made with other settings, an unfinished copy, or a finished copy of another run than
+    the one of the same name in the out folder.
+    """
+    done = set()
+    for run, cfg in zip(runs, configs, strict=True):
+        copy = keep.copy_of(run)
+        diff = _other_settings(copy, cfg, "keep into another folder")
+        if diff:
+            raise SweepError(f"{copy} was made with {diff}: remove it or keep into another folder")
+        if not (copy / "config.json").exists():
+            continue
+        copy_done = has_final_evaluation(copy, cfg.steps, final_episodes or None)
+        if copy_done and not finished(run.run_dir, cfg.steps, final_episodes):
+            done.add(run.run_dir)  # kept earlier; what the out folder holds of it is not trained on
+            continue
+        why = conflict(run.run_dir, copy)
+        if why:
+            raise SweepError(why)
+        if copy_done:
+            done.add(run.run_dir)
+    return done
 
 
 def _checked(cfg: Any) -> dict[str, Any]:
@@ -251,6 +298,26 @@ def _train_one(
     }
 
 
+def _to_train(
+    runs: list[PlannedRun], options: SweepOptions, keep: Keep | None, on_kept: Callable[[Path], None] | None
+) -> list[tuple[PlannedRun, Any]]:
+    """The runs still to train, with their configs; finished runs not yet kept are kept here."""
+    configs = resolve_configs(runs, options)
+    check_existing(runs, configs)
+    kept = check_kept(runs, configs, keep, options.final_episodes) if keep is not None else set()
+    todo = []
+    for r, c in zip(runs, configs, strict=True):
+        if r.run_dir in kept:
+            continue
+        if not finished(r.run_dir, c.steps, options.final_episodes):
+            todo.append((r, c))
+        elif keep is not None:
+            copy = keep_run(r.run_dir, keep.out, keep.into)
+            if on_kept:
+                on_kept(copy)
+    return todo
+
+
 #: How often a run whose worker process died is started again (it resumes from its checkpoint).
 WORKER_RETRIES = 3
 
@@ -262,10 +329,15 @@ def run_sweep(
     address: str | None = None,
     num_cpus: int | None = None,
     on_result: Callable[[dict[str, Any]], None] | None = None,
+    keep: Keep | None = None,
+    on_kept: Callable[[Path], None] | None = None,
 ) -> list[dict]:
     """Run the unfinished runs as Ray tasks (one CPU each) and return their results as they finish.
 
-    Every run's config is resolved (and checked against the runs already there) first.
+    Every run's config is resolved (and checked against the runs already there, and the copies
+    already kept) first. With ``keep``, each run's small files are copied there as it finishes
+    (its result's ``kept``); runs finished earlier but not yet kept are copied before any run
+    starts (``on_kept`` hears of each), and runs already kept are not trained again.
     """
     try:
         import ray  # noqa: PLC0415  (an optional extra)
@@ -273,13 +345,7 @@ def run_sweep(
         raise SweepError(
             "sweeps run on Ray, which is not installed: pip install 'droneoffline[ray]'"
         ) from None
-    configs = resolve_configs(runs, options)
-    check_existing(runs, configs)
-    todo = [
-        (r, c)
-        for r, c in zip(runs, configs, strict=True)
-        if not finished(r.run_dir, c.steps, options.final_episodes)
-    ]
+    todo = _to_train(runs, options, keep, on_kept)
     if not todo:
         return []
     env_vars = {k: os.environ[k] for k in ("MINARI_DATASETS_PATH",) if k in os.environ}
@@ -319,6 +385,8 @@ def run_sweep(
                         f"{run.run_dir}: its worker died {WORKER_RETRIES + 1} times ({type(err).__name__}); "
                         "run the sweep again to resume it"
                     ) from None
+                if keep is not None:
+                    result["kept"] = str(keep_run(Path(str(result["run_dir"])), keep.out, keep.into))
                 results.append(result)
                 if on_result:
                     on_result(result)

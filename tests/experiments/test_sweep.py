@@ -176,3 +176,47 @@ def test_a_sweep_over_datasets_evaluates_every_final_model_before_it_counts_as_f
     assert both.exit_code == 2 and "give --tasks or --datasets" in both.stderr
     exp = runner.invoke(app, [*args[:4], "exp-cql", *args[5:]])
     assert exp.exit_code == 2 and "exp-cql with --datasets" in exp.stderr
+
+
+def test_a_sweep_that_keeps_its_runs_never_trains_or_overwrites_what_is_kept(tmp_path: Path) -> None:
+    make_dataset("hover-expert-v0", episodes=1)
+    kept = tmp_path / "kept"
+    args = ["sweep", "--datasets", "hover-expert-v0", "--algos", "bc", "--seeds", "0-1", "--steps", "2"]
+    args += ["--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "1", "--num-cpus", "1"]
+    args += ["--keep", str(kept)]
+    first = runner.invoke(app, [*args, "--out", str(tmp_path / "one")])
+    assert first.exit_code == 0, first.output
+    assert "done: 2 runs trained" in first.stdout and first.stdout.count("      kept ") == 2
+    copies = {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()}
+    assert {p.name for p in copies} == {"config.json", "metrics.csv", "evaluations.json", "versions.json"}
+
+    # a fresh out folder: the kept seeds are not trained again, and nothing there changes
+    fresh = runner.invoke(app, [*args, "--out", str(tmp_path / "two")])
+    assert fresh.exit_code == 0, fresh.output
+    assert "done: 0 runs trained, 2 already finished" in fresh.stdout
+    assert not (tmp_path / "two" / "hover-expert-v0").exists()
+    assert {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()} == copies
+
+    # kept runs made with other settings stop the sweep before anything runs
+    other = runner.invoke(app, [*args[:8], "3", *args[9:], "--out", str(tmp_path / "three")])
+    assert other.exit_code == 2
+    assert "was made with steps=2 (this sweep: 3): remove it or keep into another folder" in other.stderr
+    assert not (tmp_path / "three").exists()
+
+    # a run finished in the out folder but never kept (the sweep stopped before it) is kept now
+    seed1 = kept / "hover-expert-v0" / "bc" / "seed-1"
+    for path in seed1.iterdir():
+        path.unlink()
+    later = runner.invoke(app, [*args, "--out", str(tmp_path / "one")])
+    assert later.exit_code == 0 and "(finished earlier)" in later.stdout, later.output
+    assert {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()} == copies
+
+    # another run's files under the same name are never overwritten, by a sweep or by `keep`
+    metrics = kept / "hover-expert-v0" / "bc" / "seed-0" / "metrics.csv"
+    metrics.write_bytes(copies[metrics] + b"9,9\n")
+    (seed1 / "metrics.csv").unlink()
+    clash = runner.invoke(app, [*args, "--out", str(tmp_path / "one")])
+    assert clash.exit_code == 2 and "holds another run (metrics.csv differs" in clash.stderr
+    command = runner.invoke(app, ["keep", str(tmp_path / "one"), "--into", str(kept)])
+    assert command.exit_code == 2 and "nothing was copied" in command.stderr
+    assert metrics.read_bytes() == copies[metrics] + b"9,9\n" and not (seed1 / "metrics.csv").exists()
