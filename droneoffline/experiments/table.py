@@ -19,14 +19,16 @@ from pathlib import Path
 from typing import Any
 
 from droneoffline.algos import registry
-from droneoffline.algos.aggregation import DEFAULT_TEACHER
+from droneoffline.algos.aggregation import AGGREGATION_SETTINGS, DEFAULT_TEACHER
 from droneoffline.data.ids import parse_dataset_id
 from droneoffline.errors import DroneOfflineError
 from droneoffline.experiments.plots import ResultsError, Run, is_plain
 
 #: the algorithms an ``aggregate = true`` group may name, and the settings of their aggregation
 AGGREGATING = ("bc", "cql")
-_AGGREGATION = ("teacher", "aggregate_every", "aggregate_episodes", "aggregate_from")
+_AGGREGATION = tuple(s.name for s in AGGREGATION_SETTINGS)
+#: where the commands the page prints train the runs, before they are kept in the page's folder
+RUNS_OUT = Path("runs/table")
 
 
 @dataclass(frozen=True)
@@ -45,7 +47,7 @@ class Column:
 class TablePlan:
     seeds: tuple[int, ...]
     preset: str
-    #: updates a run must have made to count; None: the preset's for the run's task
+    #: the updates a run must be configured for to count (exactly); None: the preset's for its task
     steps: int | None
     #: the (dataset, column) cells in the plan's order
     cells: tuple[tuple[str, Column], ...]
@@ -151,9 +153,54 @@ def coverage(plan: TablePlan, runs: list[Run]) -> dict[tuple[str, Column], list[
     return found
 
 
-def coverage_section(plan: TablePlan, runs: list[Run], source: Path) -> list[str]:
+def _seeds_text(seeds: tuple[int, ...]) -> str:
+    contiguous = len(seeds) > 2 and seeds == tuple(range(seeds[0], seeds[-1] + 1))
+    return f"{seeds[0]}-{seeds[-1]}" if contiguous else ",".join(map(str, seeds))
+
+
+def _option(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def sweep_commands(plan: TablePlan, done: dict[tuple[str, Column], int], keep: Path) -> list[str]:
+    """The sweeps that finish the table: one per set of columns missing runs on the same datasets.
+
+    Each trains into :data:`RUNS_OUT` and keeps its runs in ``keep`` (aggregating columns: in
+    ``keep/aggregation``); a sweep skips the seeds kept there already, so each command can be
+    run as it stands, again after an interruption, or beside the others on another core.
+    """
+    want = len(plan.seeds)
+    missing: dict[Column, tuple[str, ...]] = {}
+    for column in plan.columns:
+        short = tuple(d for d in plan.datasets if (d, column) in done and done[(d, column)] < want)
+        if short:
+            missing[column] = short
+    grouped: dict[tuple[bool, tuple[str, ...]], list[str]] = {}
+    for column, datasets in missing.items():
+        grouped.setdefault((column.aggregate, datasets), []).append(column.algo)
+    commands = []
+    for (aggregate, datasets), algos in grouped.items():
+        words = ["droneoffline sweep", f"--datasets {','.join(datasets)}", f"--algos {','.join(algos)}"]
+        words.append(f"--seeds {_seeds_text(plan.seeds)}")
+        if plan.preset != "cpu":
+            words.append(f"--preset {plan.preset}")
+        if plan.steps is not None:
+            words.append(f"--steps {plan.steps}")
+        out, into = RUNS_OUT, keep
+        if aggregate:
+            adv = {**registry.get("adv-cql").defaults(plan.preset), "teacher": DEFAULT_TEACHER}
+            own = registry.get(algos[0]).defaults(plan.preset)
+            words += [f"{_option(k)} {adv[k]}" for k in _AGGREGATION if adv[k] != own.get(k)]
+            out, into = out / "aggregation", into / "aggregation"
+        words += [f"--out {out}", f"--keep {into}"]
+        commands.append(" ".join(words))
+    return commands
+
+
+def coverage_section(plan: TablePlan, runs: list[Run], source: Path, keep: Path) -> list[str]:
     """The page's section: a matrix of seeds done per cell, the cells complete, the runs left,
-    and their compute at the mean wall time of each column's finished runs."""
+    their compute at the mean wall time of each column's finished runs, and the sweeps that
+    run them, keeping them in ``keep``."""
     found = coverage(plan, runs)
     want = len(plan.seeds)
     done = {cell: len({r.seed for r in group}) for cell, group in found.items()}
@@ -195,7 +242,10 @@ def coverage_section(plan: TablePlan, runs: list[Run], source: Path) -> list[str
             "",
             f"The {left} runs left take {estimate}"
             + (f" (none finished yet of {', '.join(unknown)})" if unknown else "")
-            + "; `droneoffline sweep --datasets ... --algos ... --seeds ... --keep benchmarks/cpu` runs "
-            "them, skipping the finished ones.",
+            + f". These sweeps run them (one per core, say), skipping the seeds already kept in {keep}:",
+            "",
+            "```",
+            *sweep_commands(plan, done, keep),
+            "```",
         ]
     return [*lines, ""]

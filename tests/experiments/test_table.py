@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from droneoffline.cli import app
 from droneoffline.experiments.plots import ResultsError, find_runs
-from droneoffline.experiments.table import Column, coverage, load_plan
+from droneoffline.experiments.table import Column, coverage, load_plan, sweep_commands
 from droneoffline.runs import RunConfig
 from droneoffline.train import train
 
@@ -51,6 +51,12 @@ def test_the_page_opens_with_each_cells_finished_seeds(hover_expert: str, tmp_pa
     assert "| dataset | bc | td3+bc |" in text and "| hover-expert-v0 | 2/3 | 0/3 |" in text
     assert "0 of 2 cells are complete; 4 runs are left" in text
     assert "(none finished yet of td3+bc)" in text
+    # the one sweep that fills both cells, skipping the seeds kept in the page's folder
+    sweep = (
+        "droneoffline sweep --datasets hover-expert-v0 --algos bc,td3+bc --seeds 0-2 --steps 4 "
+        f"--out runs/table --keep {runs}"
+    )
+    assert f"skipping the seeds already kept in {runs}:\n\n```\n{sweep}\n```" in text
     assert text.index("## The reference table") < text.index("## Results")
 
 
@@ -119,3 +125,11 @@ def test_the_aggregation_column_takes_bc_aggregating_as_adv_cql_does_and_nothing
         "paper-bc"
     ]
     assert found[("hover-expert-v0", Column("bc", aggregate=True))][0].seed == 0
+    # its sweep asks for what ADV-CQL does that BC does not by default, and keeps the runs apart
+    done = {cell: len(group) for cell, group in found.items()}
+    assert sweep_commands(load_plan(plan_file), done, Path("kept")) == [
+        "droneoffline sweep --datasets hover-expert-v0 --algos bc --seeds 0-2 --steps 4 "
+        "--teacher pid:std=0.1 --aggregate-every 2000 --out runs/table/aggregation --keep kept/aggregation"
+    ]
+    done[("hover-expert-v0", Column("bc", aggregate=True))] = 3
+    assert sweep_commands(load_plan(plan_file), done, Path("kept")) == []  # nothing left, no sweep
