@@ -4,8 +4,9 @@
 the held medium-replay cut, full-replay, medium-expert) under ``datasets/``; a recipe's comment
 says how its cut was chosen, its description is what the dataset card shows. The committed
 recipes of every named run (a record that names its datasets) regenerate byte-identical from
-its record; the first runs' recipes (hover, zigzag, takeoff) were written before recipes named
-a run's settings and stay as they were.
+its record and medium-v2's episode count (which the record does not hold: it is what rolling
+out the medium checkpoint to 100,000 transitions took); the first runs' recipes (hover,
+zigzag, takeoff) were written before recipes named a run's settings and stay as they were.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ from droneoffline.envs import physics
 from droneoffline.envs.observation import KIN_DIM, OBS_SCALE
 from droneoffline.teachers.base import GaussianTeacher, as_batch
 
-# Observation slices of the "kin" layout (see droneoffline.envs.base).
+# Observation slices of the "kin" layout (see droneoffline.envs.observation).
 _RPY = slice(7, 10)
 _VEL = slice(10, 13)
 _ANGVEL = slice(13, 16)

@@ -107,11 +107,13 @@ def _named_records() -> list[Path]:
 
 
 @pytest.mark.parametrize("record_path", _named_records(), ids=lambda p: p.stem)
-def test_every_named_runs_committed_recipes_regenerate_byte_identical_from_its_record(
+def test_every_named_runs_committed_recipes_regenerate_byte_identical_from_its_record_and_episodes(
     record_path: Path, tmp_path: Path
 ) -> None:
     """What ``export`` would write from a shipped record is what the repository holds: the
-    recipes are the record's choices in words, not text edited since."""
+    recipes are the record's choices in words, not text edited since. The one figure the record
+    lacks, medium-v2's episode count, is read from its committed recipe, so this does not check
+    that figure (the dataset's checksum does: a build with another count hashes otherwise)."""
     repo = Path(__file__).resolve().parents[2]
     record = json.loads(record_path.read_text())
     ids = {role: parse_dataset_id(alias) for role, alias in record["datasets"].items()}
