@@ -20,6 +20,8 @@ from droneoffline.data.collect import default_workers
 from droneoffline.errors import DroneOfflineError
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from droneoffline.algos.registry import Algorithm, Setting
 
 PRESETS = ("cpu", "paper")
@@ -46,6 +48,43 @@ def user_errors(interrupted: str = "interrupted") -> Iterator[None]:
     except KeyboardInterrupt:
         typer.echo(interrupted, err=True)
         raise typer.Exit(EXIT_INTERRUPTED) from None
+
+
+class RunLog:
+    """What a long command prints, also appended to a log file, each line timestamped.
+
+    The file is made only once the command starts work (:meth:`start`): a command stopped by
+    bad input leaves no file behind. Lines said before are written then.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._held: list[str] = []
+        self._started = False
+
+    def say(self, line: str) -> None:
+        typer.echo(line)
+        if self._started:
+            self._append([line])
+        else:
+            self._held.append(line)
+
+    def start(self) -> None:
+        if not self._started:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._started = True
+            self._append(self._held)
+            self._held = []
+
+    def end(self, line: str) -> None:
+        """The last line (an error, an interruption), in the file only: it is printed elsewhere."""
+        if self._started:
+            self._append([line])
+
+    def _append(self, lines: list[str]) -> None:
+        stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+        with self.path.open("a") as f:
+            f.writelines(f"{stamp} {line}\n" for line in lines)
 
 
 @contextmanager

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from droneoffline.cli import _common as opt
-from droneoffline.cli._common import quiet_d3rlpy, user_errors
+from droneoffline.cli._common import RunLog, quiet_d3rlpy, user_errors
 from droneoffline.errors import DroneOfflineError
 
 if TYPE_CHECKING:
@@ -229,7 +231,8 @@ def sweep(
     """Every (task, algo, seed) as a Ray task; finished runs are skipped, interrupted ones resumed.
 
     Each algorithm takes the settings it uses and ignores the others; --set applies to every
-    algorithm whose config has the field.
+    algorithm whose config has the field. What it prints (each run's start, every evaluation
+    while it trains, its final score) is also appended to OUT/sweep.log, timestamped.
     """
     from droneoffline.algos import run_preset  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.data import resolve  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -244,7 +247,9 @@ def sweep(
     )
 
     quiet_d3rlpy()
-    with user_errors("interrupted: finished runs are kept; start the same sweep again to go on"):
+    log = RunLog(out / "sweep.log")
+    stopped = "interrupted: finished runs are kept; start the same sweep again to go on"
+    with user_errors(stopped), _logged_end(log, stopped):
         algo_list = [a for a in algos.split(",") if a]
         if bool(tasks) == bool(datasets):
             raise SweepError("give --tasks or --datasets (one of them)")
@@ -271,8 +276,19 @@ def sweep(
             overrides=list(overrides or []),
             final_episodes=final_episodes,
         )
-        typer.echo(f"sweep: {len(runs)} runs ({tasks or datasets} x {algos} x seeds {seeds}) into {out}")
+        log.say(f"sweep: {len(runs)} runs ({tasks or datasets} x {algos} x seeds {seeds}) into {out}")
         count = {"done": 0}
+
+        def named(run: Any) -> str:
+            return f"{run.dataset}/{run.algo}/seed-{run.seed}"
+
+        def started(run: Any, step: int) -> None:
+            log.start()
+            log.say(f"  {named(run)}: " + (f"resumes from update {step:,}" if step else "starts"))
+
+        def progress(run: Any, step: int, steps: int, score: float | None) -> None:
+            shown = "" if score is None else f", normalised score {score:.1f}"
+            log.say(f"  {named(run)}: update {step:,} of {steps:,}{shown}")
 
         def report(result: dict[str, object]) -> None:
             count["done"] += 1
@@ -280,9 +296,13 @@ def sweep(
             resumed = f" (resumed from update {result['resumed_from']})" if result.get("resumed") else ""
             name = f"{result.get('dataset', result['task'])}/{result['algo']}/seed-{result['seed']}"
             shown = score if score is None else f"{score:.1f}"
-            typer.echo(f"  [{count['done']}] {name}: normalised score {shown}{resumed}")
+            log.say(f"  [{count['done']}] {name}: finished, normalised score {shown}{resumed}")
             if "kept" in result:
-                typer.echo(f"      kept {result['kept']}")
+                log.say(f"      kept {result['kept']}")
+
+        def kept_earlier(copy: Path) -> None:
+            log.start()
+            log.say(f"  kept {copy} (finished earlier)")
 
         results = run_sweep(
             runs,
@@ -291,12 +311,27 @@ def sweep(
             num_cpus=num_cpus,
             on_result=report,
             keep=None if keep is None else Keep(out, keep),
-            on_kept=lambda copy: typer.echo(f"  kept {copy} (finished earlier)"),
+            on_kept=kept_earlier,
+            on_progress=progress,
+            on_start=started,
         )
-    typer.echo(
-        f"done: {len(results)} runs trained, {len(runs) - len(results)} already finished; "
-        f"`droneoffline results {out}` for the table"
-    )
+        log.say(
+            f"done: {len(results)} runs trained, {len(runs) - len(results)} already finished; "
+            f"`droneoffline results {out}` for the table"
+        )
+
+
+@contextmanager
+def _logged_end(log: RunLog, interrupted: str) -> Iterator[None]:
+    """An error or an interruption inside goes into the log as its last line, then on."""
+    try:
+        yield
+    except DroneOfflineError as err:
+        log.end(f"error: {err}")
+        raise
+    except KeyboardInterrupt:
+        log.end(interrupted)
+        raise
 
 
 def report(

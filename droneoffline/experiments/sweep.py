@@ -8,6 +8,7 @@ there, so a fresh out folder never trains a committed seed again.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 from collections.abc import Callable
@@ -318,36 +319,31 @@ def _to_train(
     return todo
 
 
-#: How often a run whose worker process died is started again (it resumes from its checkpoint).
-WORKER_RETRIES = 3
+#: Seconds between looks at the running runs' metrics.csv, for ``on_progress``.
+PROGRESS_EVERY_S = 30.0
 
 
-def run_sweep(
-    runs: list[PlannedRun],
-    options: SweepOptions,
-    *,
-    address: str | None = None,
-    num_cpus: int | None = None,
-    on_result: Callable[[dict[str, Any]], None] | None = None,
-    keep: Keep | None = None,
-    on_kept: Callable[[Path], None] | None = None,
-) -> list[dict]:
-    """Run the unfinished runs as Ray tasks (one CPU each) and return their results as they finish.
-
-    Every run's config is resolved (and checked against the runs already there, and the copies
-    already kept) first. With ``keep``, each run's small files are copied there as it finishes
-    (its result's ``kept``); runs finished earlier but not yet kept are copied before any run
-    starts (``on_kept`` hears of each), and runs already kept are not trained again.
-    """
+def progress_of(run_dir: Path) -> tuple[int, float | None]:
+    """The last evaluation a run wrote to its metrics.csv: its update and normalised score
+    ((0, None) before the first). A row still being written is not read."""
     try:
-        import ray  # noqa: PLC0415  (an optional extra)
-    except ImportError:
-        raise SweepError(
-            "sweeps run on Ray, which is not installed: pip install 'droneoffline[ray]'"
-        ) from None
-    todo = _to_train(runs, options, keep, on_kept)
-    if not todo:
-        return []
+        text = (run_dir / "metrics.csv").read_text()
+    except (OSError, UnicodeDecodeError):
+        return 0, None
+    lines = text.splitlines(keepends=True)
+    rows = list(csv.DictReader(line for line in lines if line.endswith("\n")))
+    if not rows:
+        return 0, None
+    try:
+        step = int(float(rows[-1].get("step") or 0))
+        score = float(rows[-1]["normalized_score"]) if rows[-1].get("normalized_score") else None
+    except (TypeError, ValueError):
+        return 0, None
+    return step, score
+
+
+def _start_ray(ray: Any, address: str | None, num_cpus: int | None) -> None:
+    """A local Ray instance of ``num_cpus`` CPUs, or the cluster at ``address`` (else one line)."""
     env_vars = {k: os.environ[k] for k in ("MINARI_DATASETS_PATH",) if k in os.environ}
     env_vars.update({"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})
     try:
@@ -362,6 +358,59 @@ def run_sweep(
             )
     except (ConnectionError, RuntimeError, ValueError) as err:
         raise SweepError(f"cannot start Ray{' at ' + address if address else ''}: {err}") from None
+
+
+def _report_progress(
+    running: dict[Any, PlannedRun],
+    seen: dict[Any, int],
+    steps: dict[Any, int],
+    on_progress: Callable[[PlannedRun, int, int, float | None], None],
+) -> None:
+    """``on_progress`` for each running run that has written an evaluation since it was last seen."""
+    for ref, run in running.items():
+        step, score = progress_of(run.run_dir)
+        if step > seen[ref]:
+            seen[ref] = step
+            on_progress(run, step, steps[ref], score)
+
+
+#: How often a run whose worker process died is started again (it resumes from its checkpoint).
+WORKER_RETRIES = 3
+
+
+def run_sweep(
+    runs: list[PlannedRun],
+    options: SweepOptions,
+    *,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    on_result: Callable[[dict[str, Any]], None] | None = None,
+    keep: Keep | None = None,
+    on_kept: Callable[[Path], None] | None = None,
+    on_progress: Callable[[PlannedRun, int, int, float | None], None] | None = None,
+    on_start: Callable[[PlannedRun, int], None] | None = None,
+) -> list[dict]:
+    """Run the unfinished runs as Ray tasks (one CPU each) and return their results as they finish.
+
+    Every run's config is resolved (and checked against the runs already there, and the copies
+    already kept) first. With ``keep``, each run's small files are copied there as it finishes
+    (its result's ``kept``); runs finished earlier but not yet kept are copied before any run
+    starts (``on_kept`` hears of each), and runs already kept are not trained again.
+    ``on_progress(run, update, updates, score)``: each new evaluation row of a running run's
+    metrics.csv, looked at every :data:`PROGRESS_EVERY_S` seconds (runs whose folder this
+    machine can read: on a cluster, those of its own node). ``on_start(run, update)``: each run
+    sent to Ray, with the update it resumes from (0: from the start).
+    """
+    try:
+        import ray  # noqa: PLC0415  (an optional extra)
+    except ImportError:
+        raise SweepError(
+            "sweeps run on Ray, which is not installed: pip install 'droneoffline[ray]'"
+        ) from None
+    todo = _to_train(runs, options, keep, on_kept)
+    if not todo:
+        return []
+    _start_ray(ray, address, num_cpus)
     try:
         # A task whose worker dies (killed, out of memory, its node lost) runs again and resumes
         # from its last checkpoint; an exception inside a run is not retried: it is reported.
@@ -370,9 +419,18 @@ def run_sweep(
             task.remote(c.to_json(), str(r.run_dir), c.algorithm, options.final_episodes): r for r, c in todo
         }
         pending_runs = dict(pending)
+        steps = {ref: c.steps for ref, (_, c) in zip(pending, todo, strict=True)}
+        seen = {ref: saved_step(run.run_dir) for ref, run in pending.items()}
+        for ref, run in pending.items():
+            if on_start:
+                on_start(run, seen[ref])
         results = []
+        timeout = PROGRESS_EVERY_S if on_progress else None
         while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=timeout)
+            if on_progress:
+                running = {r: run for r, run in pending.items() if r not in done}
+                _report_progress(running, seen, steps, on_progress)
             for ref in done:
                 pending.pop(ref)
                 try:

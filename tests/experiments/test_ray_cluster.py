@@ -151,7 +151,7 @@ def test_a_sweep_runs_on_an_existing_cluster_by_both_addresses_and_a_killed_work
             stdout, stderr = proc.communicate(timeout=300)
         assert proc.returncode == 0, stdout + stderr
         run = out / "hover-expert-v0" / "bc" / f"seed-{seed}"
-        assert f"hover-expert-v0/bc/seed-{seed}: normalised score" in stdout
+        assert f"hover-expert-v0/bc/seed-{seed}: finished, normalised score" in stdout
         assert json.loads((run / "state.json").read_text())["step"] == 200
         assert (run / "evaluations.json").is_file()
 
@@ -174,7 +174,8 @@ def test_a_sweep_runs_on_an_existing_cluster_by_both_addresses_and_a_killed_work
     os.kill(workers[0], signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=600)
     assert proc.returncode == 0, stdout + stderr
-    assert "hover-expert-v0/bc/seed-2: normalised score" in stdout and "(resumed from update" in stdout
+    assert "hover-expert-v0/bc/seed-2: finished, normalised score" in stdout
+    assert "(resumed from update" in stdout
     assert json.loads((run / "state.json").read_text())["step"] == 3000
     steps = [int(line.split(",")[0]) for line in (run / "metrics.csv").read_text().splitlines()[1:]]
     assert steps == list(range(100, 3001, 100))  # every evaluation once: none lost, none twice

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from conftest import make_dataset
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
-from droneoffline.experiments.sweep import SweepError, parse_seeds, plan
+from droneoffline.experiments.sweep import PlannedRun, SweepError, _report_progress, parse_seeds, plan
 
 runner = CliRunner()
 
@@ -187,6 +188,11 @@ def test_a_sweep_that_keeps_its_runs_never_trains_or_overwrites_what_is_kept(tmp
     first = runner.invoke(app, [*args, "--out", str(tmp_path / "one")])
     assert first.exit_code == 0, first.output
     assert "done: 2 runs trained" in first.stdout and first.stdout.count("      kept ") == 2
+    log = (tmp_path / "one" / "sweep.log").read_text().splitlines()
+    assert log[0].endswith("sweep: 2 runs (hover-expert-v0 x bc x seeds 0-1) into " + str(tmp_path / "one"))
+    assert sum(line.endswith("hover-expert-v0/bc/seed-1: starts") for line in log) == 1
+    assert sum("finished, normalised score" in line for line in log) == 2 and "done: 2 runs" in log[-1]
+    assert all(re.match(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d ", line) for line in log)  # each timestamped
     copies = {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()}
     assert {p.name for p in copies} == {"config.json", "metrics.csv", "evaluations.json", "versions.json"}
 
@@ -201,7 +207,7 @@ def test_a_sweep_that_keeps_its_runs_never_trains_or_overwrites_what_is_kept(tmp
     other = runner.invoke(app, [*args[:8], "3", *args[9:], "--out", str(tmp_path / "three")])
     assert other.exit_code == 2
     assert "was made with steps=2 (this sweep: 3): remove it or keep into another folder" in other.stderr
-    assert not (tmp_path / "three").exists()
+    assert not (tmp_path / "three").exists()  # no folder, no log: nothing started
 
     # a run finished in the out folder but never kept (the sweep stopped before it) is kept now
     seed1 = kept / "hover-expert-v0" / "bc" / "seed-1"
@@ -220,3 +226,30 @@ def test_a_sweep_that_keeps_its_runs_never_trains_or_overwrites_what_is_kept(tmp
     command = runner.invoke(app, ["keep", str(tmp_path / "one"), "--into", str(kept)])
     assert command.exit_code == 2 and "nothing was copied" in command.stderr
     assert metrics.read_bytes() == copies[metrics] + b"9,9\n" and not (seed1 / "metrics.csv").exists()
+
+
+def test_progress_reports_each_new_evaluation_row_once_and_never_a_row_being_written(tmp_path: Path) -> None:
+    run = PlannedRun("hover", "cql", 0, "hover-expert-v0", tmp_path / "run")
+    run.run_dir.mkdir()
+    metrics = run.run_dir / "metrics.csv"
+    heard: list[tuple[int, int, float | None]] = []
+
+    def look() -> None:
+        _report_progress({"ref": run}, seen, {"ref": 10000}, lambda r, s, n, x: heard.append((s, n, x)))
+
+    seen = {"ref": 0}
+    look()  # no metrics.csv yet
+    metrics.write_text("step,seconds,normalized_score\r\n1000,9.5,41.25\r\n")
+    look()
+    look()  # the same row again: nothing new
+    with metrics.open("a") as f:
+        f.write("2000,19.1,4")  # a row still being written
+    look()
+    with metrics.open("a") as f:
+        f.write("7.5\r\n")
+    look()
+    assert heard == [(1000, 10000, 41.25), (2000, 10000, 47.5)]
+    resumed = {"ref": 2000}  # a resumed run is heard from after the update it resumed from
+    seen = resumed
+    look()
+    assert len(heard) == 2
