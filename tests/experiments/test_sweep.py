@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import re
+import shutil
 import sys
 from pathlib import Path
 
@@ -154,78 +155,67 @@ def test_without_ray_the_sweep_says_how_to_install_it(
     assert "pip install 'droneoffline[ray]'" in result.stderr
 
 
-def test_a_sweep_over_datasets_evaluates_every_final_model_before_it_counts_as_finished(
+def test_a_sweep_over_datasets_evaluates_every_final_model_keeps_it_and_never_overwrites_a_kept_run(
     tmp_path: Path,
 ) -> None:
     make_dataset("hover-medium-v0", episodes=1)
     make_dataset("hover-expert-v0", episodes=1)
-    out = tmp_path / "sweep"
+    out, kept = tmp_path / "sweep", tmp_path / "kept"
     args = ["sweep", "--datasets", "hover-medium-v0,hover-expert-v0", "--algos", "bc", "--seeds", "0"]
     args += ["--steps", "2", "--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "2"]
-    args += ["--num-cpus", "1", "--out", str(out)]
-    result = runner.invoke(app, args)
+    args += ["--num-cpus", "1", "--keep", str(kept)]
+    result = runner.invoke(app, [*args, "--out", str(out)])
     assert result.exit_code == 0, result.output
     for alias in ("hover-medium-v0", "hover-expert-v0"):
         saved = json.loads((out / alias / "bc" / "seed-0" / "evaluations.json").read_text())
         assert [(e["episodes"], e["step"]) for e in saved] == [(2, 2)]
-    # a run whose evaluation was lost (killed during it) is evaluated again, not trained again
-    (out / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").unlink()
-    again = runner.invoke(app, args)
-    assert again.exit_code == 0 and "done: 1 runs trained, 1 already finished" in again.stdout
-    assert (out / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").exists()
-    both = runner.invoke(app, [*args, "--tasks", "hover"])
-    assert both.exit_code == 2 and "give --tasks or --datasets" in both.stderr
-    exp = runner.invoke(app, [*args[:4], "exp-cql", *args[5:]])
-    assert exp.exit_code == 2 and "exp-cql with --datasets" in exp.stderr
-
-
-def test_a_sweep_that_keeps_its_runs_never_trains_or_overwrites_what_is_kept(tmp_path: Path) -> None:
-    make_dataset("hover-expert-v0", episodes=1)
-    kept = tmp_path / "kept"
-    args = ["sweep", "--datasets", "hover-expert-v0", "--algos", "bc", "--seeds", "0-1", "--steps", "2"]
-    args += ["--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "1", "--num-cpus", "1"]
-    args += ["--keep", str(kept)]
-    first = runner.invoke(app, [*args, "--out", str(tmp_path / "one")])
-    assert first.exit_code == 0, first.output
-    assert "done: 2 runs trained" in first.stdout and first.stdout.count("      kept ") == 2
-    log = (tmp_path / "one" / "sweep.log").read_text().splitlines()
-    assert log[0].endswith("sweep: 2 runs (hover-expert-v0 x bc x seeds 0-1) into " + str(tmp_path / "one"))
-    assert sum(line.endswith("hover-expert-v0/bc/seed-1: starts") for line in log) == 1
-    assert sum("finished, normalised score" in line for line in log) == 2 and "done: 2 runs" in log[-1]
-    assert all(re.match(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d ", line) for line in log)  # each timestamped
+    assert result.stdout.count("      kept ") == 2
     copies = {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()}
     assert {p.name for p in copies} == {"config.json", "metrics.csv", "evaluations.json", "versions.json"}
+    log = (out / "sweep.log").read_text().splitlines()
+    assert log[0].endswith(f"sweep: 2 runs (hover-medium-v0,hover-expert-v0 x bc x seeds 0) into {out}")
+    assert sum(line.endswith("hover-expert-v0/bc/seed-0: starts") for line in log) == 1
+    assert sum("finished, normalised score" in line for line in log) == 2 and "done: 2 runs" in log[-1]
+    assert all(re.match(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d ", line) for line in log)  # each timestamped
 
-    # a fresh out folder: the kept seeds are not trained again, and nothing there changes
+    # a fresh out folder: the kept runs are not trained again, and nothing kept changes
     fresh = runner.invoke(app, [*args, "--out", str(tmp_path / "two")])
-    assert fresh.exit_code == 0, fresh.output
-    assert "done: 0 runs trained, 2 already finished" in fresh.stdout
+    assert fresh.exit_code == 0 and "done: 0 runs trained, 2 already finished" in fresh.stdout, fresh.output
     assert not (tmp_path / "two" / "hover-expert-v0").exists()
     assert {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()} == copies
-
     # kept runs made with other settings stop the sweep before anything runs
     other = runner.invoke(app, [*args[:8], "3", *args[9:], "--out", str(tmp_path / "three")])
     assert other.exit_code == 2
     assert "was made with steps=2 (this sweep: 3): remove it or keep into another folder" in other.stderr
     assert not (tmp_path / "three").exists()  # no folder, no log: nothing started
-
     # a run finished in the out folder but never kept (the sweep stopped before it) is kept now
-    seed1 = kept / "hover-expert-v0" / "bc" / "seed-1"
-    for path in seed1.iterdir():
+    medium = kept / "hover-medium-v0" / "bc" / "seed-0"
+    for path in medium.iterdir():
         path.unlink()
-    later = runner.invoke(app, [*args, "--out", str(tmp_path / "one")])
+    later = runner.invoke(app, [*args, "--out", str(out)])
     assert later.exit_code == 0 and "(finished earlier)" in later.stdout, later.output
     assert {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()} == copies
-
     # another run's files under the same name are never overwritten, by a sweep or by `keep`
     metrics = kept / "hover-expert-v0" / "bc" / "seed-0" / "metrics.csv"
     metrics.write_bytes(copies[metrics] + b"9,9\n")
-    (seed1 / "metrics.csv").unlink()
-    clash = runner.invoke(app, [*args, "--out", str(tmp_path / "one")])
+    (medium / "metrics.csv").unlink()
+    clash = runner.invoke(app, [*args, "--out", str(out)])
     assert clash.exit_code == 2 and "holds another run (metrics.csv differs" in clash.stderr
-    command = runner.invoke(app, ["keep", str(tmp_path / "one"), "--into", str(kept)])
+    command = runner.invoke(app, ["keep", str(out), "--into", str(kept)])
     assert command.exit_code == 2 and "nothing was copied" in command.stderr
-    assert metrics.read_bytes() == copies[metrics] + b"9,9\n" and not (seed1 / "metrics.csv").exists()
+    assert metrics.read_bytes() == copies[metrics] + b"9,9\n" and not (medium / "metrics.csv").exists()
+
+    # a run whose evaluation was lost (killed during it) is evaluated again, not trained again
+    shutil.rmtree(kept)
+    (out / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").unlink()
+    again = runner.invoke(app, [*args, "--out", str(out)])
+    assert again.exit_code == 0 and "done: 1 runs trained, 1 already finished" in again.stdout
+    assert (out / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").exists()
+    assert (kept / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").exists()
+    both = runner.invoke(app, [*args, "--tasks", "hover"])
+    assert both.exit_code == 2 and "give --tasks or --datasets" in both.stderr
+    exp = runner.invoke(app, [*args[:4], "exp-cql", *args[5:]])
+    assert exp.exit_code == 2 and "exp-cql with --datasets" in exp.stderr
 
 
 def test_progress_reports_each_new_evaluation_row_once_and_never_a_row_being_written(tmp_path: Path) -> None:
