@@ -54,6 +54,12 @@ def keep(run_dir: Path, runs_root: Path, dest: Path) -> Path:
     copy there of another run (other config or metrics) is never overwritten: :class:`KeepError`.
     """
     target = dest / run_dir.relative_to(runs_root)
+    absent = [name for name in IDENTITY_FILES if not (run_dir / name).is_file()]
+    if absent:
+        raise KeepError(
+            f"cannot keep {run_dir}: no {' or '.join(absent)} there (a sweep on a cluster keeps "
+            "only runs whose out folder this machine shares)"
+        )
     why = conflict(run_dir, target)
     if why:
         raise KeepError(why)

@@ -14,6 +14,7 @@ from conftest import make_dataset
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
+from droneoffline.experiments.keep import KeepError, keep
 from droneoffline.experiments.sweep import PlannedRun, SweepError, _report_progress, parse_seeds, plan
 
 runner = CliRunner()
@@ -243,3 +244,12 @@ def test_progress_reports_each_new_evaluation_row_once_and_never_a_row_being_wri
     seen = resumed
     look()
     assert len(heard) == 2
+
+
+def test_keep_refuses_a_run_folder_that_is_not_here_and_makes_nothing(tmp_path: Path) -> None:
+    """A cluster's run on another node leaves an empty folder on this one: nothing to keep."""
+    run_dir = tmp_path / "runs" / "hover-expert-v0" / "bc" / "seed-0"
+    run_dir.mkdir(parents=True)
+    with pytest.raises(KeepError, match=r"no config\.json or metrics\.csv there"):
+        keep(run_dir, tmp_path / "runs", tmp_path / "kept")
+    assert not (tmp_path / "kept").exists()
