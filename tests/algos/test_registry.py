@@ -56,7 +56,8 @@ def test_a_toy_algorithm_gets_train_sweep_results_and_algos_show(toy: Algorithm,
 
     out = tmp_path / "sweep"
     sweep = ["sweep", "--tasks", "hover", "--algos", "toy-bc", "--seeds", "0,1", "--steps", "2"]
-    sweep += ["--eval-every", "2", "--eval-episodes", "1", "--num-cpus", "1", "--out", str(out)]
+    sweep += ["--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "1", "--num-cpus", "1"]
+    sweep += ["--out", str(out)]
     swept = runner.invoke(app, [*sweep, "--toy-rate", "0.02"])
     assert swept.exit_code == 0, swept.output
     rows = [

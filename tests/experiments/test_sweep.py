@@ -45,6 +45,8 @@ def test_a_two_task_two_algo_two_seed_sweep_on_local_ray_and_its_resumption(tmp_
         "2",
         "--eval-episodes",
         "1",
+        "--final-episodes",
+        "1",
         "--num-cpus",
         "2",
         "--out",
@@ -74,7 +76,8 @@ def test_a_sweep_passes_the_algorithm_settings_to_every_run_and_checks_them(tmp_
     make_dataset("hover-medium-v0", episodes=2)
     out = tmp_path / "sweep"
     base = ["sweep", "--tasks", "hover", "--algos", "cql,adv-cql", "--seeds", "0", "--steps", "2"]
-    base += ["--eval-every", "2", "--eval-episodes", "1", "--num-cpus", "1", "--out", str(out)]
+    base += ["--eval-every", "2", "--eval-episodes", "1", "--final-episodes", "1", "--num-cpus", "1"]
+    base += ["--out", str(out)]
     typo = runner.invoke(app, [*base, "--aggregate-from", "teachr"])
     assert typo.exit_code == 2 and "--aggregate-from 'teachr' is not one of: teacher, dataset" in typo.stderr
     assert not out.exists()  # refused before any run started
