@@ -267,8 +267,8 @@ def test_a_run_that_stops_early_ends_there_and_counts_as_finished_in_results(
     # the stop rule (three evaluations in a row near the expert) loosened so that a short run meets it
     monkeypatch.setattr(teach_module, "STOP_WITHIN", 1000.0)
     out = tmp_path / "sac"
-    teach(_small(steps=3000), out)
-    assert json.loads((out / "finished.json").read_text()) == {"step": 900, "early_stop": True}
-    assert [r["step"] for r in _rows(out)] == ["300", "600", "900"]
+    teach(_small(steps=3000, eval_every=100, checkpoint_every=100), out)
+    assert json.loads((out / "finished.json").read_text()) == {"step": 300, "early_stop": True}
+    assert [r["step"] for r in _rows(out)] == ["100", "200", "300"]
     (run,) = find_runs(tmp_path)
-    assert (run.done, run.total, run.finished) == (900, 900, True)
+    assert (run.done, run.total, run.finished) == (300, 300, True)
