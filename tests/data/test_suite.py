@@ -342,6 +342,7 @@ def test_publish_without_the_hub_client_says_how_to_install_it(
     assert "pip install 'droneoffline[hub]'" in result.stderr
 
 
+@pytest.mark.slow  # a whole dataset rebuilt (45 s); the quick check: test_data.py, one worker against three
 def test_hover_downfall_rebuilds_to_its_recorded_hash_on_one_worker(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
