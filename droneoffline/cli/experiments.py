@@ -231,7 +231,7 @@ def sweep(
     """Every (task, algo, seed) as a Ray task; finished runs are skipped, interrupted ones resumed.
 
     Each algorithm takes the settings it uses and ignores the others; --set applies to every
-    algorithm whose config has the field. What it prints (each run's start, every evaluation
+    algorithm whose config has the field. What it prints (each run as it is queued, every evaluation
     while it trains, its final score) is also appended to OUT/sweep.log, timestamped.
     """
     from droneoffline.algos import run_preset  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -284,7 +284,7 @@ def sweep(
 
         def started(run: Any, step: int) -> None:
             log.start()
-            log.say(f"  {named(run)}: " + (f"resumes from update {step:,}" if step else "starts"))
+            log.say(f"  {named(run)}: queued" + (f", resumes from update {step:,}" if step else ""))
 
         def progress(run: Any, step: int, steps: int, score: float | None) -> None:
             shown = "" if score is None else f", normalised score {score:.1f}"

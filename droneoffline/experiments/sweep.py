@@ -399,7 +399,7 @@ def run_sweep(
     ``on_progress(run, update, updates, score)``: each new evaluation row of a running run's
     metrics.csv, looked at every :data:`PROGRESS_EVERY_S` seconds (runs whose folder this
     machine can read: on a cluster, those of its own node). ``on_start(run, update)``: each run
-    sent to Ray, with the update it resumes from (0: from the start).
+    sent to Ray (queued until a CPU is free), with the update it resumes from (0: none).
     """
     try:
         import ray  # noqa: PLC0415  (an optional extra)

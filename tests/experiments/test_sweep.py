@@ -178,7 +178,7 @@ def test_a_sweep_over_datasets_evaluates_every_final_model_keeps_it_and_never_ov
     assert {p.name for p in copies} == {"config.json", "metrics.csv", "evaluations.json", "versions.json"}
     log = (out / "sweep.log").read_text().splitlines()
     assert log[0].endswith(f"sweep: 2 runs (hover-medium-v0,hover-expert-v0 x bc x seeds 0) into {out}")
-    assert sum(line.endswith("hover-expert-v0/bc/seed-0: starts") for line in log) == 1
+    assert sum(line.endswith("hover-expert-v0/bc/seed-0: queued") for line in log) == 1
     assert sum("finished, normalised score" in line for line in log) == 2 and "done: 2 runs" in log[-1]
     assert all(re.match(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d ", line) for line in log)  # each timestamped
 
