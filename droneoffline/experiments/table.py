@@ -242,7 +242,8 @@ def coverage_section(plan: TablePlan, runs: list[Run], source: Path, keep: Path)
             "",
             f"The {left} runs left take {estimate}"
             + (f" (none finished yet of {', '.join(unknown)})" if unknown else "")
-            + f". These sweeps run them (one per core, say), skipping the seeds already kept in {keep}:",
+            + f". These sweeps run them, skipping the seeds already kept in {keep} (each takes every "
+            "core; with `--num-cpus 1` they run side by side, one a core):",
             "",
             "```",
             *sweep_commands(plan, done, keep),

@@ -56,7 +56,8 @@ def test_the_page_opens_with_each_cells_finished_seeds(hover_expert: str, tmp_pa
         "droneoffline sweep --datasets hover-expert-v0 --algos bc,td3+bc --seeds 0-2 --steps 4 "
         f"--out runs/table --keep {runs}"
     )
-    assert f"skipping the seeds already kept in {runs}:\n\n```\n{sweep}\n```" in text
+    assert f"skipping the seeds already kept in {runs} (each takes every core" in text
+    assert f"one a core):\n\n```\n{sweep}\n```" in text
     assert text.index("## The reference table") < text.index("## Results")
 
 
