@@ -299,6 +299,8 @@ def sweep(
             log.say(f"  [{count['done']}] {name}: finished, normalised score {shown}{resumed}")
             if "kept" in result:
                 log.say(f"      kept {result['kept']}")
+            if "not_kept" in result:
+                log.say(f"      not kept: {result['not_kept']}")
 
         def kept_earlier(copy: Path) -> None:
             log.start()

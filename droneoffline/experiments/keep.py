@@ -39,7 +39,12 @@ def conflict(run_dir: Path, target: Path) -> str | None:
     (None: it holds nothing yet, or a copy of this very run)."""
     for name in IDENTITY_FILES:
         theirs, mine = target / name, run_dir / name
-        if theirs.is_file() and (not mine.is_file() or mine.read_bytes() != theirs.read_bytes()):
+        if theirs.is_file() and not mine.is_file():
+            return (
+                f"{target} holds a run ({name}) where {run_dir} has none: "
+                "remove it or keep into another folder"
+            )
+        if theirs.is_file() and mine.read_bytes() != theirs.read_bytes():
             return (
                 f"{target} holds another run ({name} differs from {mine}): "
                 "remove it or keep into another folder"

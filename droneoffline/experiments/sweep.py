@@ -25,7 +25,7 @@ from droneoffline.evaluate import (
     has_final_evaluation,
     save_evaluation,
 )
-from droneoffline.experiments.keep import conflict
+from droneoffline.experiments.keep import KeepError, conflict
 from droneoffline.experiments.keep import keep as keep_run
 from droneoffline.runs import RunConfig, checkpoint_dir, saved_step
 from droneoffline.train import default_device, train_or_resume
@@ -229,10 +229,11 @@ def check_existing(runs: list[PlannedRun], configs: list[Any]) -> None:
 def check_kept(runs: list[PlannedRun], configs: list[Any], keep: Keep, final_episodes: int) -> set[Path]:
     """The run folders whose copy under ``keep.into`` is finished already: nothing to train or keep.
 
-    A finished copy has an evaluation of the final model (on ``final_episodes`` episodes, where
-    not 0). Anything there that keeping would overwrite stops the sweep before a run starts: a
-    copy made with other settings, an unfinished copy, or a finished copy of another run than
-    the one of the same name in the out folder.
+    A finished copy has an evaluation of the final model on ``final_episodes`` episodes (0: its
+    metrics reach the last update). Anything there that keeping would overwrite stops the sweep
+    before a run starts: a copy made with other settings, a copy without that evaluation, a
+    finished copy of another run than the one of the same name in the out folder, or another
+    run's metrics without a config.
     """
     done = set()
     for run, cfg in zip(runs, configs, strict=True):
@@ -240,16 +241,24 @@ def check_kept(runs: list[PlannedRun], configs: list[Any], keep: Keep, final_epi
         diff = _other_settings(copy, cfg, "keep into another folder")
         if diff:
             raise SweepError(f"{copy} was made with {diff}: remove it or keep into another folder")
-        if not (copy / "config.json").exists():
-            continue
-        copy_done = has_final_evaluation(copy, cfg.steps, final_episodes or None)
-        if copy_done and not finished(run.run_dir, cfg.steps, final_episodes):
-            done.add(run.run_dir)  # kept earlier; what the out folder holds of it is not trained on
-            continue
+        if (copy / "config.json").exists():
+            if final_episodes:
+                copy_done = has_final_evaluation(copy, cfg.steps, final_episodes)
+            else:
+                copy_done = any(step >= cfg.steps for step, _ in evaluations_of(copy))
+            if copy_done and not finished(run.run_dir, cfg.steps, final_episodes):
+                done.add(run.run_dir)  # kept earlier; what the out folder holds of it is not trained on
+                continue
+            if not copy_done and not (run.run_dir / "config.json").exists():
+                raise SweepError(
+                    f"{copy} holds this run without an evaluation of its final model on "
+                    f"{final_episodes} episodes, and {run.run_dir} has no run to replace it: remove "
+                    "the copy, keep into another folder, or give the sweep that copy's --final-episodes"
+                )
         why = conflict(run.run_dir, copy)
         if why:
             raise SweepError(why)
-        if copy_done:
+        if (copy / "config.json").exists() and copy_done:
             done.add(run.run_dir)
     return done
 
@@ -323,23 +332,41 @@ def _to_train(
 PROGRESS_EVERY_S = 30.0
 
 
-def progress_of(run_dir: Path) -> tuple[int, float | None]:
-    """The last evaluation a run wrote to its metrics.csv: its update and normalised score
-    ((0, None) before the first). A row still being written is not read."""
+def evaluations_of(run_dir: Path) -> list[tuple[int, float | None]]:
+    """Each evaluation a run has written to its metrics.csv: its update and normalised score
+    (none yet: an empty list). A row still being written, or one that does not parse, is left out."""
     try:
         text = (run_dir / "metrics.csv").read_text()
     except (OSError, UnicodeDecodeError):
-        return 0, None
+        return []
     lines = text.splitlines(keepends=True)
-    rows = list(csv.DictReader(line for line in lines if line.endswith("\n")))
-    if not rows:
-        return 0, None
+    found = []
+    for row in csv.DictReader(line for line in lines if line.endswith("\n")):
+        try:
+            score = float(row["normalized_score"]) if row.get("normalized_score") else None
+            found.append((int(float(row.get("step") or 0)), score))
+        except (TypeError, ValueError):
+            continue
+    return found
+
+
+def _result_of(ray: Any, ref: Any, run: PlannedRun, keep: Keep | None) -> dict[str, Any]:
+    """A finished Ray task's result, its run kept where ``keep`` (``kept``, or why not: ``not_kept``)."""
     try:
-        step = int(float(rows[-1].get("step") or 0))
-        score = float(rows[-1]["normalized_score"]) if rows[-1].get("normalized_score") else None
-    except (TypeError, ValueError):
-        return 0, None
-    return step, score
+        result: dict[str, Any] = ray.get(ref)
+    except ray.exceptions.RayTaskError as err:
+        raise SweepError(f"a run failed: {err.cause}") from None
+    except ray.exceptions.RayError as err:  # its worker died more often than retried
+        raise SweepError(
+            f"{run.run_dir}: its worker died {WORKER_RETRIES + 1} times ({type(err).__name__}); "
+            "run the sweep again to resume it"
+        ) from None
+    if keep is not None:
+        try:
+            result["kept"] = str(keep_run(Path(str(result["run_dir"])), keep.out, keep.into))
+        except KeepError as err:  # e.g. a cluster run whose folder is on another node
+            result["not_kept"] = str(err)
+    return result
 
 
 def _start_ray(ray: Any, address: str | None, num_cpus: int | None) -> None:
@@ -366,12 +393,12 @@ def _report_progress(
     steps: dict[Any, int],
     on_progress: Callable[[PlannedRun, int, int, float | None], None],
 ) -> None:
-    """``on_progress`` for each running run that has written an evaluation since it was last seen."""
+    """``on_progress`` for each evaluation a running run has written since it was last seen."""
     for ref, run in running.items():
-        step, score = progress_of(run.run_dir)
-        if step > seen[ref]:
-            seen[ref] = step
-            on_progress(run, step, steps[ref], score)
+        for step, score in evaluations_of(run.run_dir):
+            if step > seen[ref]:
+                seen[ref] = step
+                on_progress(run, step, steps[ref], score)
 
 
 #: How often a run whose worker process died is started again (it resumes from its checkpoint).
@@ -433,18 +460,7 @@ def run_sweep(
                 _report_progress(running, seen, steps, on_progress)
             for ref in done:
                 pending.pop(ref)
-                try:
-                    result = ray.get(ref)
-                except ray.exceptions.RayTaskError as err:
-                    raise SweepError(f"a run failed: {err.cause}") from None
-                except ray.exceptions.RayError as err:  # its worker died more often than retried
-                    run = pending_runs[ref]
-                    raise SweepError(
-                        f"{run.run_dir}: its worker died {WORKER_RETRIES + 1} times ({type(err).__name__}); "
-                        "run the sweep again to resume it"
-                    ) from None
-                if keep is not None:
-                    result["kept"] = str(keep_run(Path(str(result["run_dir"])), keep.out, keep.into))
+                result = _result_of(ray, ref, pending_runs[ref], keep)
                 results.append(result)
                 if on_result:
                     on_result(result)

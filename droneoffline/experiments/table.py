@@ -11,6 +11,7 @@ what is left.
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from collections.abc import Callable
@@ -23,12 +24,15 @@ from droneoffline.algos.aggregation import AGGREGATION_SETTINGS, DEFAULT_TEACHER
 from droneoffline.data.ids import parse_dataset_id
 from droneoffline.errors import DroneOfflineError
 from droneoffline.experiments.plots import ResultsError, Run, is_plain
+from droneoffline.experiments.sweep import SweepOptions
 
 #: the algorithms an ``aggregate = true`` group may name, and the settings of their aggregation
 AGGREGATING = ("bc", "cql")
 _AGGREGATION = tuple(s.name for s in AGGREGATION_SETTINGS)
 #: where the commands the page prints train the runs, before they are kept in the page's folder
 RUNS_OUT = Path("runs/table")
+#: a sweep's default episodes of each final evaluation (``sweep --final-episodes``)
+FINAL_EPISODES = SweepOptions().final_episodes
 
 
 @dataclass(frozen=True)
@@ -162,14 +166,36 @@ def _option(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
-def sweep_commands(plan: TablePlan, done: dict[tuple[str, Column], int], keep: Path) -> list[str]:
+def _evaluation_flags(runs: list[Run], preset: str) -> list[str]:
+    """``--eval-every``/``--eval-episodes`` where the counted runs all evaluated otherwise than the
+    preset does (a sweep refuses to join runs made with other evaluation settings)."""
+    made = set()
+    for run in runs:
+        cfg = json.loads((run.path / "config.json").read_text())
+        made.add((cfg.get("eval_every"), cfg.get("eval_episodes")))
+    own = registry.run_preset(preset)
+    if len(made) != 1 or made == {(own.eval_every, own.eval_episodes)}:
+        return []
+    ((every, episodes),) = made
+    return [f"--eval-every {every}", f"--eval-episodes {episodes}"]
+
+
+def sweep_commands(
+    plan: TablePlan,
+    found: dict[tuple[str, Column], list[Run]],
+    keep: Path,
+    final_episodes: int | None = None,
+) -> list[str]:
     """The sweeps that finish the table: one per set of columns missing runs on the same datasets.
 
     Each trains into :data:`RUNS_OUT` and keeps its runs in ``keep`` (aggregating columns: in
-    ``keep/aggregation``); a sweep skips the seeds kept there already, so each command can be
-    run as it stands, again after an interruption, or beside the others on another core.
+    ``keep/aggregation``), evaluating as the runs counted so far did (``final_episodes``: the
+    episodes of the final evaluations the page reads); a sweep skips the seeds kept there
+    already (at ``<dataset>/<algo>/seed-N``), so each command can be run as it stands, again
+    after an interruption, or beside the others on another core.
     """
     want = len(plan.seeds)
+    done = {cell: len({r.seed for r in group}) for cell, group in found.items()}
     missing: dict[Column, tuple[str, ...]] = {}
     for column in plan.columns:
         short = tuple(d for d in plan.datasets if (d, column) in done and done[(d, column)] < want)
@@ -186,6 +212,11 @@ def sweep_commands(plan: TablePlan, done: dict[tuple[str, Column], int], keep: P
             words.append(f"--preset {plan.preset}")
         if plan.steps is not None:
             words.append(f"--steps {plan.steps}")
+        columns = [c for c in plan.cells if c[1].aggregate == aggregate and c[1].algo in algos]
+        counted = [r for c in columns for r in found[c]]
+        words += _evaluation_flags(counted, plan.preset)
+        if final_episodes is not None and final_episodes != FINAL_EPISODES:
+            words.append(f"--final-episodes {final_episodes}")
         out, into = RUNS_OUT, keep
         if aggregate:
             adv = {**registry.get("adv-cql").defaults(plan.preset), "teacher": DEFAULT_TEACHER}
@@ -197,7 +228,9 @@ def sweep_commands(plan: TablePlan, done: dict[tuple[str, Column], int], keep: P
     return commands
 
 
-def coverage_section(plan: TablePlan, runs: list[Run], source: Path, keep: Path) -> list[str]:
+def coverage_section(
+    plan: TablePlan, runs: list[Run], source: Path, keep: Path, final_episodes: int | None = None
+) -> list[str]:
     """The page's section: a matrix of seeds done per cell, the cells complete, the runs left,
     their compute at the mean wall time of each column's finished runs, and the sweeps that
     run them, keeping them in ``keep``."""
@@ -246,7 +279,7 @@ def coverage_section(plan: TablePlan, runs: list[Run], source: Path, keep: Path)
             "core; with `--num-cpus 1` they run side by side, one a core):",
             "",
             "```",
-            *sweep_commands(plan, done, keep),
+            *sweep_commands(plan, found, keep, final_episodes),
             "```",
         ]
     return [*lines, ""]

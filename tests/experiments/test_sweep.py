@@ -14,7 +14,7 @@ from conftest import make_dataset
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
-from droneoffline.experiments.keep import KeepError, keep
+from droneoffline.experiments.keep import KeepError, conflict, keep
 from droneoffline.experiments.sweep import PlannedRun, SweepError, _report_progress, parse_seeds, plan
 
 runner = CliRunner()
@@ -212,8 +212,12 @@ def test_a_sweep_over_datasets_evaluates_every_final_model_keeps_it_and_never_ov
     # a run whose evaluation was lost (killed during it) is evaluated again, not trained again
     shutil.rmtree(kept)
     (out / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").unlink()
+    trained = (out / "hover-expert-v0" / "bc" / "seed-0" / "metrics.csv").read_bytes()
     again = runner.invoke(app, [*args, "--out", str(out)])
     assert again.exit_code == 0 and "done: 1 runs trained, 1 already finished" in again.stdout
+    assert "hover-expert-v0/bc/seed-0: finished, normalised score" in again.stdout
+    assert "(resumed from update 2)" in again.stdout  # from its last checkpoint: no update again
+    assert (out / "hover-expert-v0" / "bc" / "seed-0" / "metrics.csv").read_bytes() == trained
     assert (out / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").exists()
     assert (kept / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").exists()
     both = runner.invoke(app, [*args, "--tasks", "hover"])
@@ -240,13 +244,12 @@ def test_progress_reports_each_new_evaluation_row_once_and_never_a_row_being_wri
         f.write("2000,19.1,4")  # a row still being written
     look()
     with metrics.open("a") as f:
-        f.write("7.5\r\n")
+        f.write("7.5\r\n3000,28.0,50.0\r\n4000,37.2,52.5\r\n")  # three rows between two looks
     look()
-    assert heard == [(1000, 10000, 41.25), (2000, 10000, 47.5)]
-    resumed = {"ref": 2000}  # a resumed run is heard from after the update it resumed from
-    seen = resumed
+    assert heard == [(1000, 10000, 41.25), (2000, 10000, 47.5), (3000, 10000, 50.0), (4000, 10000, 52.5)]
+    seen = {"ref": 4000}  # a resumed run is heard from after the update it resumed from
     look()
-    assert len(heard) == 2
+    assert len(heard) == 4
 
 
 def test_keep_refuses_a_run_folder_that_is_not_here_and_makes_nothing(tmp_path: Path) -> None:
@@ -256,3 +259,17 @@ def test_keep_refuses_a_run_folder_that_is_not_here_and_makes_nothing(tmp_path: 
     with pytest.raises(KeepError, match=r"no config\.json or metrics\.csv there"):
         keep(run_dir, tmp_path / "runs", tmp_path / "kept")
     assert not (tmp_path / "kept").exists()
+
+
+def test_a_copy_where_the_run_has_nothing_is_named_as_such(tmp_path: Path) -> None:
+    run_dir, target = tmp_path / "run", tmp_path / "kept"
+    run_dir.mkdir()
+    target.mkdir()
+    assert conflict(run_dir, target) is None  # nothing on either side: nothing to overwrite
+    (target / "config.json").write_text("{}")
+    assert f"{target} holds a run (config.json) where {run_dir} has none" in str(conflict(run_dir, target))
+    (run_dir / "config.json").write_text("{}")
+    assert conflict(run_dir, target) is None  # the same run's config
+    (target / "metrics.csv").write_text("step\n1\n")
+    (run_dir / "metrics.csv").write_text("step\n2\n")
+    assert "holds another run (metrics.csv differs" in str(conflict(run_dir, target))

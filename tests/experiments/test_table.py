@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -51,10 +52,11 @@ def test_the_page_opens_with_each_cells_finished_seeds(hover_expert: str, tmp_pa
     assert "| dataset | bc | td3+bc |" in text and "| hover-expert-v0 | 2/3 | 0/3 |" in text
     assert "0 of 2 cells are complete; 4 runs are left" in text
     assert "(none finished yet of td3+bc)" in text
-    # the one sweep that fills both cells, skipping the seeds kept in the page's folder
+    # the one sweep that fills both cells, skipping the seeds kept in the page's folder and
+    # evaluating as the counted runs did (a sweep refuses to join runs evaluated otherwise)
     sweep = (
         "droneoffline sweep --datasets hover-expert-v0 --algos bc,td3+bc --seeds 0-2 --steps 4 "
-        f"--out runs/table --keep {runs}"
+        f"--eval-every 2 --eval-episodes 1 --out runs/table --keep {runs}"
     )
     assert f"skipping the seeds already kept in {runs} (each takes every core" in text
     assert f"one a core):\n\n```\n{sweep}\n```" in text
@@ -127,10 +129,11 @@ def test_the_aggregation_column_takes_bc_aggregating_as_adv_cql_does_and_nothing
     ]
     assert found[("hover-expert-v0", Column("bc", aggregate=True))][0].seed == 0
     # its sweep asks for what ADV-CQL does that BC does not by default, and keeps the runs apart
-    done = {cell: len(group) for cell, group in found.items()}
-    assert sweep_commands(load_plan(plan_file), done, Path("kept")) == [
+    assert sweep_commands(load_plan(plan_file), found, Path("kept"), final_episodes=10) == [
         "droneoffline sweep --datasets hover-expert-v0 --algos bc --seeds 0-2 --steps 4 "
+        "--eval-every 2 --eval-episodes 1 --final-episodes 10 "
         "--teacher pid:std=0.1 --aggregate-every 2000 --out runs/table/aggregation --keep kept/aggregation"
     ]
-    done[("hover-expert-v0", Column("bc", aggregate=True))] = 3
-    assert sweep_commands(load_plan(plan_file), done, Path("kept")) == []  # nothing left, no sweep
+    cell = ("hover-expert-v0", Column("bc", aggregate=True))
+    all_seeds = {cell: [replace(found[cell][0], seed=seed) for seed in (0, 1, 2)]}
+    assert sweep_commands(load_plan(plan_file), all_seeds, Path("kept")) == []  # nothing left, no sweep
