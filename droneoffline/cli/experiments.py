@@ -317,9 +317,11 @@ def sweep(
             on_progress=progress,
             on_start=started,
         )
+        unkept = sum("not_kept" in r for r in results)
         log.say(
-            f"done: {len(results)} runs trained, {len(runs) - len(results)} already finished; "
-            f"`droneoffline results {out}` for the table"
+            f"done: {len(results)} runs trained, {len(runs) - len(results)} already finished"
+            + (f", {unkept} of them not kept (above: why)" if unkept else "")
+            + f"; `droneoffline results {out}` for the table"
         )
 
 

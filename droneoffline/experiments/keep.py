@@ -8,12 +8,13 @@ the sweep's layout, and no model or checkpoint (megabytes, and nothing a table r
 from __future__ import annotations
 
 import functools
+import json
 import shutil
 from pathlib import Path
 
 from droneoffline.errors import DroneOfflineError
-from droneoffline.evaluate import has_final_evaluation
-from droneoffline.files import write_with
+from droneoffline.evaluate import EVALUATIONS, has_final_evaluation, saved_evaluations
+from droneoffline.files import write_text, write_with
 from droneoffline.runs import RunConfig, load_config, saved_step
 
 #: What a results page, its figures and the commands it prints are made from.
@@ -71,13 +72,24 @@ def keep(run_dir: Path, runs_root: Path, dest: Path) -> Path:
     target.mkdir(parents=True, exist_ok=True)
     for name in SMALL_FILES:
         source = run_dir / name
-        if source.is_file():
+        if name == EVALUATIONS and (target / name).is_file():
+            write_text(target / name, json.dumps(_merged_evaluations(run_dir, target), indent=1))
+        elif source.is_file():
             write_with(target / name, functools.partial(_copy, source))
     return target
 
 
 def _copy(source: Path, tmp: Path) -> None:
     shutil.copyfile(source, tmp)
+
+
+def _merged_evaluations(run_dir: Path, target: Path) -> list[dict]:
+    """The copy's saved evaluations with the run's added: one of the same model step, episodes
+    and seed is the run's; an evaluation only the copy holds (its run's was lost) stays."""
+    key = ("step", "episodes", "seed")
+    mine = saved_evaluations(run_dir)
+    ours = {tuple(e.get(k) for k in key) for e in mine}
+    return [e for e in saved_evaluations(target) if tuple(e.get(k) for k in key) not in ours] + mine
 
 
 def keep_finished(runs_root: Path, dest: Path) -> list[Path]:

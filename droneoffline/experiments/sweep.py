@@ -250,10 +250,15 @@ def check_kept(runs: list[PlannedRun], configs: list[Any], keep: Keep, final_epi
                 done.add(run.run_dir)  # kept earlier; what the out folder holds of it is not trained on
                 continue
             if not copy_done and not (run.run_dir / "config.json").exists():
+                lacks = (
+                    f"an evaluation of its final model on {final_episodes} episodes"
+                    if final_episodes
+                    else f"metrics to update {cfg.steps:,}"
+                )
                 raise SweepError(
-                    f"{copy} holds this run without an evaluation of its final model on "
-                    f"{final_episodes} episodes, and {run.run_dir} has no run to replace it: remove "
-                    "the copy, keep into another folder, or give the sweep that copy's --final-episodes"
+                    f"{copy} holds this run without {lacks}, and {run.run_dir} has no run to "
+                    "finish it: remove the copy, keep into another folder, or give the sweep the "
+                    "copy's --final-episodes"
                 )
         why = conflict(run.run_dir, copy)
         if why:

@@ -168,13 +168,14 @@ def _option(name: str) -> str:
 
 def _evaluation_flags(runs: list[Run], preset: str) -> list[str]:
     """``--eval-every``/``--eval-episodes`` where the counted runs all evaluated otherwise than the
-    preset does (a sweep refuses to join runs made with other evaluation settings)."""
+    preset does (a sweep refuses to join runs made with other evaluation settings). Runs of one
+    column evaluated in more than one way cannot all be joined: the preset's settings then."""
     made = set()
     for run in runs:
         cfg = json.loads((run.path / "config.json").read_text())
         made.add((cfg.get("eval_every"), cfg.get("eval_episodes")))
     own = registry.run_preset(preset)
-    if len(made) != 1 or made == {(own.eval_every, own.eval_episodes)}:
+    if len(made) != 1 or made == {(own.eval_every, own.eval_episodes)} or None in next(iter(made)):
         return []
     ((every, episodes),) = made
     return [f"--eval-every {every}", f"--eval-episodes {episodes}"]
@@ -201,20 +202,31 @@ def sweep_commands(
         short = tuple(d for d in plan.datasets if (d, column) in done and done[(d, column)] < want)
         if short:
             missing[column] = short
-    grouped: dict[tuple[bool, tuple[str, ...]], list[str]] = {}
+    # columns whose runs so far evaluated alike, missing runs on the same datasets: one sweep
+    grouped: dict[tuple[bool, tuple[str, ...], tuple[str, ...]], list[str]] = {}
+    unrun = []
     for column, datasets in missing.items():
-        grouped.setdefault((column.aggregate, datasets), []).append(column.algo)
+        counted = [r for cell in plan.cells if cell[1] == column for r in found[cell]]
+        if not counted:
+            unrun.append(column)  # no run yet to join: it goes with any sweep of its datasets
+            continue
+        flags = tuple(_evaluation_flags(counted, plan.preset))
+        grouped.setdefault((column.aggregate, datasets, flags), []).append(column.algo)
+    for column in unrun:
+        like = [k for k in grouped if k[:2] == (column.aggregate, missing[column])]
+        key = like[0] if like else (column.aggregate, missing[column], ())
+        grouped.setdefault(key, []).append(column.algo)
+    order = {c.algo: k for k, c in enumerate(plan.columns)}
     commands = []
-    for (aggregate, datasets), algos in grouped.items():
+    for (aggregate, datasets, flags), unordered in grouped.items():
+        algos = sorted(unordered, key=order.__getitem__)
         words = ["droneoffline sweep", f"--datasets {','.join(datasets)}", f"--algos {','.join(algos)}"]
         words.append(f"--seeds {_seeds_text(plan.seeds)}")
         if plan.preset != "cpu":
             words.append(f"--preset {plan.preset}")
         if plan.steps is not None:
             words.append(f"--steps {plan.steps}")
-        columns = [c for c in plan.cells if c[1].aggregate == aggregate and c[1].algo in algos]
-        counted = [r for c in columns for r in found[c]]
-        words += _evaluation_flags(counted, plan.preset)
+        words += flags
         if final_episodes is not None and final_episodes != FINAL_EPISODES:
             words.append(f"--final-episodes {final_episodes}")
         out, into = RUNS_OUT, keep

@@ -187,6 +187,11 @@ def test_a_sweep_over_datasets_evaluates_every_final_model_keeps_it_and_never_ov
     assert fresh.exit_code == 0 and "done: 0 runs trained, 2 already finished" in fresh.stdout, fresh.output
     assert not (tmp_path / "two" / "hover-expert-v0").exists()
     assert {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()} == copies
+    # kept runs without the final evaluation a sweep asks for, and nothing to finish them from
+    unevaluated = runner.invoke(app, [*args[:14], "3", *args[15:], "--out", str(tmp_path / "four")])
+    assert unevaluated.exit_code == 2
+    assert "without an evaluation of its final model on 3 episodes" in unevaluated.stderr
+    assert not (tmp_path / "four").exists()
     # kept runs made with other settings stop the sweep before anything runs
     other = runner.invoke(app, [*args[:8], "3", *args[9:], "--out", str(tmp_path / "three")])
     assert other.exit_code == 2
@@ -209,17 +214,19 @@ def test_a_sweep_over_datasets_evaluates_every_final_model_keeps_it_and_never_ov
     assert command.exit_code == 2 and "nothing was copied" in command.stderr
     assert metrics.read_bytes() == copies[metrics] + b"9,9\n" and not (medium / "metrics.csv").exists()
 
-    # a run whose evaluation was lost (killed during it) is evaluated again, not trained again
-    shutil.rmtree(kept)
+    # a run whose evaluation was lost (killed during it) is evaluated again, not trained again,
+    # and its copy keeps the evaluation only it still holds beside the new one
+    metrics.write_bytes(copies[metrics])
+    shutil.copy(out / "hover-medium-v0" / "bc" / "seed-0" / "metrics.csv", medium / "metrics.csv")
     (out / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").unlink()
     trained = (out / "hover-expert-v0" / "bc" / "seed-0" / "metrics.csv").read_bytes()
-    again = runner.invoke(app, [*args, "--out", str(out)])
-    assert again.exit_code == 0 and "done: 1 runs trained, 1 already finished" in again.stdout
+    again = runner.invoke(app, [*args[:14], "3", *args[15:], "--out", str(out)])
+    assert again.exit_code == 0 and "done: 2 runs trained, 0 already finished" in again.stdout, again.output
     assert "hover-expert-v0/bc/seed-0: finished, normalised score" in again.stdout
-    assert "(resumed from update 2)" in again.stdout  # from its last checkpoint: no update again
+    assert again.stdout.count("(resumed from update 2)") == 2  # from the last checkpoint: no update again
     assert (out / "hover-expert-v0" / "bc" / "seed-0" / "metrics.csv").read_bytes() == trained
-    assert (out / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").exists()
-    assert (kept / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").exists()
+    saved = json.loads((kept / "hover-expert-v0" / "bc" / "seed-0" / "evaluations.json").read_text())
+    assert sorted(e["episodes"] for e in saved) == [2, 3]
     both = runner.invoke(app, [*args, "--tasks", "hover"])
     assert both.exit_code == 2 and "give --tasks or --datasets" in both.stderr
     exp = runner.invoke(app, [*args[:4], "exp-cql", *args[5:]])
