@@ -3,13 +3,12 @@
 Run directories are ``OUT/<task>/<algo>/seed-<seed>``, so a sweep that is started again
 skips the runs that finished and resumes the ones that were interrupted. A sweep that keeps
 its runs' small files elsewhere (``--keep benchmarks/cpu``) also skips the runs already kept
-there, so a fresh out folder never trains a committed seed again.
+there, so a fresh out folder never trains a committed seed again. What a sweep finds already
+there, and refuses to mix with, is :mod:`droneoffline.experiments.existing`.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -19,20 +18,34 @@ from typing import Any
 from droneoffline import envs
 from droneoffline.algos import registry
 from droneoffline.data import parse_dataset_id
-from droneoffline.errors import DroneOfflineError
-from droneoffline.evaluate import (
-    evaluate_run,
-    has_final_evaluation,
-    save_evaluation,
+from droneoffline.evaluate import evaluate_run, has_final_evaluation, save_evaluation
+from droneoffline.experiments.existing import (
+    Keep,
+    SweepError,
+    check_existing,
+    check_kept,
+    evaluations_of,
+    finished,
 )
-from droneoffline.experiments.keep import KeepError, conflict
+from droneoffline.experiments.keep import KeepError
 from droneoffline.experiments.keep import keep as keep_run
 from droneoffline.runs import RunConfig, checkpoint_dir, saved_step
 from droneoffline.train import default_device, train_or_resume
 
-
-class SweepError(DroneOfflineError):
-    """A sweep that cannot start: Ray missing or unreachable, or a bad task, algo or seed list."""
+__all__ = [
+    "Keep",
+    "PlannedRun",
+    "SweepError",
+    "SweepOptions",
+    "check_existing",
+    "check_kept",
+    "evaluations_of",
+    "finished",
+    "parse_seeds",
+    "plan",
+    "plan_datasets",
+    "run_sweep",
+]
 
 
 @dataclass(frozen=True)
@@ -174,111 +187,6 @@ def resolve_configs(runs: list[PlannedRun], options: SweepOptions) -> list[Any]:
     return configs
 
 
-def finished(run_dir: Path, steps: int, final_episodes: int = 0) -> bool:
-    """Whether the run in ``run_dir`` has a checkpoint at ``steps`` updates or later and, where
-    ``final_episodes``, a saved evaluation of its final model on that many episodes."""
-    if saved_step(run_dir) < steps:
-        return False
-    return not final_episodes or has_final_evaluation(run_dir, steps, final_episodes)
-
-
-@dataclass(frozen=True)
-class Keep:
-    """Where a sweep copies each finished run's small files: ``into``, at the run's path under ``out``."""
-
-    out: Path
-    into: Path
-
-    def copy_of(self, run: PlannedRun) -> Path:
-        return self.into / run.run_dir.relative_to(self.out)
-
-
-def _other_settings(run_dir: Path, cfg: Any, instead: str) -> str | None:
-    """How the run in ``run_dir`` was made differently from ``cfg`` (None: no run there, or the same).
-
-    A setting an older config.json lacks counts as the default it was made with.
-    """
-    path = run_dir / "config.json"
-    if not path.exists():
-        return None
-    try:
-        saved = RunConfig.from_json(json.loads(path.read_text()))
-    except (OSError, ValueError, TypeError, KeyError):
-        raise SweepError(f"{path} is not a run config: remove {run_dir} or {instead}") from None
-    mine, theirs = _checked(cfg), _checked(saved)
-    diff = [
-        f"{k}={theirs.get(k)!r} (this sweep: {mine.get(k)!r})"
-        for k in mine.keys() | theirs.keys()
-        if mine.get(k) != theirs.get(k)
-    ]
-    return ", ".join(sorted(diff)) or None
-
-
-def check_existing(runs: list[PlannedRun], configs: list[Any]) -> None:
-    """Refuse a sweep whose out folder holds a run of the same name made with other settings.
-
-    Resuming such a run would train it to its own settings and mix it into the results.
-    """
-
-    for run, cfg in zip(runs, configs, strict=True):
-        diff = _other_settings(run.run_dir, cfg, "use another --out")
-        if diff:
-            raise SweepError(f"{run.run_dir} was made with {diff}: remove it or use another --out")
-
-
-def check_kept(runs: list[PlannedRun], configs: list[Any], keep: Keep, final_episodes: int) -> set[Path]:
-    """The run folders whose copy under ``keep.into`` is finished already: nothing to train or keep.
-
-    A finished copy has an evaluation of the final model on ``final_episodes`` episodes (0: its
-    metrics reach the last update). Anything there that keeping would overwrite stops the sweep
-    before a run starts: a copy made with other settings, a copy without that evaluation, a
-    finished copy of another run than the one of the same name in the out folder, or another
-    run's metrics without a config.
-    """
-    done = set()
-    for run, cfg in zip(runs, configs, strict=True):
-        copy = keep.copy_of(run)
-        diff = _other_settings(copy, cfg, "keep into another folder")
-        if diff:
-            raise SweepError(f"{copy} was made with {diff}: remove it or keep into another folder")
-        if (copy / "config.json").exists():
-            if final_episodes:
-                copy_done = has_final_evaluation(copy, cfg.steps, final_episodes)
-            else:
-                copy_done = any(step >= cfg.steps for step, _ in evaluations_of(copy))
-            if copy_done and not finished(run.run_dir, cfg.steps, final_episodes):
-                done.add(run.run_dir)  # kept earlier; what the out folder holds of it is not trained on
-                continue
-            if not copy_done and not (run.run_dir / "config.json").exists():
-                lacks = (
-                    f"an evaluation of its final model on {final_episodes} episodes"
-                    if final_episodes
-                    else f"metrics to update {cfg.steps:,}"
-                )
-                raise SweepError(
-                    f"{copy} holds this run without {lacks}, and {run.run_dir} has no run to "
-                    "finish it: remove the copy, keep into another folder, or give the sweep the "
-                    "copy's --final-episodes"
-                )
-        why = conflict(run.run_dir, copy)
-        if why:
-            raise SweepError(why)
-        if (copy / "config.json").exists() and copy_done:
-            done.add(run.run_dir)
-    return done
-
-
-def _checked(cfg: Any) -> dict[str, Any]:
-    """What a sweep compares: the run's identity, length, evaluation, settings and ``--set``."""
-    out = {
-        k: getattr(cfg, k)
-        for k in ("algo", "dataset", "seed", "preset", "steps", "eval_every", "eval_episodes")
-    }
-    out.update(cfg.settings)
-    out.update({f"set.{k}": v for k, v in cfg.overrides.items()})
-    return out
-
-
 def _train_one(
     cfg_json: dict[str, Any], run_dir_text: str, algorithm: Any, final_episodes: int = 0
 ) -> dict[str, Any]:
@@ -335,24 +243,6 @@ def _to_train(
 
 #: Seconds between looks at the running runs' metrics.csv, for ``on_progress``.
 PROGRESS_EVERY_S = 30.0
-
-
-def evaluations_of(run_dir: Path) -> list[tuple[int, float | None]]:
-    """Each evaluation a run has written to its metrics.csv: its update and normalised score
-    (none yet: an empty list). A row still being written, or one that does not parse, is left out."""
-    try:
-        text = (run_dir / "metrics.csv").read_text()
-    except (OSError, UnicodeDecodeError):
-        return []
-    lines = text.splitlines(keepends=True)
-    found = []
-    for row in csv.DictReader(line for line in lines if line.endswith("\n")):
-        try:
-            score = float(row["normalized_score"]) if row.get("normalized_score") else None
-            found.append((int(float(row.get("step") or 0)), score))
-        except (TypeError, ValueError):
-            continue
-    return found
 
 
 def _result_of(ray: Any, ref: Any, run: PlannedRun, keep: Keep | None) -> dict[str, Any]:
