@@ -43,6 +43,10 @@ def evaluate_algo(
     }
 
 
+#: what tells one saved evaluation from another: the model's step, the episodes, their seed
+EVALUATION_KEY = ("step", "episodes", "seed")
+
+
 def saved_evaluations(run_dir: Path) -> list[dict[str, Any]]:
     """The evaluations ``evaluate`` saved in a run directory (none: an empty list)."""
     path = run_dir / EVALUATIONS
@@ -81,8 +85,7 @@ def _model_step(run_dir: Path) -> int | None:
 def save_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:
     """Add ``result`` to the run's evaluations.json, replacing only an evaluation of the same
     model step, episodes and seed (the same evaluation again); the write is atomic."""
-    key = ("step", "episodes", "seed")
-    kept = [e for e in saved_evaluations(run_dir) if any(e.get(k) != result.get(k) for k in key)]
+    kept = [e for e in saved_evaluations(run_dir) if any(e.get(k) != result.get(k) for k in EVALUATION_KEY)]
     path = run_dir / EVALUATIONS
     write_text(path, json.dumps([*kept, result], indent=1))
     return path

@@ -13,7 +13,7 @@ import shutil
 from pathlib import Path
 
 from droneoffline.errors import DroneOfflineError
-from droneoffline.evaluate import EVALUATIONS, has_final_evaluation, saved_evaluations
+from droneoffline.evaluate import EVALUATION_KEY, EVALUATIONS, has_final_evaluation, saved_evaluations
 from droneoffline.files import write_text, write_with
 from droneoffline.runs import RunConfig, load_config, saved_step
 
@@ -86,10 +86,11 @@ def _copy(source: Path, tmp: Path) -> None:
 def _merged_evaluations(run_dir: Path, target: Path) -> list[dict]:
     """The copy's saved evaluations with the run's added: one of the same model step, episodes
     and seed is the run's; an evaluation only the copy holds (its run's was lost) stays."""
-    key = ("step", "episodes", "seed")
     mine = saved_evaluations(run_dir)
-    ours = {tuple(e.get(k) for k in key) for e in mine}
-    return [e for e in saved_evaluations(target) if tuple(e.get(k) for k in key) not in ours] + mine
+    ours = {tuple(e.get(k) for k in EVALUATION_KEY) for e in mine}
+    return [
+        e for e in saved_evaluations(target) if tuple(e.get(k) for k in EVALUATION_KEY) not in ours
+    ] + mine
 
 
 def keep_finished(runs_root: Path, dest: Path) -> list[Path]:
