@@ -54,6 +54,10 @@ RUN_PRESETS: dict[str, RunPreset] = {
     "paper": RunPreset(steps=200_000, gate_steps=500_000, eval_every=1000, eval_episodes=5),
 }
 
+#: Episodes of the evaluation of each run's final model that a sweep saves before the run
+#: counts as finished (the final score of the tables), whatever the preset.
+FINAL_EPISODES = 20
+
 
 def run_preset(name: str) -> RunPreset:
     if name not in RUN_PRESETS:

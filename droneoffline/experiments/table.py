@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -24,7 +25,6 @@ from droneoffline.algos.aggregation import AGGREGATION_SETTINGS, DEFAULT_TEACHER
 from droneoffline.data.ids import parse_dataset_id
 from droneoffline.errors import DroneOfflineError
 from droneoffline.experiments.plots import ResultsError, Run, is_plain
-from droneoffline.experiments.sweep import SweepOptions
 
 #: the algorithms an ``aggregate = true`` group may name, and the settings of their aggregation
 AGGREGATING = ("bc", "cql")
@@ -32,7 +32,7 @@ _AGGREGATION = tuple(s.name for s in AGGREGATION_SETTINGS)
 #: where the commands the page prints train the runs, before they are kept in the page's folder
 RUNS_OUT = Path("runs/table")
 #: a sweep's default episodes of each final evaluation (``sweep --final-episodes``)
-FINAL_EPISODES = SweepOptions().final_episodes
+FINAL_EPISODES = registry.FINAL_EPISODES
 
 
 @dataclass(frozen=True)
@@ -162,10 +162,6 @@ def _seeds_text(seeds: tuple[int, ...]) -> str:
     return f"{seeds[0]}-{seeds[-1]}" if contiguous else ",".join(map(str, seeds))
 
 
-def _option(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
 def _evaluation_flags(runs: list[Run], preset: str) -> list[str]:
     """``--eval-every``/``--eval-episodes`` where the counted runs all evaluated otherwise than the
     preset does (a sweep refuses to join runs made with other evaluation settings). Runs of one
@@ -181,6 +177,52 @@ def _evaluation_flags(runs: list[Run], preset: str) -> list[str]:
     return [f"--eval-every {every}", f"--eval-episodes {episodes}"]
 
 
+#: one sweep: aggregating or not, its datasets, its evaluation flags
+_SweepKey = tuple[bool, tuple[str, ...], tuple[str, ...]]
+
+
+def _sweeps(
+    plan: TablePlan, found: dict[tuple[str, Column], list[Run]], missing: dict[Column, tuple[str, ...]]
+) -> dict[_SweepKey, list[str]]:
+    """The algorithms of each sweep: columns missing runs on the same datasets, whose runs there
+    so far evaluated alike (a sweep refuses to join runs evaluated otherwise), go in one."""
+    grouped: dict[_SweepKey, list[str]] = {}
+    unrun = []
+    place = {d: k for k, d in enumerate(plan.datasets)}
+    for column, datasets in missing.items():
+        by_flags: dict[tuple[str, ...], list[str]] = {}
+        fresh = []
+        for d in datasets:
+            if found[(d, column)]:
+                by_flags.setdefault(tuple(_evaluation_flags(found[(d, column)], plan.preset)), []).append(d)
+            else:
+                fresh.append(d)
+        if not by_flags:
+            unrun.append(column)  # no run yet to join: it goes with any sweep of its datasets
+            continue
+        first = next(iter(by_flags))  # a dataset with no run yet can take any evaluation
+        by_flags[first] = sorted(by_flags[first] + fresh, key=place.__getitem__)
+        for flags, ds in by_flags.items():
+            grouped.setdefault((column.aggregate, tuple(ds), flags), []).append(column.algo)
+    for column in unrun:
+        like = [k for k in grouped if k[:2] == (column.aggregate, missing[column])]
+        key = like[0] if like else (column.aggregate, missing[column], ())
+        grouped.setdefault(key, []).append(column.algo)
+    return grouped
+
+
+def _aggregation_flags(algos: list[str], preset: str) -> list[str]:
+    """What makes ``algos`` aggregate as ADV-CQL does: each setting where its default differs
+    from ADV-CQL's (with the table's teacher) for any of them."""
+    adv = {**registry.get("adv-cql").defaults(preset), "teacher": DEFAULT_TEACHER}
+    owns = [registry.get(a).defaults(preset) for a in algos]
+    return [
+        f"{setting.option} {shlex.quote(str(adv[setting.name]))}"
+        for setting in AGGREGATION_SETTINGS
+        if any(adv[setting.name] != own.get(setting.name) for own in owns)
+    ]
+
+
 def sweep_commands(
     plan: TablePlan,
     found: dict[tuple[str, Column], list[Run]],
@@ -190,10 +232,10 @@ def sweep_commands(
     """The sweeps that finish the table: one per set of columns missing runs on the same datasets.
 
     Each trains into :data:`RUNS_OUT` and keeps its runs in ``keep`` (aggregating columns: in
-    ``keep/aggregation``), evaluating as the runs counted so far did (``final_episodes``: the
-    episodes of the final evaluations the page reads); a sweep skips the seeds kept there
-    already (at ``<dataset>/<algo>/seed-N``), so each command can be run as it stands, again
-    after an interruption, or beside the others on another core.
+    ``keep/aggregation``), evaluating as the runs counted so far on its datasets did
+    (``final_episodes``: the episodes of the final evaluations the page reads); a sweep skips
+    the seeds kept there already (at ``<dataset>/<algo>/seed-N``), so each command can be run
+    as it stands, again after an interruption, or beside the others on another core.
     """
     want = len(plan.seeds)
     done = {cell: len({r.seed for r in group}) for cell, group in found.items()}
@@ -202,23 +244,9 @@ def sweep_commands(
         short = tuple(d for d in plan.datasets if (d, column) in done and done[(d, column)] < want)
         if short:
             missing[column] = short
-    # columns whose runs so far evaluated alike, missing runs on the same datasets: one sweep
-    grouped: dict[tuple[bool, tuple[str, ...], tuple[str, ...]], list[str]] = {}
-    unrun = []
-    for column, datasets in missing.items():
-        counted = [r for cell in plan.cells if cell[1] == column for r in found[cell]]
-        if not counted:
-            unrun.append(column)  # no run yet to join: it goes with any sweep of its datasets
-            continue
-        flags = tuple(_evaluation_flags(counted, plan.preset))
-        grouped.setdefault((column.aggregate, datasets, flags), []).append(column.algo)
-    for column in unrun:
-        like = [k for k in grouped if k[:2] == (column.aggregate, missing[column])]
-        key = like[0] if like else (column.aggregate, missing[column], ())
-        grouped.setdefault(key, []).append(column.algo)
     order = {c.algo: k for k, c in enumerate(plan.columns)}
     commands = []
-    for (aggregate, datasets, flags), unordered in grouped.items():
+    for (aggregate, datasets, flags), unordered in _sweeps(plan, found, missing).items():
         algos = sorted(unordered, key=order.__getitem__)
         words = ["droneoffline sweep", f"--datasets {','.join(datasets)}", f"--algos {','.join(algos)}"]
         words.append(f"--seeds {_seeds_text(plan.seeds)}")
@@ -231,11 +259,9 @@ def sweep_commands(
             words.append(f"--final-episodes {final_episodes}")
         out, into = RUNS_OUT, keep
         if aggregate:
-            adv = {**registry.get("adv-cql").defaults(plan.preset), "teacher": DEFAULT_TEACHER}
-            own = registry.get(algos[0]).defaults(plan.preset)
-            words += [f"{_option(k)} {adv[k]}" for k in _AGGREGATION if adv[k] != own.get(k)]
+            words += _aggregation_flags(algos, plan.preset)
             out, into = out / "aggregation", into / "aggregation"
-        words += [f"--out {out}", f"--keep {into}"]
+        words += [f"--out {shlex.quote(str(out))}", f"--keep {shlex.quote(str(into))}"]
         commands.append(" ".join(words))
     return commands
 

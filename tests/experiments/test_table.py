@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -137,3 +138,31 @@ def test_the_aggregation_column_takes_bc_aggregating_as_adv_cql_does_and_nothing
     cell = ("hover-expert-v0", Column("bc", aggregate=True))
     all_seeds = {cell: [replace(found[cell][0], seed=seed) for seed in (0, 1, 2)]}
     assert sweep_commands(load_plan(plan_file), all_seeds, Path("kept")) == []  # nothing left, no sweep
+
+
+def test_each_dataset_is_swept_as_its_runs_so_far_were_evaluated(hover_expert: str, tmp_path: Path) -> None:
+    """A column whose runs on one dataset evaluated otherwise than on another gets one sweep
+    for each: one sweep for both would refuse the runs it did not evaluate alike."""
+    cfg = RunConfig.resolve("bc", hover_expert, seed=0, steps=4, eval_every=2, eval_episodes=1)  # type: ignore[arg-type]
+    train(cfg, tmp_path / "short" / "bc" / "seed-0")
+    (short,) = find_runs(tmp_path / "short")
+    preset = tmp_path / "preset" / "bc" / "seed-0"  # a run evaluated as the cpu preset does
+    preset.mkdir(parents=True)
+    made = json.loads((short.path / "config.json").read_text())
+    (preset / "config.json").write_text(json.dumps({**made, "eval_every": 1000, "eval_episodes": 5}))
+    plan_file = tmp_path / "table.toml"
+    three = '["hover-expert-v0", "hover-medium-v0", "hover-medium-replay-v0"]'
+    plan_file.write_text(PLAN.replace('["hover-expert-v0"]', three).replace('"bc", "td3+bc"', '"bc"'))
+    plan = load_plan(plan_file)
+    bc = Column("bc")
+    found = {
+        ("hover-expert-v0", bc): [short],
+        ("hover-medium-v0", bc): [replace(short, path=preset, dataset="hover-medium-v0")],
+        ("hover-medium-replay-v0", bc): [],
+    }
+    assert sweep_commands(plan, found, Path("kept")) == [
+        "droneoffline sweep --datasets hover-expert-v0,hover-medium-replay-v0 --algos bc --seeds 0-2 "
+        "--steps 4 --eval-every 2 --eval-episodes 1 --out runs/table --keep kept",
+        "droneoffline sweep --datasets hover-medium-v0 --algos bc --seeds 0-2 --steps 4 "
+        "--out runs/table --keep kept",
+    ]
