@@ -194,6 +194,7 @@ def group_runs(runs: list[Run]) -> dict[tuple[str, str, str, str], list[Run]]:
 
     The label names the settings in which runs of one dataset and algorithm differ (e.g.
     ``steps=20000``; an empty value is ``none``), and is empty where they all share their settings.
+    One seed twice in a group (a run kept in two places) is refused: :class:`DroneOfflineError`.
     """
     variants: dict[tuple[str, str, str], set[tuple]] = {}
     for r in runs:
@@ -204,7 +205,15 @@ def group_runs(runs: list[Run]) -> dict[tuple[str, str, str, str], list[Run]]:
         varying = [k for k in r.settings if len({repr(v.get(k)) for v in seen}) > 1]
         # an empty setting (no teacher) reads as "none", not as a dangling "teacher="
         label = ", ".join(f"{k}={format_value(r.settings[k]) or 'none'}" for k in varying)
-        groups.setdefault((r.task, r.dataset, r.algo, label), []).append(r)
+        group = groups.setdefault((r.task, r.dataset, r.algo, label), [])
+        twin = next((other for other in group if other.seed == r.seed), None)
+        if twin is not None:
+            raise DroneOfflineError(
+                f"{twin.path} and {r.path} are both seed {r.seed} of {r.algo} on {r.dataset} with "
+                "the same settings: a table would count that run twice; remove one, or give a folder "
+                "that holds one of them"
+            )
+        group.append(r)
     return dict(sorted(groups.items()))
 
 

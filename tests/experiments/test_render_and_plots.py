@@ -227,6 +227,13 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     assert table and table == [
         line for line in from_kept.read_text().splitlines() if line.startswith("| hover-expert-v0")
     ]
+    # a run and its copy in one folder are one run twice: no table counts it twice
+    shutil.copytree(tmp_path / "kept", runs / "kept")
+    for args in (["results", str(runs)], ["report", str(runs), "--out", str(tmp_path / "twice.md")]):
+        twice = runner.invoke(app, args)
+        assert twice.exit_code == 2 and "are both seed 0 of bc on hover-expert-v0" in twice.stderr, args
+        assert "a table would count that run twice" in twice.stderr
+    assert not (tmp_path / "twice.md").exists()
 
 
 def test_online_sac_is_a_row_of_results_and_a_line_in_its_tasks_figures(
