@@ -71,7 +71,10 @@ class RunLog:
 
     def start(self) -> None:
         if not self._started:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as err:
+                raise DroneOfflineError(f"cannot make {self.path.parent}: {err.strerror}") from None
             self._started = True
             self._append(self._held)
             self._held = []
@@ -83,8 +86,11 @@ class RunLog:
 
     def _append(self, lines: list[str]) -> None:
         stamp = time.strftime("%Y-%m-%d %H:%M:%S")
-        with self.path.open("a") as f:
-            f.writelines(f"{stamp} {line}\n" for line in lines)
+        try:
+            with self.path.open("a") as f:
+                f.writelines(f"{stamp} {line}\n" for line in lines)
+        except OSError as err:
+            raise DroneOfflineError(f"cannot write {self.path}: {err.strerror}") from None
 
 
 @contextmanager

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from droneoffline.algos.registry import FINAL_EPISODES
 from droneoffline.cli import _common as opt
 from droneoffline.cli._common import RunLog, quiet_d3rlpy, user_errors
 from droneoffline.errors import DroneOfflineError
@@ -211,7 +212,7 @@ def sweep(
         typer.Option(
             min=0, help="Episodes of each final model's evaluation, saved before a run counts as finished."
         ),
-    ] = 20,
+    ] = FINAL_EPISODES,
     address: Annotated[
         str | None, typer.Option(help="An existing Ray cluster (default: a local instance).")
     ] = None,
@@ -222,8 +223,8 @@ def sweep(
         Path | None,
         typer.Option(
             help="Copy each finished run's small files (config, metrics, evaluations, versions; no "
-            "model) here, in the same layout, e.g. benchmarks/cpu; runs already kept here are not "
-            "trained again, and another run's files here are never overwritten."
+            "model) here, as KEEP/<dataset>/<algo>/seed-N, e.g. benchmarks/cpu; runs already kept "
+            "here are not trained again, and another run's files here are never overwritten."
         ),
     ] = None,
     settings: dict[str, Any] | None = None,
@@ -253,6 +254,9 @@ def sweep(
         algo_list = [a for a in algos.split(",") if a]
         if bool(tasks) == bool(datasets):
             raise SweepError("give --tasks or --datasets (one of them)")
+        for flag, folder in (("--out", out), ("--keep", keep)):
+            if folder is not None and folder.exists() and not folder.is_dir():
+                raise SweepError(f"{flag} {folder} is a file: give a folder")
         if datasets:
             runs = plan_datasets([d for d in datasets.split(",") if d], algo_list, parse_seeds(seeds), out)
         else:
@@ -319,9 +323,9 @@ def sweep(
         )
         unkept = sum("not_kept" in r for r in results)
         log.say(
-            f"done: {len(results)} runs trained, {len(runs) - len(results)} already finished"
-            + (f", {unkept} of them not kept (above: why)" if unkept else "")
-            + f"; `droneoffline results {out}` for the table"
+            f"done: {len(results)} runs trained"
+            + (f" ({unkept} not kept: above, why)" if unkept else "")
+            + f", {len(runs) - len(results)} already finished; `droneoffline results {out}` for the table"
         )
 
 

@@ -23,7 +23,8 @@ if TYPE_CHECKING:
 
 
 class SweepError(DroneOfflineError):
-    """A sweep that cannot start: Ray missing or unreachable, or a bad task, algo or seed list."""
+    """A sweep that cannot start (Ray missing or unreachable; a bad task, algo or seed list; runs
+    or copies it would mix with) or cannot go on (a run failed, a worker died too often)."""
 
 
 def finished(run_dir: Path, steps: int, final_episodes: int = 0) -> bool:
@@ -36,13 +37,17 @@ def finished(run_dir: Path, steps: int, final_episodes: int = 0) -> bool:
 
 @dataclass(frozen=True)
 class Keep:
-    """Where a sweep copies each finished run's small files: ``into``, at the run's path under ``out``."""
+    """Where a sweep copies each finished run's small files: ``into/<dataset>/<algo>/seed-<N>``.
+
+    That is the layout of ``benchmarks/cpu`` whichever layout the sweep's ``out`` has (a
+    ``--tasks`` sweep's is ``<task>/<algo>/seed-<N>``), so a run kept there is found again.
+    """
 
     out: Path
     into: Path
 
     def copy_of(self, run: PlannedRun) -> Path:
-        return self.into / run.run_dir.relative_to(self.out)
+        return self.into / run.dataset / run.algo / f"seed-{run.seed}"
 
 
 def _other_settings(run_dir: Path, cfg: Any, instead: str) -> str | None:
@@ -81,11 +86,12 @@ def check_existing(runs: list[PlannedRun], configs: list[Any]) -> None:
 def check_kept(runs: list[PlannedRun], configs: list[Any], keep: Keep, final_episodes: int) -> set[Path]:
     """The run folders whose copy under ``keep.into`` is finished already: nothing to train or keep.
 
-    A finished copy has an evaluation of the final model on ``final_episodes`` episodes (0: its
-    metrics reach the last update). Anything there that keeping would overwrite stops the sweep
-    before a run starts: a copy made with other settings, a copy without that evaluation, a
-    finished copy of another run than the one of the same name in the out folder, or another
-    run's metrics without a config.
+    A finished copy has metrics to the last update and, where ``final_episodes``, an evaluation
+    of the final model on that many episodes; what the out folder holds of that run is neither trained
+    nor copied. Anything there that keeping would overwrite stops the sweep before a run
+    starts: a copy made with other settings, an unfinished copy with no run in the out folder
+    to finish it, an unfinished copy of another run than the one of the same name in the out
+    folder, or another run's metrics without a config.
     """
     done = set()
     for run, cfg in zip(runs, configs, strict=True):
@@ -94,14 +100,14 @@ def check_kept(runs: list[PlannedRun], configs: list[Any], keep: Keep, final_epi
         if diff:
             raise SweepError(f"{copy} was made with {diff}: remove it or keep into another folder")
         if (copy / "config.json").exists():
-            if final_episodes:
-                copy_done = has_final_evaluation(copy, cfg.steps, final_episodes)
-            else:
-                copy_done = any(step >= cfg.steps for step, _ in evaluations_of(copy))
-            if copy_done and not finished(run.run_dir, cfg.steps, final_episodes):
-                done.add(run.run_dir)  # kept earlier; what the out folder holds of it is not trained on
+            # what a results page counts: metrics to the last update (and the final evaluation)
+            copy_done = any(step >= cfg.steps for step, _ in evaluations_of(copy)) and (
+                not final_episodes or has_final_evaluation(copy, cfg.steps, final_episodes)
+            )
+            if copy_done:
+                done.add(run.run_dir)  # kept earlier: whatever the out folder holds of it is left alone
                 continue
-            if not copy_done and not (run.run_dir / "config.json").exists():
+            if not (run.run_dir / "config.json").exists():
                 lacks = (
                     f"an evaluation of its final model on {final_episodes} episodes"
                     if final_episodes
@@ -115,8 +121,6 @@ def check_kept(runs: list[PlannedRun], configs: list[Any], keep: Keep, final_epi
         why = conflict(run.run_dir, copy)
         if why:
             raise SweepError(why)
-        if (copy / "config.json").exists() and copy_done:
-            done.add(run.run_dir)
     return done
 
 

@@ -53,13 +53,12 @@ def conflict(run_dir: Path, target: Path) -> str | None:
     return None
 
 
-def keep(run_dir: Path, runs_root: Path, dest: Path) -> Path:
-    """Copy one run's small files to ``dest``, at its path under ``runs_root``; returns the copy.
+def keep(run_dir: Path, target: Path) -> Path:
+    """Copy one run's small files to the folder ``target``; returns it.
 
     Each file is written beside its place and renamed in, so a copy is never half-made. A
     copy there of another run (other config or metrics) is never overwritten: :class:`KeepError`.
     """
-    target = dest / run_dir.relative_to(runs_root)
     absent = [name for name in IDENTITY_FILES if not (run_dir / name).is_file()]
     if absent:
         raise KeepError(
@@ -113,4 +112,4 @@ def keep_finished(runs_root: Path, dest: Path) -> list[Path]:
         why = conflict(run_dir, dest / run_dir.relative_to(runs_root))
         if why:
             raise KeepError(f"{why}; nothing was copied")
-    return [keep(run_dir, runs_root, dest) for run_dir in finished]
+    return [keep(run_dir, dest / run_dir.relative_to(runs_root)) for run_dir in finished]

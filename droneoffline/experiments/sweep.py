@@ -130,7 +130,7 @@ class SweepOptions:
     overrides: list[str] = field(default_factory=list)
     #: episodes of the final model's evaluation, saved in evaluations.json before a run counts
     #: as finished (models are not kept beside committed results; 0: none)
-    final_episodes: int = 20
+    final_episodes: int = registry.FINAL_EPISODES
 
 
 def _overrides_for(algo: str, items: list[str]) -> dict[str, Any]:
@@ -235,7 +235,10 @@ def _to_train(
         if not finished(r.run_dir, c.steps, options.final_episodes):
             todo.append((r, c))
         elif keep is not None:
-            copy = keep_run(r.run_dir, keep.out, keep.into)
+            try:
+                copy = keep_run(r.run_dir, keep.copy_of(r))
+            except OSError as err:
+                raise SweepError(f"cannot keep {r.run_dir}: {err.strerror} ({err.filename})") from None
             if on_kept:
                 on_kept(copy)
     return todo
@@ -250,7 +253,7 @@ def _result_of(ray: Any, ref: Any, run: PlannedRun, keep: Keep | None) -> dict[s
     try:
         result: dict[str, Any] = ray.get(ref)
     except ray.exceptions.RayTaskError as err:
-        raise SweepError(f"a run failed: {err.cause}") from None
+        raise SweepError(f"{run.run_dir}: the run failed: {err.cause}") from None
     except ray.exceptions.RayError as err:  # its worker died more often than retried
         raise SweepError(
             f"{run.run_dir}: its worker died {WORKER_RETRIES + 1} times ({type(err).__name__}); "
@@ -258,9 +261,11 @@ def _result_of(ray: Any, ref: Any, run: PlannedRun, keep: Keep | None) -> dict[s
         ) from None
     if keep is not None:
         try:
-            result["kept"] = str(keep_run(Path(str(result["run_dir"])), keep.out, keep.into))
+            result["kept"] = str(keep_run(run.run_dir, keep.copy_of(run)))
         except KeepError as err:  # e.g. a cluster run whose folder is on another node
             result["not_kept"] = str(err)
+        except OSError as err:  # the keep folder unwritable, or the disk full: the other runs go on
+            result["not_kept"] = f"cannot write {err.filename or keep.copy_of(run)}: {err.strerror}"
     return result
 
 
@@ -337,12 +342,14 @@ def run_sweep(
         # A task whose worker dies (killed, out of memory, its node lost) runs again and resumes
         # from its last checkpoint; an exception inside a run is not retried: it is reported.
         task = ray.remote(num_cpus=1, max_retries=WORKER_RETRIES)(_train_one)
+        # where each run resumes from, read before any task can write a newer checkpoint
+        resumes = [saved_step(r.run_dir) for r, _ in todo]
         pending = {
             task.remote(c.to_json(), str(r.run_dir), c.algorithm, options.final_episodes): r for r, c in todo
         }
         pending_runs = dict(pending)
         steps = {ref: c.steps for ref, (_, c) in zip(pending, todo, strict=True)}
-        seen = {ref: saved_step(run.run_dir) for ref, run in pending.items()}
+        seen = dict(zip(pending, resumes, strict=True))
         for ref, run in pending.items():
             if on_start:
                 on_start(run, seen[ref])

@@ -204,15 +204,36 @@ def test_a_sweep_over_datasets_evaluates_every_final_model_keeps_it_and_never_ov
     later = runner.invoke(app, [*args, "--out", str(out)])
     assert later.exit_code == 0 and "(finished earlier)" in later.stdout, later.output
     assert {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()} == copies
-    # another run's files under the same name are never overwritten, by a sweep or by `keep`
-    metrics = kept / "hover-expert-v0" / "bc" / "seed-0" / "metrics.csv"
+    # another run's files under the same name are never overwritten, by `keep` or by a sweep
+    expert = kept / "hover-expert-v0" / "bc" / "seed-0"
+    metrics, evaluations = expert / "metrics.csv", expert / "evaluations.json"
     metrics.write_bytes(copies[metrics] + b"9,9\n")
     (medium / "metrics.csv").unlink()
-    clash = runner.invoke(app, [*args, "--out", str(out)])
-    assert clash.exit_code == 2 and "holds another run (metrics.csv differs" in clash.stderr
     command = runner.invoke(app, ["keep", str(out), "--into", str(kept)])
     assert command.exit_code == 2 and "nothing was copied" in command.stderr
     assert metrics.read_bytes() == copies[metrics] + b"9,9\n" and not (medium / "metrics.csv").exists()
+    # a sweep takes a finished copy for the run, whatever the out folder holds: nothing to
+    # train or copy there; a copy without its metrics is unfinished: the run is kept again
+    skipped = runner.invoke(app, [*args, "--out", str(out)])
+    assert skipped.exit_code == 0 and "done: 0 runs trained, 2 already finished" in skipped.stdout
+    assert "hover-medium-v0/bc/seed-0 (finished earlier)" in skipped.stdout
+    assert metrics.read_bytes() == copies[metrics] + b"9,9\n"
+    assert (medium / "metrics.csv").read_bytes() == copies[medium / "metrics.csv"]
+    evaluations.unlink()  # an unfinished copy of another run: finishing the run there would mix them
+    clash = runner.invoke(app, [*args, "--out", str(out)])
+    assert clash.exit_code == 2 and "holds another run (metrics.csv differs" in clash.stderr
+    evaluations.write_bytes(copies[evaluations])
+    # a sweep over tasks looks for its kept runs where a sweep over datasets keeps them
+    by_task = runner.invoke(app, ["sweep", "--tasks", "hover", *args[3:], "--out", str(tmp_path / "five")])
+    assert by_task.exit_code == 0 and "done: 0 runs trained, 1 already finished" in by_task.stdout, by_task.output
+    assert not (tmp_path / "five" / "hover").exists()
+    # an --out or --keep that is a file: one line, before anything starts
+    plain = tmp_path / "a-file"
+    plain.write_text("not a folder")
+    for flag in ("--out", "--keep"):
+        refused = runner.invoke(app, [*args[:-2], "--keep", str(kept), "--out", str(out), flag, str(plain)])
+        assert refused.exit_code == 2 and f"{flag} {plain} is a file: give a folder" in refused.stderr
+    assert plain.read_text() == "not a folder"
 
     # a run whose evaluation was lost (killed during it) is evaluated again, not trained again,
     # and its copy keeps the evaluation only it still holds beside the new one
@@ -264,7 +285,7 @@ def test_keep_refuses_a_run_folder_that_is_not_here_and_makes_nothing(tmp_path: 
     run_dir = tmp_path / "runs" / "hover-expert-v0" / "bc" / "seed-0"
     run_dir.mkdir(parents=True)
     with pytest.raises(KeepError, match=r"no config\.json or metrics\.csv there"):
-        keep(run_dir, tmp_path / "runs", tmp_path / "kept")
+        keep(run_dir, tmp_path / "kept" / "hover-expert-v0" / "bc" / "seed-0")
     assert not (tmp_path / "kept").exists()
 
 
