@@ -225,7 +225,8 @@ def test_a_sweep_over_datasets_evaluates_every_final_model_keeps_it_and_never_ov
     evaluations.write_bytes(copies[evaluations])
     # a sweep over tasks looks for its kept runs where a sweep over datasets keeps them
     by_task = runner.invoke(app, ["sweep", "--tasks", "hover", *args[3:], "--out", str(tmp_path / "five")])
-    assert by_task.exit_code == 0 and "done: 0 runs trained, 1 already finished" in by_task.stdout, by_task.output
+    assert by_task.exit_code == 0, by_task.output
+    assert "done: 0 runs trained, 1 already finished" in by_task.stdout
     assert not (tmp_path / "five" / "hover").exists()
     # an --out or --keep that is a file: one line, before anything starts
     plain = tmp_path / "a-file"
