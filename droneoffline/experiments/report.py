@@ -246,7 +246,9 @@ def plain_cpu_runs(runs_dir: Path, algos: tuple[str, ...], evaluation: int | Non
 def headline_table(runs_dir: Path, evaluation: int | None = None, table: Path | None = None) -> str:
     """Per dataset, each baseline's mean final normalised score over its seeds, a markdown table
     for the README: plain runs (the algorithms' default settings) of the cpu preset's length;
-    with a reference-table plan (``table``), the plan's datasets alone, in its order."""
+    with a reference-table plan (``table``), the plan's datasets alone, in its order. The last
+    column is the best pure offline RL method's paired lead on the better of BC and 10%-BC
+    (:func:`best_offline_leads`)."""
     runs = plain_cpu_runs(runs_dir, HEADLINE_ALGOS, evaluation)
     order = sorted({r.dataset for r in runs})
     if table is not None:
@@ -255,14 +257,40 @@ def headline_table(runs_dir: Path, evaluation: int | None = None, table: Path | 
     if not runs:
         raise ResultsError(f"no finished runs of {', '.join(HEADLINE_ALGOS)} under {runs_dir}")
     algos = [a for a in HEADLINE_ALGOS if any(r.algo == a for r in runs)]
-    lines = ["| dataset | " + " | ".join(algos) + " |", "|---|" + "---|" * len(algos)]
+    lead = best_offline_leads(runs)
+    head = ["dataset", *algos, "best offline RL minus max(BC, 10%-BC): 95% CI, seeds ahead"]
+    lines = ["| " + " | ".join(head) + " |", "|---|" + "---|" * (len(head) - 1)]
     for dataset in order:
         cells = []
         for algo in algos:
             scores = [r.final_score for r in runs if r.dataset == dataset and r.algo == algo]
             cells.append(f"{sum(scores) / len(scores):.1f} ({len(scores)})" if scores else "")
+        best = lead.get(dataset)
+        cells.append(
+            ""
+            if best is None
+            else f"{best['algo']} {best['mean_difference']:+.1f} [{best['ci_low']:+.1f}, "
+            f"{best['ci_high']:+.1f}], {best['wins']}/{len(best['seeds'])}"
+        )
         lines.append(f"| {dataset} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+#: The pure offline RL algorithms of the summary's last column (ADV-CQL adds teacher episodes
+#: while it trains, so it is not compared with imitation of the data alone).
+OFFLINE_RL = ("td3+bc", "iql", "cql")
+
+
+def best_offline_leads(runs: list[Run]) -> dict[str, dict[str, Any]]:
+    """Per dataset, the pure offline RL algorithm with the largest mean paired difference from
+    the better of BC and 10%-BC on each seed (as :func:`paired_table` computes it)."""
+    best: dict[str, dict[str, Any]] = {}
+    for row in paired_table(runs, "bc,bc-10"):
+        if row["algo"] in OFFLINE_RL and not row["settings"]:
+            now = best.get(row["dataset"])
+            if now is None or row["mean_difference"] > now["mean_difference"]:
+                best[row["dataset"]] = row
+    return best
 
 
 def write_summary(

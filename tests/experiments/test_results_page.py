@@ -6,10 +6,18 @@ import re
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from droneoffline.experiments.cards import write_cards
-from droneoffline.experiments.report import SUMMARY_BEGIN, SUMMARY_END, headline_table, write_report
+from droneoffline.experiments.plots import Run
+from droneoffline.experiments.report import (
+    SUMMARY_BEGIN,
+    SUMMARY_END,
+    best_offline_leads,
+    headline_table,
+    write_report,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -68,3 +76,24 @@ def test_with_a_plan_the_summary_has_the_plans_datasets_in_its_order(
     plan.write_text(f"seeds = [0]\n[[group]]\ndatasets = {datasets}\nalgos = ['bc']\n".replace("'", '"'))
     rows = headline_table(Path("benchmarks/cpu"), evaluation=20, table=plan).splitlines()[2:]
     assert [row.split(" | ")[0].lstrip("| ") for row in rows] == datasets[:2]
+
+
+def test_the_summarys_lead_is_the_best_pure_offline_method_paired_with_the_better_baseline() -> None:
+    """ADV-CQL adds teacher episodes, and a variant is not the algorithm: neither is the lead."""
+
+    def run(algo: str, seed: int, score: float, **settings: object) -> Run:
+        plain = {"preset": "cpu", "steps": 10_000}
+        return Run(
+            Path(f"{algo}-{seed}"), "hover", algo, "hover-medium-replay-v0", seed,
+            np.array([10_000]), np.array([score]), np.array([0.0]), 10_000, 10_000,
+            {**plain, **settings},
+        )  # fmt: skip
+
+    runs = [run("bc", 0, 10.0), run("bc", 1, 30.0), run("bc-10", 0, 20.0), run("bc-10", 1, 20.0)]
+    runs += [run("cql", 0, 24.0), run("cql", 1, 31.0), run("td3+bc", 0, 21.0), run("td3+bc", 1, 25.0)]
+    runs += [run("adv-cql", 0, 90.0), run("adv-cql", 1, 90.0)]
+    runs += [run("cql", 0, 80.0, initial_temperature=0.5), run("cql", 1, 80.0, initial_temperature=0.5)]
+    lead = best_offline_leads(runs)["hover-medium-replay-v0"]
+    # cql: 24 - max(10, 20) = +4, 31 - max(30, 20) = +1; td3+bc: +1 and -5
+    assert (lead["algo"], lead["differences"], lead["wins"]) == ("cql", [4.0, 1.0], 2)
+    assert lead["mean_difference"] == 2.5
