@@ -75,6 +75,7 @@ nav:
       - Noisy medium data: notes/medium-data.md
       - CQL and ADV-CQL on hover-medium: notes/hover-medium.md
       - The medium-replay check: notes/medium-replay-check.md
+      - What the reference table shows: notes/reference-table.md
       - The SAC teachers: notes/sac-teachers.md
       - Design: notes/design.md
       - Speed: notes/speed.md
