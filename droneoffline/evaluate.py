@@ -9,6 +9,7 @@ from typing import Any
 from droneoffline import envs
 from droneoffline.data.reference import ReferenceScores, normalized_score
 from droneoffline.envs.rollout import run_episodes, summarise
+from droneoffline.errors import DroneOfflineError
 from droneoffline.files import write_text
 from droneoffline.runs import RunConfig, load_run
 
@@ -45,6 +46,26 @@ def evaluate_algo(
 
 #: what tells one saved evaluation from another: the model's step, the episodes, their seed
 EVALUATION_KEY = ("step", "episodes", "seed")
+
+
+class EvaluationsError(DroneOfflineError):
+    """An evaluations.json that cannot be read: adding to it would lose what it holds."""
+
+
+def stored_evaluations(path: Path) -> list[dict[str, Any]]:
+    """The evaluations in the file ``path`` (none: an empty list), or :class:`EvaluationsError`
+    where it holds something else: what a write that adds to the file reads first."""
+    if not path.exists():
+        return []
+    try:
+        entries = json.loads(path.read_text())
+    except (OSError, ValueError):
+        entries = None
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        raise EvaluationsError(
+            f"{path} is not a list of evaluations: move it aside (nothing was written over it)"
+        )
+    return entries
 
 
 def saved_evaluations(run_dir: Path) -> list[dict[str, Any]]:
@@ -85,8 +106,8 @@ def _model_step(run_dir: Path) -> int | None:
 def save_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:
     """Add ``result`` to the run's evaluations.json, replacing only an evaluation of the same
     model step, episodes and seed (the same evaluation again); the write is atomic."""
-    kept = [e for e in saved_evaluations(run_dir) if any(e.get(k) != result.get(k) for k in EVALUATION_KEY)]
     path = run_dir / EVALUATIONS
+    kept = [e for e in stored_evaluations(path) if any(e.get(k) != result.get(k) for k in EVALUATION_KEY)]
     write_text(path, json.dumps([*kept, result], indent=1))
     return path
 

@@ -204,12 +204,14 @@ def card(
 ) -> None:
     """A markdown card generated from the dataset: episodes, steps, returns, reference scores."""
     with user_errors():
+        if out is not None and (out.exists() or out.is_symlink()):
+            raise DroneOfflineError(f"{out} exists: remove it or give another --out (nothing was written)")
         text = suite.card(resolve(dataset_id))
-    if out:
-        out.write_text(text)
-        typer.echo(f"wrote {out}")
-    else:
-        typer.echo(text)
+        if out is not None:
+            write_text(out, text)
+            typer.echo(f"wrote {out}")
+            return
+    typer.echo(text)
 
 
 @app.command("combine")
@@ -298,7 +300,7 @@ def gap(
     dataset_id: Annotated[str, typer.Argument(help="Dataset id or alias, e.g. hover-medium-v1.")],
     states: Annotated[int, typer.Option(min=2, help="Dataset states to branch from.")] = 100,
     draws: Annotated[int, typer.Option(min=1, help="Noise draws of the behaviour after each action.")] = 8,
-    seed: Annotated[int, typer.Option(help="Seed of the state and draw choice.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the state and draw choice.")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
     out: Annotated[
         Path | None,

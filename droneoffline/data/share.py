@@ -112,7 +112,8 @@ def pack(did: DatasetId, out: Path | None = None) -> Path:
     """One ``.tar.gz`` with the dataset's files and a manifest of their sha256 and its content hash.
 
     The archive depends on the files alone (sorted, no times or owners), so packing the same
-    files twice gives the same bytes and the same sha256.
+    files twice gives the same bytes and the same sha256. An ``out`` that exists is never
+    written over (:class:`ArchiveError`).
     """
     src = dataset_path(did)
     files = sorted(p for p in src.rglob("*") if p.is_file())
@@ -124,6 +125,8 @@ def pack(did: DatasetId, out: Path | None = None) -> Path:
         "files": {str(p.relative_to(src)): {"sha256": sha256(p), "bytes": p.stat().st_size} for p in files},
     }
     out = out or Path(f"{did.slug}.tar.gz")
+    if out.exists() or out.is_symlink():
+        raise ArchiveError(f"{out} exists: remove it or give another --out (nothing was written)")
 
     def member(name: str, size: int) -> tarfile.TarInfo:
         info = tarfile.TarInfo(f"{did.slug}/{name}")

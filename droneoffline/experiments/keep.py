@@ -13,7 +13,14 @@ import shutil
 from pathlib import Path
 
 from droneoffline.errors import DroneOfflineError
-from droneoffline.evaluate import EVALUATION_KEY, EVALUATIONS, has_final_evaluation, saved_evaluations
+from droneoffline.evaluate import (
+    EVALUATION_KEY,
+    EVALUATIONS,
+    EvaluationsError,
+    has_final_evaluation,
+    saved_evaluations,
+    stored_evaluations,
+)
 from droneoffline.files import write_text, write_with
 from droneoffline.runs import RunConfig, load_config, saved_step
 
@@ -68,11 +75,13 @@ def keep(run_dir: Path, target: Path) -> Path:
     why = conflict(run_dir, target)
     if why:
         raise KeepError(why)
+    # read before anything is written: a copy's unreadable evaluations stop the copy whole
+    merged = _merged_evaluations(run_dir, target) if (target / EVALUATIONS).is_file() else None
     target.mkdir(parents=True, exist_ok=True)
     for name in SMALL_FILES:
         source = run_dir / name
-        if name == EVALUATIONS and (target / name).is_file():
-            write_text(target / name, json.dumps(_merged_evaluations(run_dir, target), indent=1))
+        if name == EVALUATIONS and merged is not None:
+            write_text(target / name, json.dumps(merged, indent=1))
         elif source.is_file():
             write_with(target / name, functools.partial(_copy, source))
     return target
@@ -87,9 +96,11 @@ def _merged_evaluations(run_dir: Path, target: Path) -> list[dict]:
     and seed is the run's; an evaluation only the copy holds (its run's was lost) stays."""
     mine = saved_evaluations(run_dir)
     ours = {tuple(e.get(k) for k in EVALUATION_KEY) for e in mine}
-    return [
-        e for e in saved_evaluations(target) if tuple(e.get(k) for k in EVALUATION_KEY) not in ours
-    ] + mine
+    try:
+        theirs = stored_evaluations(target / EVALUATIONS)
+    except EvaluationsError as err:
+        raise KeepError(str(err)) from None
+    return [e for e in theirs if tuple(e.get(k) for k in EVALUATION_KEY) not in ours] + mine
 
 
 def keep_finished(runs_root: Path, dest: Path) -> list[Path]:
@@ -109,7 +120,12 @@ def keep_finished(runs_root: Path, dest: Path) -> list[Path]:
         if is_finished(run_dir, cfg):
             finished.append(run_dir)
     for run_dir in finished:
-        why = conflict(run_dir, dest / run_dir.relative_to(runs_root))
+        target = dest / run_dir.relative_to(runs_root)
+        why = conflict(run_dir, target)
         if why:
             raise KeepError(f"{why}; nothing was copied")
+        try:
+            stored_evaluations(target / EVALUATIONS)
+        except EvaluationsError as err:
+            raise KeepError(f"{err}; nothing was copied") from None
     return [keep(run_dir, dest / run_dir.relative_to(runs_root)) for run_dir in finished]

@@ -257,6 +257,11 @@ def test_pack_and_unpack_move_a_dataset_between_machines(
     with tarfile.open(archive) as tar:
         manifest = json.load(tar.extractfile("hover-expert-v0/manifest.json"))  # type: ignore[arg-type]
     assert manifest["content_hash"] == digest and "data/main_data.hdf5" in manifest["files"]
+    packed = archive.read_bytes()
+    for there in (archive, tmp_path):  # an archive of its own, a folder: never written over
+        refused = runner.invoke(app, ["datasets", "pack", "hover-expert-v0", "--out", str(there)])
+        assert refused.exit_code == 2 and f"{there} exists: remove it" in refused.stderr
+    assert archive.read_bytes() == packed
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "b"))
     result = runner.invoke(app, ["datasets", "unpack", str(archive)])
