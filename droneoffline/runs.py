@@ -223,8 +223,12 @@ def load_config(run_dir: Path) -> RunConfig:
 
 
 def load_model(path: Path, device: str = "cpu:0") -> Any:
-    """A saved model on ``device`` (ADV-CQL makes its teacher again from the spec its config keeps)."""
-    return load_d3rlpy().load_learnable(str(path), device=device)
+    """A saved model on ``device`` (ADV-CQL makes its teacher again from the spec its config keeps);
+    a file that is not one: :class:`TrainingError`."""
+    try:
+        return load_d3rlpy().load_learnable(str(path), device=device)
+    except (pickle.UnpicklingError, EOFError, ValueError, KeyError, TypeError, AttributeError) as err:
+        raise TrainingError(f"{path} does not load as a model ({type(err).__name__}: {err})") from None
 
 
 def load_run(run_dir: Path, device: str = "cpu:0") -> tuple[RunConfig, Any]:

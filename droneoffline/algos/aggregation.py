@@ -70,12 +70,13 @@ def configure_aggregation(run: Any) -> dict[str, Any]:
 
 def teacher_when_aggregating(settings: dict[str, Any], dataset: str) -> dict[str, Any]:
     """BC's and CQL's teacher: none while they do not aggregate (so their configs stay those of
-    plain runs), else the one given or the PID expert; it must load."""
+    plain runs), else the one given or the PID expert. A teacher given must load either way:
+    a misspelt spec is refused, not dropped unseen."""
+    if settings.get("teacher"):
+        make_teacher(settings["teacher"])
     if not settings.get("aggregate_every") or not settings.get("aggregate_episodes"):
         # not aggregating: the aggregation's other settings change nothing, so they take their
         # defaults and the run's config is a plain run's (sweeps pass --teacher to every algorithm)
         off = {"aggregate_every": 0, "teacher": TEACHER.default, "aggregate_from": AGGREGATE_FROM.default}
         return {**settings, **{k: v for k, v in off.items() if k in settings}}
-    teacher = settings.get("teacher") or DEFAULT_TEACHER
-    make_teacher(teacher)
-    return {**settings, "teacher": teacher}
+    return {**settings, "teacher": settings.get("teacher") or DEFAULT_TEACHER}

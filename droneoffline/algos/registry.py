@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import importlib
+import math
 import types
 import typing
 from collections.abc import Callable, Iterable, Mapping
@@ -90,6 +91,8 @@ class Setting:
         """``value`` as this setting's type, or a :class:`SettingError` in one line."""
         if self.choices and value not in self.choices:
             raise SettingError(f"{self.option} {value!r} is not one of: {', '.join(self.choices)}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise SettingError(f"{self.option} must be a finite number, got {value}")
         if self.min is not None and value < self.min:
             raise SettingError(f"{self.option} must be at least {self.min:g}, got {value}")
         return value
@@ -284,9 +287,18 @@ def _parse_scalar(kind: type, field: str, text: str) -> Any:
             return False
         raise SettingError(f"--set {field}={text}: expected true or false")
     try:
-        return kind(text)
+        value = kind(text)
     except ValueError:
         raise SettingError(f"--set {field}={text}: expected {kind.__name__}") from None
+    # the configs' numbers are seeds (not negative), sizes, counts and intervals (at least 1)
+    # and rates, weights and coefficients (finite, not negative): anything else fails inside
+    # d3rlpy or numpy, after work began
+    least = 0 if field.endswith("_seed") else 1
+    if kind is int and value < least:
+        raise SettingError(f"--set {field}={text}: must be at least {least}")
+    if kind is float and not (math.isfinite(value) and value >= 0):
+        raise SettingError(f"--set {field}={text}: must be a finite number, not negative")
+    return value
 
 
 def parse_overrides(algorithm: Algorithm, items: Iterable[str]) -> dict[str, Any]:

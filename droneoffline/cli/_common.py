@@ -36,7 +36,9 @@ EXIT_INTERRUPTED = 130
 
 @contextmanager
 def user_errors(interrupted: str = "interrupted") -> Iterator[None]:
-    """Report a :class:`DroneOfflineError` as ``error: ...`` on stderr and exit with 2.
+    """Report a :class:`DroneOfflineError` as ``error: ...`` on stderr and exit with 2; so too
+    a file or folder the system refuses (an --out that is a file, a folder that cannot be
+    made, no space left), named with the system's reason.
 
     Ctrl-C prints ``interrupted`` (what the command leaves behind) and exits with 130.
     """
@@ -45,9 +47,19 @@ def user_errors(interrupted: str = "interrupted") -> Iterator[None]:
     except DroneOfflineError as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(EXIT_USER_ERROR) from None
+    except OSError as err:
+        typer.echo(f"error: {describe_os_error(err)}", err=True)
+        raise typer.Exit(EXIT_USER_ERROR) from None
     except KeyboardInterrupt:
         typer.echo(interrupted, err=True)
         raise typer.Exit(EXIT_INTERRUPTED) from None
+
+
+def describe_os_error(err: OSError) -> str:
+    """The path the system refused and why, in one line (a rename names its target)."""
+    path = err.filename2 if err.filename2 is not None else err.filename
+    reason = err.strerror or type(err).__name__
+    return f"{path}: {reason}" if path is not None else reason
 
 
 class RunLog:

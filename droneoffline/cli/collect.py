@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 from typing import Annotated
 
@@ -38,7 +39,7 @@ def collect(
         str,
         typer.Option(help="Keep noisy actions in [-1, 1] by clipping (clip) or redrawing (truncate)."),
     ] = "clip",
-    seed: Annotated[int, typer.Option(help="Seed of the first episode; episode i uses SEED+i.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the first episode; episode i uses SEED+i.")] = 0,
     workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = DEFAULT_WORKERS,
     dataset_id: Annotated[
         str | None,
@@ -53,6 +54,8 @@ def collect(
     """Roll out a teacher and write the episodes as a Minari dataset (HDF5)."""
     with user_errors(interrupted="interrupted: no dataset was written"):
         name = envs.task_name(task)
+        if not dataset_id and not re.fullmatch(r"[a-z0-9][a-z0-9-]*", kind):
+            raise DatasetIdError(f"--kind {kind!r}: lower-case letters, digits and hyphens, e.g. expert")
         did = parse_output_id(dataset_id) if dataset_id else next_version(DatasetId(name, kind, 0, LOCAL))
         if did.task != name:
             raise DatasetIdError(f"dataset id {did.alias!r} is for task {did.task!r}, not {name!r}")

@@ -25,7 +25,7 @@ def render(
     task: Annotated[str | None, typer.Option(help="Task to fly (default: the run's).")] = None,
     out: Annotated[Path | None, typer.Option(help="GIF to write (e.g. flight.gif).")] = None,
     plot: Annotated[Path | None, typer.Option(help="3-D trajectory PNG to write.")] = None,
-    seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Episode seed.")] = 0,
     device: opt.Device = None,
 ) -> None:
     """A GIF of one episode from the PyBullet camera, and/or a 3-D trajectory plot with the targets."""
@@ -252,6 +252,8 @@ def sweep(
     stopped = "interrupted: finished runs are kept; start the same sweep again to go on"
     with user_errors(stopped), _logged_end(log, stopped):
         algo_list = [a for a in algos.split(",") if a]
+        if not algo_list:
+            raise SweepError("--algos names no algorithm: give e.g. bc,cql")
         if bool(tasks) == bool(datasets):
             raise SweepError("give --tasks or --datasets (one of them)")
         for flag, folder in (("--out", out), ("--keep", keep)):
@@ -383,11 +385,17 @@ def report(
 ) -> None:
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
     from droneoffline.experiments.cards import measured_baselines, write_cards  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
-    from droneoffline.experiments.report import write_report, write_summary  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.experiments.report import (  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+        check_summary_target,
+        write_report,
+        write_summary,
+    )
 
     with user_errors():
         # the cards' figures are gathered (and their inputs checked) before anything is written
         measured = measured_baselines(runs_dir, gaps, cards_into, evaluation or 20) if cards_into else None
+        if summary_into is not None:
+            check_summary_target(summary_into)  # before the page is written
         path = write_report(runs_dir, out, evaluation, transfer, table)
         if summary_into is not None:
             write_summary(summary_into, runs_dir, evaluation, table)

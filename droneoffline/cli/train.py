@@ -43,7 +43,7 @@ def train(
         ),
     ] = None,
     seed: Annotated[
-        int | None, typer.Option(help="Seed of networks, batches and advice (default 0).")
+        int | None, typer.Option(min=0, help="Seed of networks, batches and advice (default 0).")
     ] = None,
     preset: Annotated[
         str | None,
@@ -170,11 +170,18 @@ def evaluate(
     ] = None,
 ) -> None:
     """Mean and std of return, normalised score, success and crash rates of a trained run."""
-    from droneoffline.evaluate import evaluate_run, save_evaluation  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.evaluate import (  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+        EVALUATIONS,
+        evaluate_run,
+        save_evaluation,
+        stored_evaluations,
+    )
     from droneoffline.train import check_device, default_device  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     with user_errors():
+        if save and run.is_dir():
+            stored_evaluations(run / EVALUATIONS)  # one that cannot take the result: before the episodes
         result = evaluate_run(run, episodes, device=check_device(device or default_device()))
     if save:
         try:
@@ -241,7 +248,7 @@ def teach(
     steps: Annotated[
         int | None, typer.Option(min=100, help="Environment steps (default: the paper's, 2e5; gate 5e5).")
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of networks, exploration and episodes.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of networks, exploration and episodes.")] = 0,
     preset: Annotated[str, typer.Option(help="Network sizes and learning rates: cpu or paper.")] = "cpu",
     eval_every: Annotated[int, typer.Option(min=1, help="Steps between evaluations.")] = 1000,
     eval_episodes: Annotated[int, typer.Option(min=1, help="Episodes per evaluation.")] = 5,
@@ -266,7 +273,7 @@ def teach(
     from droneoffline.runs import TrainingError  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.teach import TeachConfig  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.teach import teach as run_teach  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
-    from droneoffline.train import default_device  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.train import check_device, default_device  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
     with user_errors("interrupted"):
@@ -274,7 +281,11 @@ def teach(
             config = resume / "config.json"
             if not config.is_file():
                 raise TrainingError(f"{resume} is not a teach run (no config.json)")
-            cfg = TeachConfig(**json.loads(config.read_text()))
+            try:
+                cfg = TeachConfig(**json.loads(config.read_text()))
+            except (ValueError, TypeError) as err:  # not JSON, not a mapping, not a teach run's fields
+                why = f"{type(err).__name__}: {err}"
+                raise TrainingError(f"{config} is not a teach run config ({why})") from None
             folder = resume
         else:
             if not task:
@@ -287,7 +298,7 @@ def teach(
                 eval_every=eval_every,
                 eval_episodes=eval_episodes,
                 early_stop=early_stop,
-                device=device or default_device(),
+                device=check_device(device or default_device()),
                 initial_temperature=initial_temperature,
                 temp_learning_rate=temp_learning_rate,
                 updates_per_step=updates_per_step,

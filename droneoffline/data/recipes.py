@@ -103,9 +103,11 @@ def _field(path: Path, raw: dict[str, Any], key: str, kind: type | tuple[type, .
 def load_recipe(path: Path) -> Recipe:
     """Read and check one recipe; its file name must be the dataset's alias plus ``.toml``."""
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as err:
         raise RecipeError(f"recipe {path}: cannot read it ({err.strerror})") from None
+    except UnicodeDecodeError:
+        raise RecipeError(f"recipe {path}: not text (UTF-8)") from None
     except tomllib.TOMLDecodeError as err:
         raise RecipeError(f"recipe {path}: not valid TOML ({err})") from None
     task = _field(path, raw, "task", str)

@@ -111,8 +111,11 @@ def find_runs(root: Path) -> list[Run]:
         if not metrics.exists():
             continue
         cfg = read_json(cfg_path, "the run config")
-        with metrics.open() as f:
-            rows = [r for r in csv.DictReader(f) if r.get("normalized_score")]
+        try:
+            with metrics.open(encoding="utf-8") as f:
+                rows = [r for r in csv.DictReader(f) if r.get("normalized_score")]
+        except (UnicodeDecodeError, csv.Error) as err:
+            raise ResultsError(f"{metrics} is unreadable ({type(err).__name__}): remove that run") from None
         if not rows:
             continue
         state = cfg_path.parent / "state.json"

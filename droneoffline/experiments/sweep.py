@@ -57,13 +57,19 @@ class PlannedRun:
     run_dir: Path
 
 
+#: The most seeds a range of ``--seeds`` may name (a typo such as ``0-99999999999`` stops at once).
+MAX_SEEDS = 10_000
+
+
 def parse_seeds(text: str) -> list[int]:
-    """``0-15``, ``0,3,7`` or a mix (``0-3,8``)."""
+    """``0-15``, ``0,3,7`` or a mix (``0-3,8``); seeds are not negative."""
     seeds: list[int] = []
     try:
         for part in text.split(","):
             if "-" in part.strip()[1:]:
                 lo, hi = part.split("-", 1)
+                if int(hi) - int(lo) >= MAX_SEEDS:
+                    raise SweepError(f"seeds {part.strip()}: more than {MAX_SEEDS:,} seeds in one sweep")
                 seeds.extend(range(int(lo), int(hi) + 1))
             elif part.strip():
                 seeds.append(int(part))
@@ -71,6 +77,8 @@ def parse_seeds(text: str) -> list[int]:
         raise SweepError(f"malformed seeds {text!r}; expected e.g. 0-15 or 0,1,2") from None
     if not seeds:
         raise SweepError(f"no seeds in {text!r}")
+    if min(seeds) < 0:
+        raise SweepError(f"seeds {text!r}: a seed is not negative")
     return sorted(set(seeds))
 
 

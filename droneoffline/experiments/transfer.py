@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from droneoffline.errors import DroneOfflineError
 from droneoffline.experiments.sweep import finished
 from droneoffline.runs import RunConfig
 from droneoffline.train import train_or_resume
@@ -48,6 +49,10 @@ def run_transfer(
             )
             train_or_resume(cfg, run_dir)
 
+    if not algos:
+        raise DroneOfflineError("no algorithms: give --algos, e.g. cql,adv-cql")
+    for algo in algos:  # every name and setting checked before the first run starts
+        RunConfig.resolve(algo, source, seed=seeds[0], steps=pretrain_steps, eval_every=eval_every)
     finetuned = []
     for algo in algos:
         for seed in seeds:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Callable
 from pathlib import Path
 
@@ -88,8 +89,8 @@ def _make_sac(spec: str, args: str) -> Teacher:
 
     try:
         return SACTeacher(path, spec=spec if path.parent == SHIPPED_DIR else None)
-    except (OSError, ValueError, KeyError, RuntimeError) as err:
-        raise TeacherSpecError(f"teacher spec {spec!r} does not load: {err}") from None
+    except (OSError, ValueError, KeyError, RuntimeError, EOFError, TypeError, pickle.UnpicklingError) as err:
+        raise TeacherSpecError(f"teacher spec {spec!r} does not load: {err or type(err).__name__}") from None
 
 
 _FACTORIES: dict[str, Callable[[str, str], Teacher]] = {

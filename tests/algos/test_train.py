@@ -151,6 +151,9 @@ def test_a_folder_that_holds_a_run_is_refused_and_left_as_it_was(hover_expert: s
         (["--set", "n_action_samples=3"], "use --action-samples instead"),
         (["--set", "gamma=high"], "--set gamma=high: expected float"),
         (["--set", "gamma"], "expected FIELD=VALUE"),
+        (["--set", "batch_size=0"], "--set batch_size=0: must be at least 1"),
+        (["--set", "critic_learning_rate=nan"], "must be a finite number, not negative"),
+        (["--set", "tau=-0.1"], "must be a finite number, not negative"),
     ],
 )
 def test_a_start_that_fails_is_one_line_and_leaves_no_run_folder(

@@ -39,6 +39,7 @@ def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedP
         (["collect", "--task", "hover", "--episodes", "many"], "Invalid value for '--episodes'"),
         (["datasets", "get", "--bogus"], "No such option: --bogus"),
         (["datasets", "show"], "Missing argument"),
+        (["teacher", "check", "--task", "hover", "--seed", "-1"], "Invalid value for '--seed'"),
     ],
 )
 def test_usage_errors_are_one_line_and_exit_2_like_every_other_error(args: list[str], message: str) -> None:

@@ -25,6 +25,10 @@ def test_parse_seeds() -> None:
     assert parse_seeds("5,1,2-3") == [1, 2, 3, 5]
     with pytest.raises(SweepError, match="malformed seeds 'a-b'"):
         parse_seeds("a-b")
+    with pytest.raises(SweepError, match="a seed is not negative"):
+        parse_seeds("-1,2")
+    with pytest.raises(SweepError, match="more than 10,000 seeds in one sweep"):
+        parse_seeds("0-99999999999")  # refused before a list of that length is made
 
 
 def test_a_two_task_two_algo_two_seed_sweep_on_local_ray_and_its_resumption(tmp_path: Path) -> None:

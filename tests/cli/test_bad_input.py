@@ -1,0 +1,118 @@
+"""Bad input a user could give: one line and exit 2 before any work, and nothing that exists
+written over. Each case was a traceback, or a silent overwrite, before."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from droneoffline.cli import app
+
+runner = CliRunner()
+
+
+def _one_line(result: object, message: str) -> None:
+    assert result.exit_code == 2, result.output  # type: ignore[attr-defined]
+    lines = result.stderr.strip().splitlines()  # type: ignore[attr-defined]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+
+
+def _trained(dataset: str, out: Path) -> Path:
+    args = ["train", "--algo", "bc", "--dataset", dataset, "--steps", "2", "--eval-every", "2"]
+    made = runner.invoke(app, [*args, "--eval-episodes", "1", "--out", str(out)])
+    assert made.exit_code == 0, made.output
+    evaluated = runner.invoke(app, ["evaluate", str(out), "--episodes", "1"])  # finished: it can be kept
+    assert evaluated.exit_code == 0, evaluated.output
+    return out
+
+
+def test_paths_the_system_refuses_are_one_line(hover_expert: str, tmp_path: Path) -> None:
+    plain = tmp_path / "a-file"
+    plain.write_text("mine")
+    args = ["train", "--algo", "bc", "--dataset", hover_expert, "--steps", "2", "--out", str(plain / "run")]
+    _one_line(runner.invoke(app, args), f"{plain / 'run'}: Not a directory")
+    run = _trained(hover_expert, tmp_path / "runs" / "bc")
+    _one_line(runner.invoke(app, ["keep", str(tmp_path / "runs"), "--into", str(plain)]), "Not a directory")
+    assert plain.read_text() == "mine"
+    # report writes over a page it made before, and over nothing else
+    page = tmp_path / "page.md"
+    assert runner.invoke(app, ["report", str(tmp_path / "runs"), "--out", str(page)]).exit_code == 0
+    assert runner.invoke(app, ["report", str(tmp_path / "runs"), "--out", str(page)]).exit_code == 0
+    refused = runner.invoke(app, ["report", str(tmp_path / "runs"), "--out", str(plain)])
+    _one_line(refused, f"{plain} exists and is not a page `report` made")
+    _one_line(runner.invoke(app, ["report", str(tmp_path / "runs"), "--out", str(tmp_path)]), "is a folder")
+    # a README to put the summary in that is not there: refused before the page is written
+    fresh = tmp_path / "fresh" / "page.md"
+    missing = [
+        "report",
+        str(tmp_path / "runs"),
+        "--out",
+        str(fresh),
+        "--summary-into",
+        str(tmp_path / "no.md"),
+    ]
+    _one_line(runner.invoke(app, missing), f"cannot read {tmp_path / 'no.md'}")
+    assert not fresh.parent.exists()
+    # a card is never written over what is there
+    _one_line(
+        runner.invoke(app, ["datasets", "card", hover_expert, "--out", str(plain)]), "exists: remove it"
+    )
+    assert plain.read_text() == "mine"
+    # an evaluations file that cannot take one more: refused before the episodes, left as it was
+    good = (run / "evaluations.json").read_text()
+    (run / "evaluations.json").write_text("{not json")
+    _one_line(runner.invoke(app, ["evaluate", str(run), "--episodes", "1"]), "is not a list of evaluations")
+    assert (run / "evaluations.json").read_text() == "{not json"
+    # ... and a kept copy's likewise, by `keep`
+    (run / "evaluations.json").write_text(good)
+    kept = tmp_path / "kept"
+    assert runner.invoke(app, ["keep", str(tmp_path / "runs"), "--into", str(kept)]).exit_code == 0
+    (kept / "bc" / "evaluations.json").write_text("[1, 2]")
+    _one_line(runner.invoke(app, ["keep", str(tmp_path / "runs"), "--into", str(kept)]), "nothing was copied")
+    assert (kept / "bc" / "evaluations.json").read_text() == "[1, 2]"
+    # a metrics.csv that is not text
+    (run / "metrics.csv").write_bytes(b"\xff\xfe\x00garbage")
+    _one_line(runner.invoke(app, ["results", str(tmp_path / "runs")]), "metrics.csv is unreadable")
+    # a model file that is not a model
+    (run / "metrics.csv").unlink()
+    (run / "model.d3").write_bytes(b"not a model")
+    _one_line(
+        runner.invoke(app, ["evaluate", str(run), "--episodes", "1", "--no-save"]), "does not load as a model"
+    )
+
+
+def test_bad_settings_and_names_stop_before_any_run(hover_expert: str, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    train = ["train", "--algo", "bc", "--dataset", hover_expert, "--steps", "2", "--out", str(out)]
+    _one_line(runner.invoke(app, [*train, "--teacher", "pid:std=abc"]), "pid:std=abc")
+    _one_line(runner.invoke(app, [*train, "--set", "batch_size=0"]), "--set batch_size=0: must be at least 1")
+    adv = ["train", "--algo", "adv-cql", *train[3:], "--advice-weight", "nan"]
+    _one_line(runner.invoke(app, adv), "--advice-weight must be a finite number, got nan")
+    assert not out.exists()
+    assert runner.invoke(app, [*train[:-1], str(out / "seeded"), "--set", "aggregate_seed=0"]).exit_code == 0
+    transfer = [
+        "transfer",
+        "--out",
+        str(out / "transfer"),
+        "--source",
+        hover_expert,
+        "--target",
+        hover_expert,
+    ]
+    _one_line(runner.invoke(app, [*transfer, "--algos", "bc,nosuch"]), "unknown algo 'nosuch'")
+    _one_line(runner.invoke(app, [*transfer, "--algos", ""]), "no algorithms")
+    assert not (out / "transfer").exists()  # bc was not trained first
+    sweep = ["sweep", "--datasets", hover_expert, "--algos", "", "--out", str(out / "sweep")]
+    _one_line(runner.invoke(app, sweep), "--algos names no algorithm")
+    teach = ["teach", "--task", "hover", "--steps", "100", "--out", str(out / "teach")]
+    _one_line(runner.invoke(app, [*teach, "--device", "nosuch"]), "unknown device 'nosuch'")
+    bad = tmp_path / "teach-run"
+    bad.mkdir()
+    for config in ("garbage{", "[]", "{}"):
+        (bad / "config.json").write_text(config)
+        _one_line(runner.invoke(app, ["teach", "--resume", str(bad)]), "is not a teach run config")
+    _one_line(
+        runner.invoke(app, ["collect", "--task", "hover", "--episodes", "1", "--kind", "bad kind"]),
+        "--kind 'bad kind': lower-case letters",
+    )
