@@ -70,6 +70,9 @@ def _finished_runs(runs_dir: Path) -> list[Run]:
     """The finished runs under ``runs_dir``; the unfinished ones named on stderr; none: exit 2."""
     from droneoffline.experiments.plots import describe_unfinished, find_runs, split_finished  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
+    if not runs_dir.is_dir():
+        typer.echo(f"error: no folder {runs_dir}", err=True)
+        raise typer.Exit(2)
     runs, unfinished = split_finished(find_runs(runs_dir))
     if unfinished:
         typer.echo(f"note: {describe_unfinished(unfinished)}", err=True)

@@ -169,7 +169,11 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     plotted = runner.invoke(app, ["plot", str(runs)])
     assert plotted.exit_code == 0, plotted.output
     assert (runs / "plots" / "curves_hover-expert-v0.png").stat().st_size > 5000
-    empty = runner.invoke(app, ["results", str(tmp_path / "nothing")])
+    for command in ("results", "plot"):
+        missing = runner.invoke(app, [command, str(tmp_path / "nothing")])
+        assert missing.exit_code == 2 and f"no folder {tmp_path / 'nothing'}" in missing.stderr, command
+    (tmp_path / "empty").mkdir()
+    empty = runner.invoke(app, ["results", str(tmp_path / "empty")])
     assert empty.exit_code == 2 and "no finished runs" in empty.stderr
     broken = tmp_path / "broken" / "run"  # a run whose config.json is not JSON
     broken.mkdir(parents=True)
