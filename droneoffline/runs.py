@@ -218,7 +218,9 @@ def load_config(run_dir: Path) -> RunConfig:
         raise TrainingError(f"{run_dir} is not a run directory (no config.json)")
     try:
         return RunConfig.from_json(json.loads(cfg_path.read_text()))
-    except (ValueError, KeyError, TypeError) as err:
+    except KeyError as err:
+        raise TrainingError(f"{cfg_path} is not a run config: it has no field {err}") from None
+    except (ValueError, TypeError) as err:
         raise TrainingError(f"{cfg_path} is not a run config: {err}") from None
 
 

@@ -163,6 +163,9 @@ def combine(
     """
     if len(sources) < 2:
         raise DroneOfflineError("combine needs at least two datasets")
+    twice = sorted({s.alias for s in sources if sources.count(s) > 1})
+    if twice:
+        raise DroneOfflineError(f"{', '.join(twice)} given twice: its episodes would be in the result twice")
     tasks = {s.task for s in sources} | {out.task}
     if len(tasks) != 1:
         raise DroneOfflineError(f"combine joins datasets of one task; got {', '.join(sorted(tasks))}")

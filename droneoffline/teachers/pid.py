@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from droneoffline.envs import physics
@@ -26,8 +28,8 @@ class PIDTeacher(GaussianTeacher):
     """
 
     def __init__(self, std: float = 0.1, action_scale: float = 0.05) -> None:
-        if not std >= 0.0:
-            raise ValueError(f"std must be >= 0, got {std}")
+        if not (math.isfinite(std) and std >= 0.0):
+            raise ValueError(f"std must be a finite number >= 0, got {std}")
         if not 0.0 < action_scale <= 1.0:
             raise ValueError(f"action_scale must be in (0, 1], got {action_scale}")
         self.std = float(std)

@@ -243,6 +243,9 @@ def test_combine_keeps_reference_scores_and_refuses_mixed_tasks(tmp_path: Path) 
         app, ["datasets", "combine", "hover-expert-v0", "hover-medium-v0", "--out", "zigzag-mix-v0"]
     )
     assert bad.exit_code == 2 and "one task" in bad.stderr
+    twice = ["datasets", "combine", "hover-expert-v0", "hover-expert-v0", "--out", "hover-twice-v0"]
+    doubled = runner.invoke(app, twice)
+    assert doubled.exit_code == 2 and "hover-expert-v0 given twice" in doubled.stderr
 
 
 def test_pack_and_unpack_move_a_dataset_between_machines(

@@ -103,7 +103,8 @@ def test_spec_strings_round_trip() -> None:
         ("pid:std=abc", "std must be a number, got 'abc'"),
         ("pid:std", "expected key=value"),
         ("pid:gain=2", "unknown argument 'gain'; valid: std, action_scale"),
-        ("pid:std=-1", "std must be >= 0"),
+        ("pid:std=-1", "std must be a finite number >= 0"),
+        ("pid:std=inf", "std must be a finite number >= 0, got inf"),
         ("random:std=1", "random takes no arguments"),
     ],
 )
