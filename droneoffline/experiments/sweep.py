@@ -63,18 +63,19 @@ MAX_SEEDS = 10_000
 
 def parse_seeds(text: str) -> list[int]:
     """``0-15``, ``0,3,7`` or a mix (``0-3,8``); seeds are not negative."""
-    seeds: list[int] = []
+    ranges: list[tuple[int, int]] = []
     try:
         for part in text.split(","):
             if "-" in part.strip()[1:]:
                 lo, hi = part.split("-", 1)
-                if int(hi) - int(lo) >= MAX_SEEDS:
-                    raise SweepError(f"seeds {part.strip()}: more than {MAX_SEEDS:,} seeds in one sweep")
-                seeds.extend(range(int(lo), int(hi) + 1))
+                ranges.append((int(lo), int(hi)))
             elif part.strip():
-                seeds.append(int(part))
+                ranges.append((int(part), int(part)))
     except ValueError:
         raise SweepError(f"malformed seeds {text!r}; expected e.g. 0-15 or 0,1,2") from None
+    if sum(max(0, hi - lo + 1) for lo, hi in ranges) > MAX_SEEDS:
+        raise SweepError(f"seeds {text!r}: more than {MAX_SEEDS:,} seeds in one sweep")
+    seeds = [seed for lo, hi in ranges for seed in range(lo, hi + 1)]
     if not seeds:
         raise SweepError(f"no seeds in {text!r}")
     if min(seeds) < 0:

@@ -334,7 +334,8 @@ def test_build_needs_ids_or_all_and_names_missing_recipes(tmp_path: Path) -> Non
     assert missing.exit_code == 2 and "no recipe for zigzag-expert-v0" in missing.stderr
     runner.invoke(app, ["datasets", "build", "hover-expert-v0", "hover-medium-v0", "--recipes", str(folder)])
     with pytest.raises(DatasetExistsError):  # combine never writes over an existing id either
-        suite.combine([parse_dataset_id("hover-medium-v0")] * 2, parse_dataset_id("hover-expert-v0"))
+        sources = [parse_dataset_id("hover-medium-v0"), parse_dataset_id("hover-expert-v0")]
+        suite.combine(sources, parse_dataset_id("hover-expert-v0"))
 
 
 @pytest.mark.skipif(
