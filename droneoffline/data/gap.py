@@ -116,6 +116,9 @@ def action_gap(
     episodes = [e for e in episodes_of(did) if e.seed >= 0]
     if not episodes:
         raise ReplayError(f"{did.alias} records no episode seeds, so its episodes cannot be replayed")
+    held = sum(len(e) for e in episodes)
+    if states > held:
+        raise DroneOfflineError(f"--states {states}: {did.alias} holds {held:,} states to branch from")
     recorded, mode = recorded_noise(meta)
     noise = recorded or 0.0  # none recorded: the teacher's mean (see the module's note)
     teacher = make_teacher(spec)

@@ -72,6 +72,8 @@ def test_gap_out_saves_the_report_and_never_replaces_a_file(tmp_path: Path) -> N
     again = runner.invoke(app, args)
     assert again.exit_code == 2 and "exists" in again.stderr
     assert out.read_text() == before
+    many = runner.invoke(app, ["datasets", "gap", "hover-expert-v0", "--states", "100000"])
+    assert many.exit_code == 2 and "--states 100000: hover-expert-v0 holds 480 states" in many.stderr
 
 
 def test_the_gap_refuses_a_task_whose_episodes_do_not_replay_alone() -> None:
