@@ -321,7 +321,7 @@ def sweep(
             address=address,
             num_cpus=num_cpus,
             on_result=report,
-            keep=None if keep is None else Keep(out, keep),
+            keep=None if keep is None else Keep(keep),
             on_kept=kept_earlier,
             on_progress=progress,
             on_start=started,

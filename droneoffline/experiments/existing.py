@@ -43,7 +43,6 @@ class Keep:
     ``--tasks`` sweep's is ``<task>/<algo>/seed-<N>``), so a run kept there is found again.
     """
 
-    out: Path
     into: Path
 
     def copy_of(self, run: PlannedRun) -> Path:
