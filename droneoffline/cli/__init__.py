@@ -11,8 +11,9 @@ from droneoffline import __version__
 from droneoffline.cli import algos, bench, datasets, envs, teacher
 from droneoffline.cli._common import EXIT_USER_ERROR, with_settings
 from droneoffline.cli.collect import collect
-from droneoffline.cli.experiments import keep, plot, render, report, results, sweep, transfer
+from droneoffline.cli.experiments import plot, render, report, results
 from droneoffline.cli.lineworld import lineworld
+from droneoffline.cli.sweeps import keep, sweep, transfer
 from droneoffline.cli.train import evaluate, probe, teach, train
 
 
