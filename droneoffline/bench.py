@@ -166,7 +166,11 @@ def _bench_buffer(path: Path | None) -> Any:
         with np.load(path) as z:
             arrays = {k: z[k] for k in z.files}
     except UNREADABLE_NPZ as err:
-        raise DroneOfflineError(f"bench buffer {path} is unreadable: {err}") from None
+        # numpy's own message about pickles suggests allow_pickle=True, which is not for here
+        why = "it holds pickled objects" if "allow_pickle" in str(err) else str(err)
+        raise DroneOfflineError(
+            f"bench buffer {path} is unreadable: {why}; make it with `bench train --save-buffer`"
+        ) from None
     missing = set(BUFFER_ARRAYS) - set(arrays)
     if missing:
         raise DroneOfflineError(

@@ -18,3 +18,10 @@ def read_json(path: Path, what: str) -> Any:
         return json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise DroneOfflineError(f"{what} {path} is unreadable: {err}") from None
+
+
+def refuse_existing(path: Path, option: str = "--out") -> None:
+    """Stop, before anything is made, where ``path`` already names something (a dangling link
+    too): a command never writes over a file the user pointed it at."""
+    if path.exists() or path.is_symlink():
+        raise DroneOfflineError(f"{path} exists: remove it or give another {option} (nothing was written)")

@@ -17,7 +17,7 @@ from droneoffline.bench import (
     save_bench_buffer,
 )
 from droneoffline.cli._common import quiet_d3rlpy, user_errors
-from droneoffline.errors import DroneOfflineError
+from droneoffline.errors import DroneOfflineError, refuse_existing
 
 app = typer.Typer(
     help="Benchmarks: print what they timed on this machine, as JSON lines.", no_args_is_help=True
@@ -76,8 +76,7 @@ def train(
     quiet_d3rlpy()
     with user_errors():
         if save_buffer is not None:
-            if save_buffer.exists():
-                raise DroneOfflineError(f"{save_buffer} exists: give another --save-buffer path")
+            refuse_existing(save_buffer, "--save-buffer")
             if not save_buffer.parent.is_dir():
                 raise DroneOfflineError(f"no folder {save_buffer.parent} for --save-buffer {save_buffer}")
             typer.echo(

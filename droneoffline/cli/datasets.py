@@ -11,12 +11,21 @@ import typer
 
 from droneoffline.cli import getting
 from droneoffline.cli._common import DEFAULT_WORKERS, Progress, Quiet, user_errors
-from droneoffline.data import datasets_root, list_local, mirrors, parse_dataset_id, resolve, share, suite
+from droneoffline.data import (
+    datasets_root,
+    list_local,
+    mirrors,
+    parse_dataset_id,
+    resolve,
+    share,
+    suite,
+    unlisted_local,
+)
 from droneoffline.data.baselines import load_measured
 from droneoffline.data.ids import parse_output_id
 from droneoffline.data.recipes import default_recipes_dir, load_recipes
 from droneoffline.data.storage import dataset_path, exists, metadata
-from droneoffline.errors import DroneOfflineError, read_json
+from droneoffline.errors import DroneOfflineError, read_json, refuse_existing
 from droneoffline.files import write_text
 
 app = typer.Typer(
@@ -63,6 +72,12 @@ def list_datasets(
         typer.echo(", ".join(f"{n} {s}" for s, n in counts.items()) + f" of {len(states)} in the suite")
         return
     local = list_local()
+    for folder in unlisted_local():
+        typer.echo(
+            f"skipped {folder}: its data/metadata.json is unreadable; "
+            f"`droneoffline datasets delete {folder.relative_to(datasets_root())}` removes it",
+            err=True,
+        )
     if as_json:
         for did in local:
             meta = metadata(did)
@@ -182,7 +197,9 @@ def verify(
             else [d for d in list_local() if d.alias in checksums]
         )
     if not targets:
-        typer.echo(f"nothing to verify: no local dataset has a checksum in {folder / suite.CHECKSUMS_FILE}")
+        typer.echo(
+            f"nothing to verify: no local dataset has a checksum in {folder / suite.CHECKSUMS_FILE}", err=True
+        )
         raise typer.Exit(1)
     failed = 0
     for did in targets:
@@ -204,8 +221,8 @@ def card(
 ) -> None:
     """A markdown card generated from the dataset: episodes, steps, returns, reference scores."""
     with user_errors():
-        if out is not None and (out.exists() or out.is_symlink()):
-            raise DroneOfflineError(f"{out} exists: remove it or give another --out (nothing was written)")
+        if out is not None:
+            refuse_existing(out)
         text = suite.card(resolve(dataset_id))
         if out is not None:
             write_text(out, text)
@@ -313,8 +330,8 @@ def gap(
 
     with user_errors():
         did = resolve(dataset_id)
-        if out is not None and out.exists():
-            raise DroneOfflineError(f"{out} exists; remove it or choose another --out")
+        if out is not None:
+            refuse_existing(out)
         with Progress(states, f"gap {did.alias}", "states", quiet=quiet) as bar:
             report = action_gap(did, states, draws, seed, on_state=bar.advance)
         if out is not None:

@@ -39,7 +39,9 @@ def _select(
         tasks = sorted({d.task for d in book})
         kinds = sorted({d.kind for d in book})
         raise DroneOfflineError(
-            f"no dataset of the suite matches --task {task} --kind {kind}; "
+            "no dataset of the suite matches "
+            + " ".join(f"--{name} {value}" for name, value in (("task", task), ("kind", kind)) if value)
+            + "; "
             f"tasks: {', '.join(tasks)}; kinds: {', '.join(kinds)}"
         )
     return chosen

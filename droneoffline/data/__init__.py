@@ -21,6 +21,7 @@ from droneoffline.data.storage import (
     list_local,
     load,
     resolve,
+    unlisted_local,
     write_dataset,
 )
 
@@ -45,5 +46,6 @@ __all__ = [
     "resolve",
     "to_arrays",
     "to_replay_buffer",
+    "unlisted_local",
     "write_dataset",
 ]

@@ -23,10 +23,10 @@ NAMESPACES: tuple[str, ...] = (NAMESPACE, LOCAL)
 KINDS: tuple[str, ...] = ("random", "medium", "expert", "medium-expert")
 
 _FULL = re.compile(
-    r"(?P<namespace>droneoffline|local)/(?P<task>[a-z_]+)/(?P<kind>[a-z0-9][a-z0-9-]*)-v(?P<version>\d+)"
+    r"(?P<namespace>droneoffline|local)/(?P<task>[a-z_]+)/(?P<kind>[a-z0-9][a-z0-9-]*)-v(?P<version>0|[1-9]\d*)"
 )
 _ALIAS = re.compile(
-    r"(?:(?P<namespace>local)/)?(?P<task>[a-z_]+)-(?P<kind>[a-z0-9][a-z0-9-]*)-v(?P<version>\d+)"
+    r"(?:(?P<namespace>local)/)?(?P<task>[a-z_]+)-(?P<kind>[a-z0-9][a-z0-9-]*)-v(?P<version>0|[1-9]\d*)"
 )
 
 

@@ -33,7 +33,7 @@ from droneoffline.data.storage import (
     write_dataset,
 )
 from droneoffline.data.suite import content_hash, episodes_of
-from droneoffline.errors import DroneOfflineError
+from droneoffline.errors import DroneOfflineError, refuse_existing
 from droneoffline.files import write_with
 
 MANIFEST = "manifest.json"
@@ -125,8 +125,7 @@ def pack(did: DatasetId, out: Path | None = None) -> Path:
         "files": {str(p.relative_to(src)): {"sha256": sha256(p), "bytes": p.stat().st_size} for p in files},
     }
     out = out or Path(f"{did.slug}.tar.gz")
-    if out.exists() or out.is_symlink():
-        raise ArchiveError(f"{out} exists: remove it or give another --out (nothing was written)")
+    refuse_existing(out)
 
     def member(name: str, size: int) -> tarfile.TarInfo:
         info = tarfile.TarInfo(f"{did.slug}/{name}")

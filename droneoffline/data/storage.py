@@ -59,10 +59,13 @@ def noise_mode_metadata(mode: str) -> dict[str, str]:
 
 
 def datasets_root() -> Path:
-    """Minari's datasets root (``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``), absolute."""
-    from minari.storage.datasets_root_dir import get_dataset_path  # noqa: PLC0415  (minari: slow to import)
+    """Minari's datasets root (``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``), absolute.
 
-    return Path(get_dataset_path()).absolute()
+    Found as Minari finds it, but not made: looking (``datasets list``, ``show``) leaves no
+    folder behind; Minari makes it when a dataset is written.
+    """
+    configured = os.environ.get("MINARI_DATASETS_PATH")
+    return (Path(configured) if configured is not None else Path.home() / ".minari" / "datasets").absolute()
 
 
 def dataset_path(did: DatasetId) -> Path:
@@ -80,6 +83,8 @@ def list_local() -> list[DatasetId]:
 
     found = []
     ids: list[str] = []
+    if not datasets_root().is_dir():
+        return []
     with minari_root(datasets_root()), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a folder that is no dataset is not one of ours either
         for namespace in NAMESPACES:
@@ -88,6 +93,17 @@ def list_local() -> list[DatasetId]:
         with contextlib.suppress(DatasetIdError):
             found.append(parse_dataset_id(dataset_id))
     return sorted(found)
+
+
+def unlisted_local() -> list[Path]:
+    """Dataset folders of ours (a ``data/metadata.json`` under a namespace) that Minari's listing
+    skips, because their metadata cannot be read: shown beside a listing, never dropped silently."""
+    root = datasets_root()
+    listed = {dataset_path(did) for did in list_local()}
+    candidates = (
+        m.parent.parent for ns in NAMESPACES for m in sorted((root / ns).glob("*/*/data/metadata.json"))
+    )
+    return [folder for folder in candidates if folder not in listed]
 
 
 def next_version(did: DatasetId, after: int = -1) -> DatasetId:

@@ -3,8 +3,10 @@ written over. Each case was a traceback, or a silent overwrite, before."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
@@ -116,3 +118,32 @@ def test_bad_settings_and_names_stop_before_any_run(hover_expert: str, tmp_path:
         runner.invoke(app, ["collect", "--task", "hover", "--episodes", "1", "--kind", "bad kind"]),
         "--kind 'bad kind': lower-case letters",
     )
+
+
+def test_looking_at_datasets_makes_nothing_and_hides_nothing(
+    hover_expert: str, datasets_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a version with a leading zero is not the version it looks like
+    _one_line(runner.invoke(app, ["datasets", "show", "hover-expert-v00"]), "malformed dataset id")
+    # a selection that matches nothing names only the options given
+    none = runner.invoke(app, ["datasets", "get", "--task", "nosuch"])
+    _one_line(none, "no dataset of the suite matches --task nosuch;")
+    assert "--kind" not in none.stderr
+    # an unreadable dataset of ours is named beside the listing, not left out silently
+    broken = datasets_dir / "droneoffline" / "hover" / "expert-v1"
+    broken.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copytree(datasets_dir / "droneoffline" / "hover" / "expert-v0", broken)
+    (broken / "data" / "metadata.json").write_text("{not json")
+    listed = runner.invoke(app, ["datasets", "list"])
+    assert listed.exit_code == 0 and "hover-expert-v0" in listed.stdout
+    assert "hover-expert-v1" not in listed.stdout
+    assert (
+        f"skipped {broken}" in listed.stderr
+        and "datasets delete droneoffline/hover/expert-v1" in listed.stderr
+    )
+    # listing a datasets folder that is not there leaves none behind
+    nowhere = tmp_path / "no-datasets-here"
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(nowhere))
+    empty = runner.invoke(app, ["datasets", "list"])
+    assert empty.exit_code == 0 and "no datasets under" in empty.stdout
+    assert not nowhere.exists()

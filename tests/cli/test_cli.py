@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -170,3 +171,11 @@ def test_bench_train_bad_input_is_one_line(args: list[str], message: str) -> Non
     result = runner.invoke(app, ["bench", "train", "--preset", "cpu", *args])
     assert result.exit_code == 2 and message in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+
+
+def test_bench_buffer_of_pickled_objects_is_refused_without_numpys_hint(tmp_path: Path) -> None:
+    pickled = tmp_path / "pickled.npz"
+    np.savez(pickled, observations=np.array([{"a": 1}], dtype=object))
+    result = runner.invoke(app, ["bench", "train", "--preset", "cpu", "--buffer", str(pickled)])
+    assert result.exit_code == 2 and "it holds pickled objects" in result.stderr
+    assert "allow_pickle" not in result.stderr
