@@ -69,15 +69,12 @@ def stored_evaluations(path: Path) -> list[dict[str, Any]]:
 
 
 def saved_evaluations(run_dir: Path) -> list[dict[str, Any]]:
-    """The evaluations ``evaluate`` saved in a run directory (none: an empty list)."""
-    path = run_dir / EVALUATIONS
-    if not path.exists():
-        return []
+    """The evaluations ``evaluate`` saved in a run directory; none (an empty list) where there
+    is no file or it holds something else: what a reader takes, where a writer refuses."""
     try:
-        entries = json.loads(path.read_text())
-    except (OSError, ValueError):
+        return stored_evaluations(run_dir / EVALUATIONS)
+    except EvaluationsError:
         return []
-    return entries if isinstance(entries, list) else []
 
 
 def final_evaluation(run_dir: Path, steps: int, episodes: int | None = None) -> dict[str, Any] | None:

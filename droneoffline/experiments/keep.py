@@ -29,7 +29,9 @@ SMALL_FILES = ("config.json", "metrics.csv", "evaluations.json", "versions.json"
 
 
 def is_finished(run_dir: Path, cfg: RunConfig) -> bool:
-    """Trained to its last update, with an evaluation of its final model saved."""
+    """Trained to its last update, with an evaluation of its final model saved (on any number
+    of episodes: unlike a sweep's ``finished``, which a sweep with ``--final-episodes 0`` meets
+    without one, a copy without its final score would be a run the results page cannot place)."""
     return saved_step(run_dir) >= cfg.steps and has_final_evaluation(run_dir, cfg.steps)
 
 
