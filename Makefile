@@ -37,8 +37,12 @@ demo: install
 	$(DEMO_ENV) $(BIN)/droneoffline evaluate $(DEMO)/runs/hover-adv-cql --episodes 10
 	$(BIN)/droneoffline plot $(DEMO)/runs --out $(DEMO)/plots
 
+# the default tests in parallel, one worker a core (TEST_WORKERS=1 runs them in turn); the slow
+# ones keep to one process: they include the speed targets, which must not share a core
+TEST_WORKERS ?= 2
+
 test: install
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(TEST_WORKERS)
 
 test-slow: install
 	$(BIN)/pytest -q -m slow
