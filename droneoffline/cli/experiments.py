@@ -81,7 +81,13 @@ def _finished_runs(runs_dir: Path) -> list[Run]:
 
 def plot(
     runs_dir: Annotated[Path, typer.Argument(help="A folder of runs (searched recursively).")],
-    out: Annotated[Path | None, typer.Option(help="Folder for the PNGs (default: RUNS_DIR/plots).")] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Folder for the PNGs (default: RUNS_DIR/plots); figures made there before, of the "
+            "same names, are replaced."
+        ),
+    ] = None,
 ) -> None:
     """Learning curves per task: normalised score, mean +- std over seeds, a line per algorithm."""
     from droneoffline.experiments.figures import plot_learning_curves  # noqa: PLC0415  (loaded when the command runs: --help stays fast)

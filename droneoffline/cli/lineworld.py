@@ -10,9 +10,9 @@ import typer
 
 
 def lineworld(
-    out: Annotated[Path, typer.Option(help="Folder for the two PNG figures and the CSV.")] = Path(
-        "lineworld"
-    ),
+    out: Annotated[
+        Path, typer.Option(help="Folder for the two PNG figures and the CSV (made there before: replaced).")
+    ] = Path("lineworld"),
     seeds: Annotated[int, typer.Option(min=1, help="Seeds per agent and chain length.")] = 5,
     states: Annotated[str, typer.Option(help="Chain lengths of the regret figure, comma-separated.")] = (
         "10,25,50,100,150,200"
