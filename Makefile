@@ -37,12 +37,13 @@ demo: install
 	$(DEMO_ENV) $(BIN)/droneoffline evaluate $(DEMO)/runs/hover-adv-cql --episodes 10
 	$(BIN)/droneoffline plot $(DEMO)/runs --out $(DEMO)/plots
 
-# the default tests in parallel, one worker a core (TEST_WORKERS=1 runs them in turn); the slow
-# ones keep to one process: they include the speed targets, which must not share a core
+# the default tests in two worker processes, one a core here (TEST_WORKERS=0: all in this
+# process; tests of one xdist_group share a worker); the slow ones keep to one process: they
+# include the speed targets, which must not share a core
 TEST_WORKERS ?= 2
 
 test: install
-	$(BIN)/pytest -q -n $(TEST_WORKERS)
+	$(BIN)/pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 test-slow: install
 	$(BIN)/pytest -q -m slow

@@ -16,6 +16,10 @@ from droneoffline.data.recipes import default_recipes_dir
 
 REPO = Path(__file__).resolve().parents[1]
 
+# one worker builds the wheel for all of these (setuptools writes REPO/build and the egg-info,
+# which two builds at once would share); `make test` runs with --dist loadgroup
+pytestmark = pytest.mark.xdist_group("wheel")
+
 
 def _run(*args: str | Path, cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     result = subprocess.run(

@@ -197,10 +197,21 @@ def test_the_link_check_finds_a_broken_link() -> None:
     assert _broken_links(pages, {"a/b.md", "c.md"}) == ["a/b.md: d.md#x"]
 
 
+def _repository_files() -> set[str]:
+    """The files a link may point at, relative to the root; the folders of the environment and
+    of builds are left out (another test worker may be making or removing them meanwhile)."""
+    skip = {".git", ".venv", "build", "site", ".demo", ".pytest_cache", ".mypy_cache", ".ruff_cache"}
+    found = set()
+    for folder, subfolders, names in os.walk(ROOT):  # a folder gone meanwhile is passed over
+        subfolders[:] = [d for d in subfolders if d not in skip and not d.endswith(".egg-info")]
+        found |= {str((Path(folder) / name).relative_to(ROOT)) for name in names}
+    return found
+
+
 def test_readme_is_short_and_its_links_resolve() -> None:
     text = README.read_text()
     assert len(text) <= README_LIMIT
-    files = {str(p.relative_to(ROOT)) for p in ROOT.rglob("*") if ".git" not in p.parts and p.is_file()}
+    files = _repository_files()
     # pages that the build stands in for until the changes that write them land
     files |= {"docs/" + name for name in ("results.md", "getting-data.md")}
     assert _broken_links({"README.md": text}, files) == []
