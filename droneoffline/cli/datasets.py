@@ -71,13 +71,11 @@ def list_datasets(
         counts = {s: sum(1 for _, x in states if x == s) for s in sorted({x for _, x in states})}
         typer.echo(", ".join(f"{n} {s}" for s, n in counts.items()) + f" of {len(states)} in the suite")
         return
-    local = list_local()
-    for folder in unlisted_local():
-        typer.echo(
-            f"skipped {folder}: its data/metadata.json is unreadable; "
-            f"`droneoffline datasets delete {folder.relative_to(datasets_root())}` removes it",
-            err=True,
-        )
+    with user_errors():
+        local = list_local()
+        unlisted = unlisted_local(local)
+    for folder in unlisted:
+        typer.echo(f"skipped {folder}: {_why_unlisted(folder)}", err=True)
     if as_json:
         for did in local:
             meta = metadata(did)
@@ -96,6 +94,15 @@ def list_datasets(
         meta = metadata(did)
         episodes, steps = meta.get("total_episodes", "?"), meta.get("total_steps", "?")
         typer.echo(f"{did.full:<40}{did.alias:<36}{episodes:>9}{steps:>9}")
+
+
+def _why_unlisted(folder: Path) -> str:
+    full = folder.relative_to(datasets_root()).as_posix()
+    try:
+        parse_dataset_id(full)
+    except DroneOfflineError:
+        return "its path is no droneoffline dataset id (task, kind, version); remove the folder yourself"
+    return f"its data/metadata.json is unreadable; `droneoffline datasets delete {full}` removes it"
 
 
 @app.command("show")

@@ -35,6 +35,8 @@ def _select(
     if not (all_ or task or kind):
         raise DroneOfflineError("name the datasets, or select them with --all, --task or --kind")
     chosen = [d for d in sorted(book) if task in (None, d.task) and kind in (None, d.kind)]
+    if not book:
+        raise DroneOfflineError(f"no recipes in {recipes}: nothing to get")
     if not chosen:
         tasks = sorted({d.task for d in book})
         kinds = sorted({d.kind for d in book})

@@ -113,8 +113,10 @@ def pack(did: DatasetId, out: Path | None = None) -> Path:
 
     The archive depends on the files alone (sorted, no times or owners), so packing the same
     files twice gives the same bytes and the same sha256. An ``out`` that exists is never
-    written over (:class:`ArchiveError`).
+    written over: that is refused before any file is read.
     """
+    out = out or Path(f"{did.slug}.tar.gz")
+    refuse_existing(out)
     src = dataset_path(did)
     files = sorted(p for p in src.rglob("*") if p.is_file())
     manifest = {
@@ -124,8 +126,6 @@ def pack(did: DatasetId, out: Path | None = None) -> Path:
         "content_hash": content_hash(did),
         "files": {str(p.relative_to(src)): {"sha256": sha256(p), "bytes": p.stat().st_size} for p in files},
     }
-    out = out or Path(f"{did.slug}.tar.gz")
-    refuse_existing(out)
 
     def member(name: str, size: int) -> tarfile.TarInfo:
         info = tarfile.TarInfo(f"{did.slug}/{name}")

@@ -62,9 +62,12 @@ def datasets_root() -> Path:
     """Minari's datasets root (``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``), absolute.
 
     Found as Minari finds it, but not made: looking (``datasets list``, ``show``) leaves no
-    folder behind; Minari makes it when a dataset is written.
+    folder behind; :func:`staging` makes it when a dataset is written. Set but empty, the
+    variable is refused (Minari fails on it; the current folder is not meant).
     """
     configured = os.environ.get("MINARI_DATASETS_PATH")
+    if configured is not None and not configured.strip():
+        raise DroneOfflineError("MINARI_DATASETS_PATH is set but empty: unset it, or name a folder")
     return (Path(configured) if configured is not None else Path.home() / ".minari" / "datasets").absolute()
 
 
@@ -95,15 +98,16 @@ def list_local() -> list[DatasetId]:
     return sorted(found)
 
 
-def unlisted_local() -> list[Path]:
-    """Dataset folders of ours (a ``data/metadata.json`` under a namespace) that Minari's listing
-    skips, because their metadata cannot be read: shown beside a listing, never dropped silently."""
+def unlisted_local(listed: list[DatasetId]) -> list[Path]:
+    """Dataset folders under our namespaces (a ``data/metadata.json`` there) that are not in
+    ``listed`` (:func:`list_local`'s answer): their metadata cannot be read, or their path is no
+    droneoffline id. Shown beside a listing, never dropped silently."""
     root = datasets_root()
-    listed = {dataset_path(did) for did in list_local()}
+    listed_paths = {dataset_path(did) for did in listed}
     candidates = (
         m.parent.parent for ns in NAMESPACES for m in sorted((root / ns).glob("*/*/data/metadata.json"))
     )
-    return [folder for folder in candidates if folder not in listed]
+    return [folder for folder in candidates if folder not in listed_paths]
 
 
 def next_version(did: DatasetId, after: int = -1) -> DatasetId:

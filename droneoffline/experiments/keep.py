@@ -18,7 +18,6 @@ from droneoffline.evaluate import (
     EVALUATIONS,
     EvaluationsError,
     has_final_evaluation,
-    saved_evaluations,
     stored_evaluations,
 )
 from droneoffline.files import write_text, write_with
@@ -96,12 +95,12 @@ def _copy(source: Path, tmp: Path) -> None:
 def _merged_evaluations(run_dir: Path, target: Path) -> list[dict]:
     """The copy's saved evaluations with the run's added: one of the same model step, episodes
     and seed is the run's; an evaluation only the copy holds (its run's was lost) stays."""
-    mine = saved_evaluations(run_dir)
-    ours = {tuple(e.get(k) for k in EVALUATION_KEY) for e in mine}
     try:
+        mine = stored_evaluations(run_dir / EVALUATIONS)
         theirs = stored_evaluations(target / EVALUATIONS)
     except EvaluationsError as err:
         raise KeepError(str(err)) from None
+    ours = {tuple(e.get(k) for k in EVALUATION_KEY) for e in mine}
     return [e for e in theirs if tuple(e.get(k) for k in EVALUATION_KEY) not in ours] + mine
 
 

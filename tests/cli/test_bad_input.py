@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from conftest import make_dataset
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
@@ -147,3 +148,16 @@ def test_looking_at_datasets_makes_nothing_and_hides_nothing(
     empty = runner.invoke(app, ["datasets", "list"])
     assert empty.exit_code == 0 and "no datasets under" in empty.stdout
     assert not nowhere.exists()
+
+
+def test_a_listing_says_why_each_folder_is_left_out(
+    datasets_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    make_dataset("hover-expert-v0")
+    odd = datasets_dir / "local" / "nosuch" / "expert-v0"
+    shutil.copytree(datasets_dir / "droneoffline" / "hover" / "expert-v0", odd)
+    listed = runner.invoke(app, ["datasets", "list"])
+    assert listed.exit_code == 0 and f"skipped {odd}: its path is no droneoffline dataset id" in listed.stderr
+    # an empty MINARI_DATASETS_PATH is not the current folder
+    monkeypatch.setenv("MINARI_DATASETS_PATH", "")
+    _one_line(runner.invoke(app, ["datasets", "list"]), "MINARI_DATASETS_PATH is set but empty")
