@@ -266,15 +266,20 @@ def headline_table(runs_dir: Path, evaluation: int | None = None, table: Path | 
         for algo in algos:
             scores = [r.final_score for r in runs if r.dataset == dataset and r.algo == algo]
             cells.append(f"{sum(scores) / len(scores):.1f} ({len(scores)})" if scores else "")
-        best = lead.get(dataset)
-        cells.append(
-            ""
-            if best is None
-            else f"{best['algo']} {best['mean_difference']:+.1f} [{best['ci_low']:+.1f}, "
-            f"{best['ci_high']:+.1f}], {best['wins']}/{len(best['seeds'])}"
-        )
+        cells.append(lead_cell(lead.get(dataset)))
         lines.append(f"| {dataset} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def lead_cell(best: dict[str, Any] | None) -> str:
+    """The summary's last cell: the lead, its interval and the seeds ahead; one seed has no
+    interval to show (a bootstrap over one difference is that difference)."""
+    if best is None:
+        return ""
+    lead = f"{best['algo']} {best['mean_difference']:+.1f}"
+    if len(best["seeds"]) < 2:
+        return f"{lead}, 1 seed so far"
+    return f"{lead} [{best['ci_low']:+.1f}, {best['ci_high']:+.1f}], {best['wins']}/{len(best['seeds'])}"
 
 
 #: The pure offline RL algorithms of the summary's last column (ADV-CQL adds teacher episodes

@@ -16,6 +16,7 @@ from droneoffline.experiments.report import (
     SUMMARY_END,
     best_offline_leads,
     headline_table,
+    lead_cell,
     write_report,
 )
 
@@ -97,3 +98,11 @@ def test_the_summarys_lead_is_the_best_pure_offline_method_paired_with_the_bette
     # cql: 24 - max(10, 20) = +4, 31 - max(30, 20) = +1; td3+bc: +1 and -5
     assert (lead["algo"], lead["differences"], lead["wins"]) == ("cql", [4.0, 1.0], 2)
     assert lead["mean_difference"] == 2.5
+
+
+def test_a_lead_from_one_seed_shows_no_interval() -> None:
+    one = {"algo": "cql", "mean_difference": 4.8, "ci_low": 4.8, "ci_high": 4.8, "wins": 1, "seeds": [0]}
+    assert lead_cell(one) == "cql +4.8, 1 seed so far"
+    two = {**one, "ci_low": 1.0, "ci_high": 6.0, "seeds": [0, 1]}
+    assert lead_cell(two) == "cql +4.8 [+1.0, +6.0], 1/2"
+    assert lead_cell(None) == ""
