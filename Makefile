@@ -4,7 +4,8 @@ PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-# A CPU build of torch, installed before the package so no CUDA build is pulled in.
+# torch, installed before the package so that no other build is pulled in; where the index is
+# PyPI, TORCH="torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu" takes the CPU build
 TORCH ?= torch==2.13.0
 
 export OMP_NUM_THREADS ?= 1
@@ -12,12 +13,14 @@ export MKL_NUM_THREADS ?= 1
 
 .PHONY: install demo test test-slow lint format type bench clean docs docs-serve results-page
 
+PYTHON ?= python3
+
 $(PY):
-	python3 -m venv $(VENV)
+	$(PYTHON) -m venv $(VENV)
 
 $(STAMP): $(PY) pyproject.toml
 	$(PIP) install --quiet --upgrade pip
-	$(PIP) install --quiet "$(TORCH)"
+	$(PIP) install --quiet $(TORCH)
 	$(PIP) install --quiet -e ".[dev]"
 	touch $(STAMP)
 
