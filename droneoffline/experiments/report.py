@@ -111,7 +111,9 @@ def write_report(
         "## Results",
         "",
         "Final normalised score (100 = the expert teacher, 0 = random actions; from "
-        f"{source}) over seeds; IQM with a 95% percentile-bootstrap interval.",
+        f"{source}) over seeds; IQM with a 95% percentile-bootstrap interval. The IQM trims a "
+        "quarter of the seeds from each end (scipy's trim_mean), so with fewer than 4 seeds it "
+        "trims none and equals the mean.",
         "",
         "| dataset | algo | settings | seeds | mean | std | IQM | IQM 95% CI | success | crash | wall time |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
