@@ -210,6 +210,12 @@ def transfer(
     eval_every: Annotated[
         int, typer.Option(min=1, help="Updates between evaluations (and loss points).")
     ] = 500,
+    final_episodes: Annotated[
+        int,
+        typer.Option(
+            min=0, help="Episodes of each final model's evaluation, saved before a run counts as finished."
+        ),
+    ] = FINAL_EPISODES,
 ) -> None:
     """The offline-transfer study (paper figure 5): fine-tune hover-trained agents on HoverDownfall."""
     from droneoffline.data import resolve  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -229,6 +235,7 @@ def transfer(
             pretrain_steps=pretrain_steps,
             finetune_steps=steps,
             eval_every=eval_every,
+            final_episodes=final_episodes,
             on_run=typer.echo,
         )
     typer.echo(f"wrote {plot_transfer(runs, out / 'transfer_policy_loss.png')}")

@@ -182,6 +182,8 @@ def write_report(
         lines += [f"![{fig.stem}]({fig.relative_to(out.parent)})", ""]
     if transfer is not None and finetuned is not None:
         lines += _transfer_section(transfer, finetuned, out.parent / "figures")
+    elif table is not None:
+        lines += TRANSFER_TO_RUN
     lines += [
         "## Commands",
         "",
@@ -197,6 +199,22 @@ def write_report(
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text(out, "\n".join(lines) + "\n")
     return out
+
+
+#: What a page with a table plan says while no transfer runs are committed (the paper's figure 5).
+TRANSFER_TO_RUN = [
+    "## Offline transfer to HoverDownfall",
+    "",
+    "The paper's figure 5 (CQL and ADV-CQL trained on hover-expert-v0, then on "
+    "hover_downfall-expert-v0) has no committed runs yet. These make them, three seeds, and keep "
+    "their small files where `make results-page` draws the figure from:",
+    "",
+    "```",
+    "droneoffline transfer --algos cql,adv-cql --seeds 0-2 --out runs/transfer",
+    "droneoffline keep runs/transfer --into benchmarks/transfer",
+    "```",
+    "",
+]
 
 
 def _transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> list[str]:

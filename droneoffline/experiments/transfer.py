@@ -3,7 +3,8 @@
 Each algorithm is trained on the hover data, then trained on from that model with the
 HoverDownfall data; the policy (actor) loss of the fine-tuning, mean +- std over seeds, is
 the figure. Runs: ``OUT/pretrain/<algo>/seed-<s>`` and ``OUT/finetune/<algo>/seed-<s>``;
-finished ones are reused.
+each ends with its final model evaluated (as a sweep's runs do), which makes it finished:
+finished ones are reused, and ``droneoffline keep`` copies them.
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from droneoffline.algos.registry import FINAL_EPISODES
 from droneoffline.errors import DroneOfflineError
+from droneoffline.evaluate import evaluate_run, save_evaluation
 from droneoffline.experiments.sweep import finished
 from droneoffline.runs import RunConfig
 from droneoffline.train import train_or_resume
@@ -32,11 +35,14 @@ def run_transfer(
     finetune_steps: int = 5_000,
     eval_every: int = 500,
     eval_episodes: int = 3,
+    final_episodes: int = FINAL_EPISODES,
     on_run: Callable[[str], None] | None = None,
 ) -> list[Path]:
     """Pre-train on ``source``, fine-tune on ``target``; the fine-tuning run directories."""
 
     def run(algo: str, dataset: str, seed: int, steps: int, run_dir: Path, *, init_from: str = "") -> None:
+        if finished(run_dir, steps, final_episodes):
+            return
         if not finished(run_dir, steps):
             cfg = RunConfig.resolve(
                 algo,
@@ -48,6 +54,8 @@ def run_transfer(
                 init_from=init_from,
             )
             train_or_resume(cfg, run_dir)
+        if final_episodes:
+            save_evaluation(run_dir, evaluate_run(run_dir, final_episodes))
 
     if not algos:
         raise DroneOfflineError("no algorithms: give --algos, e.g. cql,adv-cql")

@@ -31,6 +31,8 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
         "3",
         "--seeds",
         "0-1",
+        "--final-episodes",
+        "1",
     ]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
@@ -55,11 +57,14 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
 
     again = runner.invoke(app, args)  # finished runs are reused
     assert again.exit_code == 0 and (fine / "metrics.csv").read_text().splitlines() == rows
-    # the report draws the figure from the kept small files of the runs (no model)
-    for run in sorted(out.glob("*/*/seed-*")):  # keep takes runs whose final model was evaluated
-        assert runner.invoke(app, ["evaluate", str(run), "--episodes", "1"]).exit_code == 0
+    # every run ends with its final model evaluated, so keep takes all eight; the report draws
+    # the figure from their small files (no model)
+    for run in sorted(out.glob("*/*/seed-*")):
+        (evaluation,) = json.loads((run / "evaluations.json").read_text())
+        assert evaluation["episodes"] == 1 and evaluation["step"] == 6
     kept = tmp_path / "kept"
-    assert runner.invoke(app, ["keep", str(out), "--into", str(kept)]).exit_code == 0
+    keeping = runner.invoke(app, ["keep", str(out), "--into", str(kept)])
+    assert keeping.exit_code == 0 and "kept 8 finished runs" in keeping.stdout
     assert not list(kept.rglob("model.d3"))
     runs = tmp_path / "runs"
     assert (
