@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -151,7 +152,7 @@ def test_ctrl_c_during_collect_leaves_no_dataset_and_no_temp_files(datasets_dir:
             "--task",
             "hover",
             "--episodes",
-            "2000",
+            "1000",
             "--workers",
             "2",
         ],
@@ -162,10 +163,19 @@ def test_ctrl_c_during_collect_leaves_no_dataset_and_no_temp_files(datasets_dir:
         # Ctrl-C as from a terminal: a background job of a non-interactive shell ignores SIGINT
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509
     )
-    time.sleep(3.0)  # started and collecting: the 2000 episodes take half a minute
-    assert proc.poll() is None
+    # Ctrl-C once it is collecting (its first progress line, at 100 of the 1000 episodes, which
+    # take a quarter of a minute here): on a loaded machine the imports alone can take seconds
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stderr or ()), daemon=True)
+    reader.start()
+    deadline = time.monotonic() + 120
+    while not any("episodes" in line for line in lines):
+        assert proc.poll() is None and time.monotonic() < deadline, "".join(lines)
+        time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    proc.wait(timeout=60)
+    reader.join(timeout=10)
+    err = "".join(lines)
     assert proc.returncode == 130, err
     assert err.strip().splitlines()[-1] == "interrupted: no dataset was written"
     assert "Traceback" not in err
