@@ -230,6 +230,12 @@ EvalEpisodes = Annotated[
     int | None,
     typer.Option(min=1, help="Episodes per evaluation (default: the preset's, 5)."),
 ]
+FinalEpisodes = Annotated[
+    int,
+    typer.Option(
+        min=0, help="Episodes of each final model's evaluation, saved before a run counts as finished."
+    ),
+]
 Device = Annotated[str | None, typer.Option(help="cpu or cuda:N (default: cuda:0 if there is one).")]
 
 

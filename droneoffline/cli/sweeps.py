@@ -60,12 +60,7 @@ def sweep(
     eval_every: opt.EvalEvery = None,
     eval_episodes: opt.EvalEpisodes = None,
     overrides: opt.Overrides = None,
-    final_episodes: Annotated[
-        int,
-        typer.Option(
-            min=0, help="Episodes of each final model's evaluation, saved before a run counts as finished."
-        ),
-    ] = FINAL_EPISODES,
+    final_episodes: opt.FinalEpisodes = FINAL_EPISODES,
     address: Annotated[
         str | None, typer.Option(help="An existing Ray cluster (default: a local instance).")
     ] = None,
@@ -210,12 +205,7 @@ def transfer(
     eval_every: Annotated[
         int, typer.Option(min=1, help="Updates between evaluations (and loss points).")
     ] = 500,
-    final_episodes: Annotated[
-        int,
-        typer.Option(
-            min=0, help="Episodes of each final model's evaluation, saved before a run counts as finished."
-        ),
-    ] = FINAL_EPISODES,
+    final_episodes: opt.FinalEpisodes = FINAL_EPISODES,
 ) -> None:
     """The offline-transfer study (paper figure 5): fine-tune hover-trained agents on HoverDownfall."""
     from droneoffline.data import resolve  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
