@@ -5,13 +5,10 @@ from __future__ import annotations
 import functools
 import inspect
 import logging
-import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from types import FrameType
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
@@ -115,27 +112,6 @@ def resumable(folder: object, resume_command: str) -> Iterator[None]:
             f"interrupted; the last checkpoint is in {folder}; continue with `{resume_command}`", err=True
         )
         raise typer.Exit(EXIT_INTERRUPTED) from None
-
-
-@contextmanager
-def terminate_as_interrupt() -> Iterator[None]:
-    """Treat SIGTERM (``kill``, ``timeout``, a batch scheduler's notice) like Ctrl-C inside.
-
-    A background job started from a script ignores SIGINT, so SIGTERM is the signal that
-    reaches it; this way it too leaves the last checkpoint behind.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def interrupt(_signum: int, _frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def quiet_d3rlpy() -> None:

@@ -10,8 +10,8 @@ import typer
 from tqdm import tqdm
 
 from droneoffline.cli import _common as opt
-from droneoffline.cli._common import quiet_d3rlpy, resumable, terminate_as_interrupt, user_errors
-from droneoffline.runs import TrainingError
+from droneoffline.cli._common import quiet_d3rlpy, resumable, user_errors
+from droneoffline.runs import TrainingError, terminate_as_interrupt
 
 
 def _check_resume(cfg: Any, given: dict[str, Any]) -> None:

@@ -29,7 +29,7 @@ from droneoffline.experiments.existing import (
 )
 from droneoffline.experiments.keep import KeepError
 from droneoffline.experiments.keep import keep as keep_run
-from droneoffline.runs import RunConfig, checkpoint_dir, saved_step
+from droneoffline.runs import RunConfig, checkpoint_dir, saved_step, terminate_as_interrupt
 from droneoffline.train import default_device, train_or_resume
 
 __all__ = [
@@ -347,6 +347,25 @@ def run_sweep(
     if not todo:
         return []
     _start_ray(ray, address, num_cpus)
+    # Ray's start puts its own SIGTERM handler in place, which aborts the process; ours makes
+    # SIGTERM (a background job's stop signal: it ignores SIGINT) end the sweep like Ctrl-C.
+    with terminate_as_interrupt():
+        return _await_runs(
+            ray, todo, options, keep=keep, on_result=on_result, on_progress=on_progress, on_start=on_start
+        )
+
+
+def _await_runs(
+    ray: Any,
+    todo: list[tuple[PlannedRun, Any]],
+    options: SweepOptions,
+    *,
+    keep: Keep | None,
+    on_result: Callable[[dict[str, Any]], None] | None,
+    on_progress: Callable[[PlannedRun, int, int, float | None], None] | None,
+    on_start: Callable[[PlannedRun, int], None] | None,
+) -> list[dict]:
+    """Send ``todo`` to Ray and collect the results as they finish; Ray is shut down after."""
     try:
         # A task whose worker dies (killed, out of memory, its node lost) runs again and resumes
         # from its last checkpoint; an exception inside a run is not retried: it is reported.

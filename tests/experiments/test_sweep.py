@@ -6,7 +6,9 @@ import csv
 import json
 import re
 import shutil
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -16,6 +18,7 @@ from typer.testing import CliRunner
 from droneoffline.cli import app
 from droneoffline.experiments.keep import KeepError, conflict, keep
 from droneoffline.experiments.sweep import PlannedRun, SweepError, _report_progress, parse_seeds, plan
+from droneoffline.runs import load_run, saved_step
 
 runner = CliRunner()
 
@@ -306,3 +309,31 @@ def test_a_copy_where_the_run_has_nothing_is_named_as_such(tmp_path: Path) -> No
     (target / "metrics.csv").write_text("step\n1\n")
     (run_dir / "metrics.csv").write_text("step\n2\n")
     assert "holds another run (metrics.csv differs" in str(conflict(run_dir, target))
+
+
+def test_sigterm_stops_a_local_ray_sweep_like_ctrl_c_and_leaves_the_checkpoint(tmp_path: Path) -> None:
+    # a sweep started in the background ignores SIGINT, so `kill` (SIGTERM) is how it is stopped;
+    # Ray's own SIGTERM handler would abort the process without a word or a last log line
+    make_dataset("hover-expert-v0", episodes=1)
+    out = tmp_path / "sweep"
+    run = out / "hover-expert-v0" / "cql" / "seed-0"
+    args = ["sweep", "--datasets", "hover-expert-v0", "--algos", "cql", "--seeds", "0", "--steps", "100000"]
+    args += ["--eval-every", "20", "--eval-episodes", "1", "--num-cpus", "1", "--out", str(out)]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from droneoffline.cli import main; main()", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 240
+    while saved_step(run) == 0 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert proc.poll() is None and saved_step(run) >= 20, "no checkpoint within 240 s"
+    proc.terminate()
+    out_text, err = proc.communicate(timeout=120)
+    stopped = "interrupted: finished runs are kept; start the same sweep again to go on"
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == stopped and "SIGTERM received" not in out_text + err
+    assert (out / "sweep.log").read_text().splitlines()[-1].endswith(stopped)
+    assert 20 <= saved_step(run) < 100_000
+    load_run(run)  # the checkpoint left behind loads
