@@ -16,12 +16,9 @@ import pickle
 import platform
 import random
 import shutil
-import signal
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from importlib import metadata as package_metadata
 from pathlib import Path
 from typing import Any
@@ -375,55 +372,3 @@ def run_versions(run_dir: Path) -> dict[str, str]:
         return dict(json.loads(path.read_text())) if path.exists() else {}
     except (OSError, ValueError):
         return {}
-
-
-class Interrupts:
-    """Ctrl-C and SIGTERM held until the loop is between two steps, then KeyboardInterrupt.
-
-    A signal that lands inside an update would leave the networks half-updated; checked
-    with :meth:`check` at the top of every step, it stops the run where a checkpoint is
-    exact. Outside the main thread (a Ray worker's thread, say) signals are not caught here.
-    """
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._previous: dict[int, Any] = {}
-
-    def __enter__(self) -> Interrupts:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._hold)
-        return self
-
-    def _hold(self, _signum: int, _frame: Any) -> None:
-        self.requested = True
-
-    def check(self) -> None:
-        if self.requested:
-            self.requested = False
-            raise KeyboardInterrupt
-
-    def __exit__(self, *_exc: object) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-
-
-@contextmanager
-def terminate_as_interrupt() -> Iterator[None]:
-    """Treat SIGTERM (``kill``, ``timeout``, a batch scheduler's notice) like Ctrl-C inside.
-
-    A background job started from a script ignores SIGINT, so SIGTERM is the signal that
-    reaches it; this way it too leaves the last checkpoint behind.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def interrupt(_signum: int, _frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)

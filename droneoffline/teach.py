@@ -37,7 +37,6 @@ from droneoffline.data.reference import ReferenceScores, reference_scores
 from droneoffline.evaluate import EVAL_SEED, evaluate_algo
 from droneoffline.files import write_text, write_with
 from droneoffline.runs import (
-    Interrupts,
     MetricsLog,
     TrainingError,
     capture_random_state,
@@ -48,6 +47,7 @@ from droneoffline.runs import (
     write_checkpoint,
     write_config,
 )
+from droneoffline.signals import Interrupts
 from droneoffline.teachers.sac import squashed_sample
 
 logger = logging.getLogger(__name__)

@@ -28,7 +28,6 @@ from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_array
 from droneoffline.evaluate import evaluate_policy
 from droneoffline.files import write_text, write_with
 from droneoffline.runs import (
-    Interrupts,
     MetricsLog,
     RunConfig,
     TrainingError,
@@ -42,6 +41,7 @@ from droneoffline.runs import (
     write_checkpoint,
     write_config,
 )
+from droneoffline.signals import Interrupts
 
 
 def check_device(device: str) -> str:

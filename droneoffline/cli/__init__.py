@@ -15,6 +15,7 @@ from droneoffline.cli.experiments import plot, render, report, results
 from droneoffline.cli.lineworld import lineworld
 from droneoffline.cli.sweeps import keep, sweep, transfer
 from droneoffline.cli.train import evaluate, probe, teach, train
+from droneoffline.signals import terminate_as_interrupt
 
 
 def build_app() -> typer.Typer:
@@ -83,7 +84,8 @@ def main() -> None:
     ``error: ...`` line and exit code 2, as every other bad input is; ``--help`` says the rest.
     """
     try:
-        code = app(standalone_mode=False)
+        with terminate_as_interrupt():  # SIGTERM stops a command as Ctrl-C does
+            code = app(standalone_mode=False)
     except typer.Abort:
         typer.echo("aborted", err=True)
         sys.exit(1)

@@ -11,7 +11,8 @@ from tqdm import tqdm
 
 from droneoffline.cli import _common as opt
 from droneoffline.cli._common import quiet_d3rlpy, resumable, user_errors
-from droneoffline.runs import TrainingError, terminate_as_interrupt
+from droneoffline.runs import TrainingError
+from droneoffline.signals import terminate_as_interrupt
 
 
 def _check_resume(cfg: Any, given: dict[str, Any]) -> None:

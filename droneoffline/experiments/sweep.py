@@ -29,7 +29,8 @@ from droneoffline.experiments.existing import (
 )
 from droneoffline.experiments.keep import KeepError
 from droneoffline.experiments.keep import keep as keep_run
-from droneoffline.runs import RunConfig, checkpoint_dir, saved_step, terminate_as_interrupt
+from droneoffline.runs import RunConfig, checkpoint_dir, saved_step
+from droneoffline.signals import terminate_as_interrupt
 from droneoffline.train import default_device, train_or_resume
 
 __all__ = [

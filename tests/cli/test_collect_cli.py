@@ -142,7 +142,11 @@ def test_a_killed_worker_leaves_no_dataset_and_no_temp_files(
     )
 
 
-def test_ctrl_c_during_collect_leaves_no_dataset_and_no_temp_files(datasets_dir: Path) -> None:
+# SIGTERM is how a background job (which ignores SIGINT) is stopped: the same clean end
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_during_collect_leaves_no_dataset_and_no_temp_files(
+    datasets_dir: Path, stop: signal.Signals
+) -> None:
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -172,7 +176,7 @@ def test_ctrl_c_during_collect_leaves_no_dataset_and_no_temp_files(datasets_dir:
     while not any("episodes" in line for line in lines):
         assert proc.poll() is None and time.monotonic() < deadline, "".join(lines)
         time.sleep(0.1)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(stop)
     proc.wait(timeout=60)
     reader.join(timeout=10)
     err = "".join(lines)
