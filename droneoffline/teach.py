@@ -359,6 +359,8 @@ def teach(
     torch.set_num_threads(1)
     if not resume and (out / "config.json").exists():
         raise TrainingError(f"{out} already holds a run; continue it with --resume {out}")
+    if not resume and out.is_dir() and any(out.iterdir()):
+        raise TrainingError(f"{out} holds files but no run: give a new or empty --out (nothing was written)")
     run = _TeachRun(cfg, out)
     if resume:
         run.restore()

@@ -219,6 +219,11 @@ def train(
             f"{run_dir} already holds a run: continue it with `droneoffline train --resume {run_dir}` "
             "or choose another --out"
         )
+    if not resume and run_dir.is_dir() and any(run_dir.iterdir()):
+        # a run writes metrics.csv, model.d3, state.json...: it would mix them with what is there
+        raise TrainingError(
+            f"{run_dir} holds files but no run: give a new or empty --out (nothing was written)"
+        )
     run = _Run(cfg, run_dir, device)
     if resume:
         run.restore()

@@ -62,6 +62,10 @@ def aggregate(
     The new episodes continue the seeds after the largest one in the dataset, with the
     dataset's own action noise, so aggregating is reproducible too.
     """
+    if out is not None and out.task != did.task:
+        raise DroneOfflineError(
+            f"--out {out.alias!r} is for task {out.task!r}, not {did.task!r} (the data's task)"
+        )
     meta = metadata(did)
     extra = dict(meta.get("droneoffline") or {})
     teacher = recorded_teacher(meta)

@@ -117,6 +117,14 @@ def test_teach_writes_offline_metrics_columns_and_refuses_a_folder_that_holds_a_
     again = runner.invoke(app, ["teach", "--task", "hover", "--steps", "300", "--out", str(out)])
     assert again.exit_code == 2 and "already holds a run" in again.output
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "teacher.d3").write_text("my own file")
+    mixed = runner.invoke(app, ["teach", "--task", "hover", "--steps", "300", "--out", str(mine)])
+    assert mixed.exit_code == 2 and "holds files but no run" in mixed.output
+    assert [p.name for p in mine.iterdir()] == ["teacher.d3"] and (
+        mine / "teacher.d3"
+    ).read_text() == "my own file"
 
 
 def test_sac_teacher_samples_its_own_squashed_gaussian_from_a_policy_snapshot(tmp_path: Path) -> None:

@@ -139,6 +139,22 @@ def test_a_folder_that_holds_a_run_is_refused_and_left_as_it_was(hover_expert: s
     assert again.exit_code == 2 and "already holds a run" in again.stderr
     assert len(again.stderr.strip().splitlines()) == 1
     assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+    # a folder of the user's own files, a run's file names among them, is not written into
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "metrics.csv").write_text("my,own\n1,2\n")
+    (mine / "notes.txt").write_text("keep me")
+    mixed = runner.invoke(app, [*args, "--eval-episodes", "1", "--out", str(mine)])
+    assert mixed.exit_code == 2 and f"{mine} holds files but no run" in mixed.stderr, mixed.output
+    assert {p.name: p.read_text() for p in mine.iterdir()} == {
+        "metrics.csv": "my,own\n1,2\n",
+        "notes.txt": "keep me",
+    }
+    # an empty folder made beforehand is a new run's folder
+    (tmp_path / "empty").mkdir()
+    assert (
+        runner.invoke(app, [*args, "--eval-episodes", "1", "--out", str(tmp_path / "empty")]).exit_code == 0
+    )
 
 
 @pytest.mark.parametrize(

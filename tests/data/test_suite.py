@@ -172,7 +172,8 @@ def test_aggregate_adds_exactly_the_episodes_asked_for_as_a_new_version(tmp_path
     assert result.exit_code == 0, result.output
     # a user's aggregate goes to local/, never to the suite's next version
     assert "local/hover/expert-v1" in result.stdout
-    assert not (tmp_path / "datasets/droneoffline/hover/expert-v1").exists()
+    assert not (tmp_path / "minari/droneoffline/hover/expert-v1").exists()
+    assert (tmp_path / "minari/local/hover/expert-v1").is_dir()
     old, new = (
         suite.episodes_of(parse_dataset_id("hover-expert-v0")),
         suite.episodes_of(parse_dataset_id("local/hover-expert-v1")),
@@ -184,6 +185,12 @@ def test_aggregate_adds_exactly_the_episodes_asked_for_as_a_new_version(tmp_path
     assert (
         meta["droneoffline"]["aggregated_from"] == "hover-expert-v0" and meta["droneoffline"]["noise"] == 0.1
     )
+    # an --out of another task would label hover's episodes as zigzag's: refused, nothing made
+    other = runner.invoke(
+        app, ["datasets", "aggregate", "hover-expert-v0", "--episodes", "1", "--out", "zigzag-expert-v9"]
+    )
+    assert other.exit_code == 2 and "is for task 'zigzag', not 'hover'" in other.stderr, other.output
+    assert not list((tmp_path / "minari").rglob("zigzag*"))
 
 
 def test_truncated_noise_keeps_actions_off_the_bounds_and_clipped_noise_is_unchanged() -> None:
