@@ -25,3 +25,17 @@ def refuse_existing(path: Path, option: str = "--out") -> None:
     too): a command never writes over a file the user pointed it at."""
     if path.exists() or path.is_symlink():
         raise DroneOfflineError(f"{path} exists: remove it or give another {option} (nothing was written)")
+
+
+def refuse_new_file(path: Path, option: str, suffixes: tuple[str, ...]) -> None:
+    """Stop before any work where ``path`` cannot become the new file ``option`` asks for: it
+    exists, its name has none of ``suffixes`` (the formats written), or a file stands where
+    one of its folders would be."""
+    if path.suffix.lower() not in suffixes:
+        raise DroneOfflineError(f"{option} {path}: the file must end in {' or '.join(suffixes)}")
+    refuse_existing(path, option)
+    for folder in path.parents:
+        if folder.exists():
+            if not folder.is_dir():
+                raise DroneOfflineError(f"{option} {path}: {folder} is a file, not a folder")
+            break

@@ -10,7 +10,7 @@ import typer
 
 from droneoffline.cli import _common as opt
 from droneoffline.cli._common import quiet_d3rlpy, user_errors
-from droneoffline.errors import DroneOfflineError
+from droneoffline.errors import DroneOfflineError, refuse_new_file
 
 if TYPE_CHECKING:
     from droneoffline.experiments.plots import Run
@@ -36,6 +36,10 @@ def render(
             raise DroneOfflineError("give a run directory or --teacher SPEC (one of them)")
         if out is None and plot is None:
             raise DroneOfflineError("nothing to write: pass --out FLIGHT.gif and/or --plot TRAJECTORY.png")
+        if out is not None:
+            refuse_new_file(out, "--out", (".gif",))
+        if plot is not None:
+            refuse_new_file(plot, "--plot", (".png", ".pdf", ".svg"))
         if run is not None:
             from droneoffline.runs import load_run  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
             from droneoffline.train import check_device, default_device  # noqa: PLC0415  (the same)
@@ -55,12 +59,12 @@ def render(
                 return flyer.act(obs, deterministic=True)
 
         flight = fly(name, policy, seed=seed, frames=out is not None)
-    outcome = "success" if flight["success"] else ("crash" if flight["crashed"] else "no success")
-    typer.echo(f"{name}: return {flight['return']:.1f}, {outcome}")
-    if out is not None:
-        typer.echo(f"wrote {write_gif(flight['frames'], out)}")  # type: ignore[arg-type]
-    if plot is not None:
-        typer.echo(f"wrote {plot_trajectory(flight, plot)}")
+        outcome = "success" if flight["success"] else ("crash" if flight["crashed"] else "no success")
+        typer.echo(f"{name}: return {flight['return']:.1f}, {outcome}")
+        if out is not None:
+            typer.echo(f"wrote {write_gif(flight['frames'], out)}")  # type: ignore[arg-type]
+        if plot is not None:
+            typer.echo(f"wrote {plot_trajectory(flight, plot)}")
 
 
 def _finished_runs(runs_dir: Path) -> list[Run]:

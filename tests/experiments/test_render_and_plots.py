@@ -48,6 +48,22 @@ def test_render_bad_input(args: list[str], message: str) -> None:
     assert result.exit_code == 2 and message in result.stderr
 
 
+def test_render_refuses_an_output_it_cannot_write_before_it_flies(tmp_path: Path) -> None:
+    mine = tmp_path / "mine.png"
+    mine.write_text("my own figure")
+    fly = ["render", "--teacher", "pid", "--task", "hover"]
+    for args, message in [
+        (["--plot", str(mine)], f"{mine} exists: remove it or give another --plot"),
+        (["--plot", str(tmp_path / "x.txt")], "the file must end in .png or .pdf or .svg"),
+        (["--out", str(tmp_path / "flight.png")], "the file must end in .gif"),
+        (["--out", str(mine / "flight.gif")], f"{mine} is a file, not a folder"),
+    ]:
+        result = runner.invoke(app, [*fly, *args])
+        assert result.exit_code == 2 and message in result.stderr, result.output
+        assert "return" not in result.stdout  # refused before the episode was flown
+    assert mine.read_text() == "my own figure" and sorted(p.name for p in tmp_path.iterdir()) == ["mine.png"]
+
+
 def test_iqm_and_its_bootstrap_interval() -> None:
     values = np.array([0.0, 10.0, 20.0, 30.0, 1000.0, -1000.0, 15.0, 25.0])
     assert iqm(values) == pytest.approx(np.mean([10.0, 15.0, 20.0, 25.0]))
