@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import csv
+import os
+import shutil
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +83,31 @@ def write_report(
     Raises :class:`~droneoffline.experiments.plots.ResultsError` where there are no finished
     runs, or a run has no such evaluation.
     """
+    # figures are drawn into a hidden folder beside the page, and moved beside it at the end
+    staged = out.parent / f".figures-{uuid.uuid4().hex}"
+    made = [d for d in (out.parent, *out.parent.parents) if not d.exists()]
+    try:
+        return _write_report(runs_dir, out, staged, evaluation=evaluation, transfer=transfer, table=table)
+    except BaseException:
+        shutil.rmtree(staged, ignore_errors=True)
+        for folder in made:  # the folders made for a page that was not written
+            if folder.is_dir() and not any(folder.iterdir()):
+                folder.rmdir()
+        raise
+    finally:
+        shutil.rmtree(staged, ignore_errors=True)
+
+
+def _write_report(
+    runs_dir: Path,
+    out: Path,
+    staged: Path,
+    *,
+    evaluation: int | None,
+    transfer: Path | None,
+    table: Path | None,
+) -> Path:
+    """:func:`write_report`, its figures drawn into ``staged`` first."""
     if not runs_dir.is_dir():
         raise ResultsError(f"no folder {runs_dir}")
     check_page_target(out)
@@ -96,7 +124,7 @@ def write_report(
         if evaluation is not None
         else "each run's last periodic evaluation"
     )
-    figures = plot_learning_curves(runs, out.parent / "figures")
+    figures = plot_learning_curves(runs, staged)
     lines = [
         f"{PAGE_HEAD}{runs_dir}",
         "",
@@ -163,8 +191,8 @@ def write_report(
     )
     lines += ["", "## Learning curves", ""]
     for fig in figures:
-        lines += [f"![{fig.stem}]({fig.relative_to(out.parent)})", ""]
-    exp_cql = plot_exp_cql(runs, out.parent / "figures")
+        lines += [f"![{fig.stem}](figures/{fig.name})", ""]
+    exp_cql = plot_exp_cql(runs, staged)
     lines += [
         "## ADV-CQL, CQL and EXP-CQL",
         "",
@@ -179,9 +207,9 @@ def write_report(
             "",
         ]
     for fig in exp_cql:
-        lines += [f"![{fig.stem}]({fig.relative_to(out.parent)})", ""]
+        lines += [f"![{fig.stem}](figures/{fig.name})", ""]
     if transfer is not None and finetuned is not None:
-        lines += _transfer_section(transfer, finetuned, out.parent / "figures")
+        lines += _transfer_section(transfer, finetuned, staged)
     elif table is not None:
         lines += TRANSFER_TO_RUN
     lines += [
@@ -196,9 +224,27 @@ def write_report(
     lines += ["```", "", "## Versions", "", "As the runs recorded them (`RUN/versions.json`).", ""]
     lines += ["| | |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in run_versions_table(runs)]
-    out.parent.mkdir(parents=True, exist_ok=True)
+    _move_figures(staged, out)
     write_text(out, "\n".join(lines) + "\n")
     return out
+
+
+def _move_figures(staged: Path, out: Path) -> None:
+    """The figures drawn into ``staged`` into ``<out dir>/figures``; a figure there already is
+    replaced only where the page at ``out`` (one ``report`` made) shows it, so nothing of the
+    user's is written over."""
+    drawn = sorted(staged.iterdir()) if staged.is_dir() else []
+    target = out.parent / "figures"
+    shown = out.read_text(encoding="utf-8") if out.exists() else ""
+    theirs = [f.name for f in drawn if (target / f.name).exists() and f"](figures/{f.name})" not in shown]
+    if theirs:
+        raise ResultsError(
+            f"{target} holds {', '.join(theirs)}, which no page of `report` at {out} shows: move them "
+            "or give another --out (nothing was written)"
+        )
+    target.mkdir(parents=True, exist_ok=True)
+    for figure in drawn:
+        os.replace(figure, target / figure.name)
 
 
 #: What a page with a table plan says while no transfer runs are committed (the paper's figure 5).
@@ -237,7 +283,7 @@ def _transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> lis
     if not finetuned:
         return [*lines, f"No figure yet: `{folder}` holds no finished fine-tuning runs.", ""]
     fig = plot_transfer(finetuned, figures / "transfer_policy_loss.png")
-    return [*lines, f"![{fig.stem}]({fig.parent.name}/{fig.name})", ""]
+    return [*lines, f"![{fig.stem}](figures/{fig.name})", ""]
 
 
 #: The columns of the headline table, in the order the field reads them.

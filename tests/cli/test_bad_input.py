@@ -45,6 +45,15 @@ def test_paths_the_system_refuses_are_one_line(hover_expert: str, tmp_path: Path
     refused = runner.invoke(app, ["report", str(tmp_path / "runs"), "--out", str(plain)])
     _one_line(refused, f"{plain} exists and is not a page `report` made")
     _one_line(runner.invoke(app, ["report", str(tmp_path / "runs"), "--out", str(tmp_path)]), "is a folder")
+    # nor over a figure of the user's that has a name it draws, where its page does not show it
+    drawn = sorted(p.name for p in (tmp_path / "figures").iterdir())
+    theirs = tmp_path / "theirs"
+    (theirs / "figures").mkdir(parents=True)
+    (theirs / "figures" / drawn[0]).write_text("my own figure")
+    clash = runner.invoke(app, ["report", str(tmp_path / "runs"), "--out", str(theirs / "page.md")])
+    _one_line(clash, f"holds {drawn[0]}, which no page of `report` at {theirs / 'page.md'} shows")
+    assert [p.name for p in theirs.iterdir()] == ["figures"]  # no page, no hidden folder left
+    assert [p.read_text() for p in (theirs / "figures").iterdir()] == ["my own figure"]
     # a README to put the summary in that is not there: refused before the page is written
     fresh = tmp_path / "fresh" / "page.md"
     missing = [
