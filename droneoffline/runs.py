@@ -73,6 +73,10 @@ COMMON_FIELDS = (
 )
 
 
+#: The largest seed a run takes (NumPy's and PyTorch's seeds are 32-bit).
+MAX_SEED = 2**32 - 1
+
+
 @dataclasses.dataclass
 class RunConfig:
     """Everything that defines a run; saved as ``config.json`` beside the model.
@@ -148,6 +152,8 @@ class RunConfig:
         ``settings`` maps setting names to values (None: the default); a name the algorithm
         does not use is ignored, as ``sweep`` passes one set of options to every algorithm.
         """
+        if not 0 <= seed <= MAX_SEED:
+            raise TrainingError(f"seed {seed} is outside 0-{MAX_SEED} (the seeds NumPy and PyTorch take)")
         algorithm = registry.get(algo, offline=True)
         run = registry.run_preset(preset)
         algorithm.preset_kwargs(preset)
@@ -189,9 +195,17 @@ class RunConfig:
             overrides=dict(overrides or {}),
         )
         try:
-            cfg.algo_config()
+            batch = getattr(cfg.algo_config(), "batch_size", 0)
         except (TypeError, ValueError) as err:
             raise TrainingError(f"{algo} cannot be configured so: {err}") from None
+        # a batch set above both the preset's and the data's size is a slip (and could fill memory)
+        preset_batch = getattr(dataclasses.replace(cfg, overrides={}).algo_config(), "batch_size", 0)
+        transitions = int(meta.get("total_steps", 0))
+        if batch > max(preset_batch, transitions):
+            raise TrainingError(
+                f"a batch of {batch:,} is more than {did.alias}'s {transitions:,} transitions "
+                f"(the {preset} preset's batch is {preset_batch:,})"
+            )
         return cfg
 
     def algo_config(self) -> Any:

@@ -39,7 +39,9 @@ def collect(
         str,
         typer.Option(help="Keep noisy actions in [-1, 1] by clipping (clip) or redrawing (truncate)."),
     ] = "clip",
-    seed: Annotated[int, typer.Option(min=0, help="Seed of the first episode; episode i uses SEED+i.")] = 0,
+    seed: Annotated[
+        int, typer.Option(min=0, max=2**32 - 1, help="Seed of the first episode; episode i uses SEED+i.")
+    ] = 0,
     workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = DEFAULT_WORKERS,
     dataset_id: Annotated[
         str | None,

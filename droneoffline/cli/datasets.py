@@ -324,7 +324,7 @@ def gap(
     dataset_id: Annotated[str, typer.Argument(help="Dataset id or alias, e.g. hover-medium-v1.")],
     states: Annotated[int, typer.Option(min=2, help="Dataset states to branch from.")] = 100,
     draws: Annotated[int, typer.Option(min=1, help="Noise draws of the behaviour after each action.")] = 8,
-    seed: Annotated[int, typer.Option(min=0, help="Seed of the state and draw choice.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=2**32 - 1, help="Seed of the state and draw choice.")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
     out: Annotated[
         Path | None,

@@ -22,7 +22,7 @@ def render(
     task: Annotated[str | None, typer.Option(help="Task to fly (default: the run's).")] = None,
     out: Annotated[Path | None, typer.Option(help="GIF to write (e.g. flight.gif).")] = None,
     plot: Annotated[Path | None, typer.Option(help="3-D trajectory PNG to write.")] = None,
-    seed: Annotated[int, typer.Option(min=0, help="Episode seed.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=2**32 - 1, help="Episode seed.")] = 0,
     device: opt.Device = None,
 ) -> None:
     """A GIF of one episode from the PyBullet camera, and/or a 3-D trajectory plot with the targets."""

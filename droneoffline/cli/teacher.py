@@ -34,7 +34,7 @@ def check(
     teacher: Annotated[
         str, typer.Option(help="Teacher spec, e.g. pid, pid:std=0.1, random, sac:hover.")
     ] = "pid",
-    seed: Annotated[int, typer.Option(min=0, help="First episode seed.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=2**32 - 1, help="First episode seed.")] = 0,
     stochastic: Annotated[bool, typer.Option(help="Sample from the teacher instead of its mean.")] = False,
     as_json: Annotated[
         bool, typer.Option("--json", help="One JSON object per task instead of a table.")

@@ -249,7 +249,9 @@ def teach(
     steps: Annotated[
         int | None, typer.Option(min=100, help="Environment steps (default: the paper's, 2e5; gate 5e5).")
     ] = None,
-    seed: Annotated[int, typer.Option(min=0, help="Seed of networks, exploration and episodes.")] = 0,
+    seed: Annotated[
+        int, typer.Option(min=0, max=2**32 - 1, help="Seed of networks, exploration and episodes.")
+    ] = 0,
     preset: Annotated[str, typer.Option(help="Network sizes and learning rates: cpu or paper.")] = "cpu",
     eval_every: Annotated[int, typer.Option(min=1, help="Steps between evaluations.")] = 1000,
     eval_episodes: Annotated[int, typer.Option(min=1, help="Episodes per evaluation.")] = 5,

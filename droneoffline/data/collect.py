@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import sys
@@ -47,6 +48,13 @@ class Episode:
 #: actions lands exactly on the bounds), ``truncate`` redraws each out-of-box coordinate,
 #: so the actions follow the Gaussian truncated to the box and none sits on a bound.
 NOISE_MODES = ("clip", "truncate")
+
+
+#: The largest episode seed (the environments' and NumPy's seeds are 32-bit).
+MAX_EPISODE_SEED = 2**32 - 1
+
+#: The largest std that truncated noise takes: at 100 about 1 draw in 125 falls inside [-1, 1].
+MAX_TRUNCATED_NOISE = 100.0
 
 
 def noisy_action(mean: np.ndarray, noise: float, rng: np.random.Generator, mode: str = "clip") -> np.ndarray:
@@ -178,6 +186,23 @@ def default_workers() -> int:
     return max(1, min(os.cpu_count() or 1, 8))
 
 
+def _check_collection(seed: int, episodes: int, noise: float | None, noise_mode: str) -> None:
+    """One line for seeds, noise or a noise mode that a collection cannot take."""
+    if noise_mode not in NOISE_MODES:
+        raise DroneOfflineError(f"unknown noise mode {noise_mode!r}; valid: {', '.join(NOISE_MODES)}")
+    if seed < 0 or seed + episodes - 1 > MAX_EPISODE_SEED:
+        raise DroneOfflineError(
+            f"episode seeds {seed}-{seed + episodes - 1} are outside 0-{MAX_EPISODE_SEED} (32-bit seeds)"
+        )
+    if noise is not None and not math.isfinite(noise):
+        raise DroneOfflineError(f"action noise must be a finite number, not {noise}")
+    if noise is not None and noise_mode == "truncate" and noise > MAX_TRUNCATED_NOISE:
+        raise DroneOfflineError(
+            f"truncated action noise of std {noise:g} is above {MAX_TRUNCATED_NOISE:g}: nearly every "
+            "draw would fall outside [-1, 1] and be drawn again"
+        )
+
+
 def collect_episodes(
     task: str,
     teacher_spec: str,
@@ -197,8 +222,7 @@ def collect_episodes(
     on the episodes flown before it in the same env (see :data:`BATCH_LAYOUT_WORKERS`).
     """
     teacher = make_teacher(teacher_spec)  # a bad spec fails here, before any process starts
-    if noise_mode not in NOISE_MODES:
-        raise DroneOfflineError(f"unknown noise mode {noise_mode!r}; valid: {', '.join(NOISE_MODES)}")
+    _check_collection(seed, episodes, noise, noise_mode)
     task = envs.task_name(task)
     seeds = list(range(seed, seed + episodes))
     workers = max(1, min(workers or default_workers(), episodes))

@@ -29,7 +29,7 @@ from droneoffline.experiments.existing import (
 )
 from droneoffline.experiments.keep import KeepError
 from droneoffline.experiments.keep import keep as keep_run
-from droneoffline.runs import RunConfig, checkpoint_dir, saved_step
+from droneoffline.runs import MAX_SEED, RunConfig, checkpoint_dir, saved_step
 from droneoffline.signals import terminate_as_interrupt
 from droneoffline.train import default_device, train_or_resume
 
@@ -81,6 +81,8 @@ def parse_seeds(text: str) -> list[int]:
         raise SweepError(f"no seeds in {text!r}")
     if min(seeds) < 0:
         raise SweepError(f"seeds {text!r}: a seed is not negative")
+    if max(seeds) > MAX_SEED:
+        raise SweepError(f"seeds {text!r}: a seed is at most {MAX_SEED} (32 bits)")
     return sorted(set(seeds))
 
 

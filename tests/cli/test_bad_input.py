@@ -94,7 +94,9 @@ def test_paths_the_system_refuses_are_one_line(hover_expert: str, tmp_path: Path
     )
 
 
-def test_bad_settings_and_names_stop_before_any_run(hover_expert: str, tmp_path: Path) -> None:
+def test_bad_settings_and_names_stop_before_any_run(
+    hover_expert: str, datasets_dir: Path, tmp_path: Path
+) -> None:
     out = tmp_path / "out"
     train = ["train", "--algo", "bc", "--dataset", hover_expert, "--steps", "2", "--out", str(out)]
     _one_line(runner.invoke(app, [*train, "--teacher", "pid:std=abc"]), "pid:std=abc")
@@ -128,6 +130,18 @@ def test_bad_settings_and_names_stop_before_any_run(hover_expert: str, tmp_path:
         runner.invoke(app, ["collect", "--task", "hover", "--episodes", "1", "--kind", "bad kind"]),
         "--kind 'bad kind': lower-case letters",
     )
+    # numbers out of what the libraries take, refused before any work
+    _one_line(runner.invoke(app, [*train, "--seed", str(2**32)]), "seed 4294967296 is outside 0-4294967295")
+    _one_line(runner.invoke(app, [*train, "--set", "batch_size=99999999999"]), "is more than")
+    _one_line(
+        runner.invoke(app, [*sweep[:4], "bc", "--seeds", "4294967296", *sweep[5:]]), "a seed is at most"
+    )
+    collect = ["collect", "--task", "hover", "--episodes", "2", "--workers", "1"]
+    _one_line(runner.invoke(app, [*collect, "--seed", str(2**32 - 1)]), "are outside 0-4294967295")
+    _one_line(runner.invoke(app, [*collect, "--noise", "inf"]), "action noise must be a finite number")
+    truncated = [*collect, "--noise", "1000", "--noise-mode", "truncate"]
+    _one_line(runner.invoke(app, truncated), "truncated action noise of std 1000 is above 100")
+    assert [p.name for p in out.iterdir()] == ["seeded"] and not datasets_dir.joinpath("local").exists()
 
 
 def test_looking_at_datasets_makes_nothing_and_hides_nothing(
