@@ -9,7 +9,7 @@ from typing import Any
 from droneoffline import envs
 from droneoffline.data.reference import ReferenceScores, normalized_score
 from droneoffline.envs.rollout import run_episodes, summarise
-from droneoffline.errors import DroneOfflineError
+from droneoffline.errors import DroneOfflineError, read_json
 from droneoffline.files import write_text
 from droneoffline.runs import RunConfig, load_run
 
@@ -97,7 +97,13 @@ def has_final_evaluation(run_dir: Path, steps: int, episodes: int | None = None)
 
 def _model_step(run_dir: Path) -> int | None:
     state = run_dir / "state.json"
-    return int(json.loads(state.read_text())["step"]) if state.exists() else None
+    if not state.exists():
+        return None
+    saved = read_json(state, "the run state")
+    step = saved.get("step") if isinstance(saved, dict) else None
+    if not isinstance(step, int) or isinstance(step, bool) or step < 0:
+        raise DroneOfflineError(f"{state} holds no update count (its 'step'): it is not a state a run wrote")
+    return step
 
 
 def save_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:

@@ -302,7 +302,7 @@ def saved_step(run_dir: Path) -> int:
     """The update of a run's last checkpoint, from its ``state.json`` (0 if there is none)."""
     try:
         return int(json.loads((run_dir / "state.json").read_text())["step"])
-    except (OSError, ValueError, KeyError):
+    except (OSError, ValueError, KeyError, TypeError):  # none, or not a state a run wrote
         return 0
 
 
@@ -329,13 +329,19 @@ class MetricsLog:
         #: training seconds the rows kept from before a resume had counted (wall time goes on)
         self.seconds_before = 0.0
         if resume_step is not None and path.exists():
-            with path.open(newline="") as f:
-                reader = csv.DictReader(f)
-                self.fields = reader.fieldnames or fields
-                rows = [r for r in reader if int(float(r["step"])) <= resume_step]
+            try:
+                with path.open(newline="") as f:
+                    reader = csv.DictReader(f)
+                    self.fields = reader.fieldnames or fields
+                    rows = [r for r in reader if int(float(r["step"])) <= resume_step]
+                if rows and rows[-1].get("seconds"):
+                    self.seconds_before = float(rows[-1]["seconds"])
+            except (KeyError, TypeError, ValueError, UnicodeDecodeError, csv.Error) as err:
+                raise TrainingError(
+                    f"{path} does not read as a run's metrics ({type(err).__name__}: {err}); "
+                    "nothing was changed"
+                ) from None
             write_text(path, _csv_text(self.fields, rows))
-            if rows and rows[-1].get("seconds"):
-                self.seconds_before = float(rows[-1]["seconds"])
         self._file = path.open("a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=self.fields, extrasaction="ignore")
         if resume_step is None or (not rows and path.stat().st_size == 0):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import pickle
 import re
 import shutil
 import time
@@ -151,8 +152,22 @@ class _Run:
             raise TrainingError(f"no checkpoint to resume in {self.run_dir}")
         self.algo = load_model(ckpt / "model.d3", self.device)
         self._attach()
-        state = load_pickle(ckpt / "state.pkl")
-        self.step, self.sums, self.counted = state["step"], state["sums"], state["counted"]
+        try:
+            state = load_pickle(ckpt / "state.pkl")
+            self.step, self.sums, self.counted = state["step"], state["sums"], state["counted"]
+        except (
+            pickle.UnpicklingError,
+            EOFError,
+            IndexError,
+            KeyError,
+            TypeError,
+            ValueError,
+            AttributeError,
+        ) as err:
+            raise TrainingError(
+                f"{ckpt / 'state.pkl'} does not load as a checkpoint's state ({type(err).__name__}): "
+                "the run cannot resume from it"
+            ) from None
         if hasattr(self.algo, "set_run_state"):
             self.algo.set_run_state(state["algo"])
         restore_random_state(state["random"], {"batches": self.batches})

@@ -82,8 +82,14 @@ def use_saved_evaluations(runs: list[Run], episodes: int) -> None:
         if found is None:
             missing.append(run)
             continue
-        run.final = (float(found["normalized_score"]), float(found["success_rate"]))
-        run.final_crash_rate = float(found.get("crash_rate", float("nan")))
+        try:
+            run.final = (float(found["normalized_score"]), float(found["success_rate"]))
+            run.final_crash_rate = float(found.get("crash_rate", float("nan")))
+        except (KeyError, TypeError, ValueError):
+            raise ResultsError(
+                f"{run.path / 'evaluations.json'}: its evaluation of the final model on {episodes} episodes "
+                "has no numeric normalized_score and success_rate; evaluate the run again"
+            ) from None
     if missing:
         shown = ", ".join(str(r.path) for r in missing[:3]) + (
             f" and {len(missing) - 3} more" if len(missing) > 3 else ""
@@ -104,44 +110,63 @@ def algo_settings(cfg: dict[str, Any]) -> dict[str, Any]:
 
 
 def find_runs(root: Path) -> list[Run]:
-    """Every run (a folder with config.json and a non-empty metrics.csv) below ``root``."""
+    """Every run (a folder with config.json and a non-empty metrics.csv) below ``root``.
+
+    A run whose files are there but do not read as a run's (a config that is not a run's, a
+    step or a score that is not a number) is one :class:`ResultsError` naming it.
+    """
     runs = []
     for cfg_path in sorted(root.rglob("config.json")):
-        metrics = cfg_path.parent / "metrics.csv"
-        if not metrics.exists():
-            continue
-        cfg = read_json(cfg_path, "the run config")
         try:
-            with metrics.open(encoding="utf-8") as f:
-                rows = [r for r in csv.DictReader(f) if r.get("normalized_score")]
-        except (UnicodeDecodeError, csv.Error) as err:
-            raise ResultsError(f"{metrics} is unreadable ({type(err).__name__}): remove that run") from None
-        if not rows:
-            continue
-        state = cfg_path.parent / "state.json"
-        done = int(read_json(state, "the run state")["step"]) if state.exists() else int(rows[-1]["step"])
-        total = int(cfg.get("steps") or done)
-        end = cfg_path.parent / "finished.json"
-        if end.exists():  # a teach run that has ended, early where its stop rule held, at that step
-            total = min(total, int(read_json(end, "the run's end record")["step"]))
-        runs.append(
-            Run(
-                cfg_path.parent,
-                cfg["task"],
-                cfg["algo"],
-                cfg["dataset"],
-                int(cfg["seed"]),
-                np.array([int(r["step"]) for r in rows]),
-                np.array([float(r["normalized_score"]) for r in rows]),
-                np.array([float(r["success_rate"]) for r in rows]),
-                done,
-                total,
-                algo_settings(cfg),
-                crash=np.array([float(r.get("crash_rate") or "nan") for r in rows]),
-                seconds=float(rows[-1].get("seconds") or 0.0),
-            )
-        )
+            run = _read_run(cfg_path)
+        except DroneOfflineError:
+            raise
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            what = f"no {err}" if isinstance(err, KeyError) else str(err)
+            raise ResultsError(
+                f"{cfg_path.parent} does not read as a run ({what}): remove or repair that run"
+            ) from None
+        if run is not None:
+            runs.append(run)
     return runs
+
+
+def _read_run(cfg_path: Path) -> Run | None:
+    """The run whose config is ``cfg_path``; None where it has no evaluation rows yet."""
+    metrics = cfg_path.parent / "metrics.csv"
+    if not metrics.exists():
+        return None
+    cfg = read_json(cfg_path, "the run config")
+    if not isinstance(cfg, dict):
+        raise TypeError("its config.json is not an object")
+    try:
+        with metrics.open(encoding="utf-8") as f:
+            rows = [r for r in csv.DictReader(f) if r.get("normalized_score")]
+    except (UnicodeDecodeError, csv.Error) as err:
+        raise ResultsError(f"{metrics} is unreadable ({type(err).__name__}): remove that run") from None
+    if not rows:
+        return None
+    state = cfg_path.parent / "state.json"
+    done = int(read_json(state, "the run state")["step"]) if state.exists() else int(rows[-1]["step"])
+    total = int(cfg.get("steps") or done)
+    end = cfg_path.parent / "finished.json"
+    if end.exists():  # a teach run that has ended, early where its stop rule held, at that step
+        total = min(total, int(read_json(end, "the run's end record")["step"]))
+    return Run(
+        cfg_path.parent,
+        cfg["task"],
+        cfg["algo"],
+        cfg["dataset"],
+        int(cfg["seed"]),
+        np.array([int(r["step"]) for r in rows]),
+        np.array([float(r["normalized_score"]) for r in rows]),
+        np.array([float(r["success_rate"]) for r in rows]),
+        done,
+        total,
+        algo_settings(cfg),
+        crash=np.array([float(r.get("crash_rate") or "nan") for r in rows]),
+        seconds=float(rows[-1].get("seconds") or 0.0),
+    )
 
 
 def split_finished(runs: list[Run]) -> tuple[list[Run], list[Run]]:

@@ -231,16 +231,16 @@ def _write_report(
 
 def _move_figures(staged: Path, out: Path) -> None:
     """The figures drawn into ``staged`` into ``<out dir>/figures``; a figure there already is
-    replaced only where the page at ``out`` (one ``report`` made) shows it, so nothing of the
-    user's is written over."""
+    replaced only where a page ``report`` made in that folder shows it, so nothing of the user's
+    is written over."""
     drawn = sorted(staged.iterdir()) if staged.is_dir() else []
     target = out.parent / "figures"
-    shown = out.read_text(encoding="utf-8") if out.exists() else ""
+    shown = "".join(_page_text(page) for page in sorted(out.parent.glob("*.md")))
     theirs = [f.name for f in drawn if (target / f.name).exists() and f"](figures/{f.name})" not in shown]
     if theirs:
         raise ResultsError(
-            f"{target} holds {', '.join(theirs)}, which no page of `report` at {out} shows: move them "
-            "or give another --out (nothing was written)"
+            f"{target} holds {', '.join(theirs)}, which no page `report` made in {out.parent} shows: "
+            "move them or give another --out (nothing was written)"
         )
     target.mkdir(parents=True, exist_ok=True)
     for figure in drawn:
@@ -384,6 +384,15 @@ def check_page_target(out: Path) -> None:
             raise ResultsError(
                 f"{out} exists and is not a page `report` made: remove it or give another --out"
             )
+
+
+def _page_text(path: Path) -> str:
+    """The text of ``path`` where it is a page ``report`` made, else nothing."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return ""
+    return text if text.startswith(PAGE_HEAD) else ""
 
 
 def check_summary_target(readme: Path) -> str:

@@ -3,6 +3,7 @@ written over. Each case was a traceback, or a silent overwrite, before."""
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -51,7 +52,7 @@ def test_paths_the_system_refuses_are_one_line(hover_expert: str, tmp_path: Path
     (theirs / "figures").mkdir(parents=True)
     (theirs / "figures" / drawn[0]).write_text("my own figure")
     clash = runner.invoke(app, ["report", str(tmp_path / "runs"), "--out", str(theirs / "page.md")])
-    _one_line(clash, f"holds {drawn[0]}, which no page of `report` at {theirs / 'page.md'} shows")
+    _one_line(clash, f"holds {drawn[0]}, which no page `report` made in {theirs} shows")
     assert [p.name for p in theirs.iterdir()] == ["figures"]  # no page, no hidden folder left
     assert [p.read_text() for p in (theirs / "figures").iterdir()] == ["my own figure"]
     # a README to put the summary in that is not there: refused before the page is written
@@ -184,3 +185,38 @@ def test_a_listing_says_why_each_folder_is_left_out(
     # an empty MINARI_DATASETS_PATH is not the current folder
     monkeypatch.setenv("MINARI_DATASETS_PATH", "")
     _one_line(runner.invoke(app, ["datasets", "list"]), "MINARI_DATASETS_PATH is set but empty")
+
+
+def test_run_files_that_do_not_read_as_a_run_are_one_line(hover_expert: str, tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    run = _trained(hover_expert, runs / "bc")
+    good = {name: (run / name).read_text() for name in ("config.json", "state.json", "metrics.csv")}
+    reading = [["results", str(runs)], ["plot", str(runs), "--out", str(tmp_path / "fig")]]
+    reading.append(["report", str(runs), "--out", str(tmp_path / "page.md")])
+    for config in ("[]", "null", "{}", '{"task": "hover"}'):
+        (run / "config.json").write_text(config)
+        for args in reading:
+            _one_line(runner.invoke(app, args), f"{run} does not read as a run")
+    (run / "config.json").write_text(good["config.json"])
+    for state in ("[]", "{}", '{"step": "x"}', '{"step": null}'):
+        (run / "state.json").write_text(state)
+        _one_line(runner.invoke(app, ["results", str(runs)]), f"{run} does not read as a run")
+        _one_line(runner.invoke(app, ["evaluate", str(run), "--episodes", "1"]), "holds no update count")
+    (run / "state.json").write_text(good["state.json"])
+    header = good["metrics.csv"].splitlines()[0]
+    for metrics in ("step,normalized_score\nabc,def\n", "step,normalized_score\n2,1.0\n"):
+        (run / "metrics.csv").write_text(metrics)
+        _one_line(runner.invoke(app, ["results", str(runs)]), f"{run} does not read as a run")
+    (run / "metrics.csv").write_text(f"{header}\n" + ",".join("abc" for _ in header.split(",")) + "\n")
+    _one_line(runner.invoke(app, ["train", "--resume", str(run)]), "does not read as a run's metrics")
+    assert (run / "metrics.csv").read_text().startswith(header)  # left as it was
+    (run / "metrics.csv").write_text(good["metrics.csv"])
+    evaluations = json.loads((run / "evaluations.json").read_text())
+    evaluations[0]["normalized_score"] = "abc"
+    (run / "evaluations.json").write_text(json.dumps(evaluations))
+    _one_line(
+        runner.invoke(app, ["results", str(runs), "--evaluation", "1"]), "has no numeric normalized_score"
+    )
+    (run / "checkpoint" / "state.pkl").write_bytes(b"garbage")
+    (run / "state.json").write_text('{"step": 1}')
+    _one_line(runner.invoke(app, ["train", "--resume", str(run)]), "does not load as a checkpoint's state")
