@@ -34,8 +34,14 @@ def refuse_new_file(path: Path, option: str, suffixes: tuple[str, ...]) -> None:
     if path.suffix.lower() not in suffixes:
         raise DroneOfflineError(f"{option} {path}: the file must end in {' or '.join(suffixes)}")
     refuse_existing(path, option)
-    for folder in path.parents:
-        if folder.exists():
+    refuse_non_folder(path.parent, option)
+
+
+def refuse_non_folder(path: Path, option: str = "--out") -> None:
+    """Stop before any work where ``path`` cannot be (or become) a folder: it, or a folder it
+    would sit in, is a file."""
+    for folder in (path, *path.parents):
+        if folder.exists() or folder.is_symlink():
             if not folder.is_dir():
                 raise DroneOfflineError(f"{option} {path}: {folder} is a file, not a folder")
-            break
+            return

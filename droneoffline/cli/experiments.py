@@ -10,7 +10,7 @@ import typer
 
 from droneoffline.cli import _common as opt
 from droneoffline.cli._common import quiet_d3rlpy, user_errors
-from droneoffline.errors import DroneOfflineError, refuse_new_file
+from droneoffline.errors import DroneOfflineError, refuse_new_file, refuse_non_folder
 
 if TYPE_CHECKING:
     from droneoffline.experiments.plots import Run
@@ -97,9 +97,10 @@ def plot(
     from droneoffline.experiments.figures import plot_learning_curves  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
+        refuse_non_folder(out or runs_dir / "plots")
         runs = _finished_runs(runs_dir)
-    for path in plot_learning_curves(runs, out or runs_dir / "plots"):
-        typer.echo(f"wrote {path}")
+        for path in plot_learning_curves(runs, out or runs_dir / "plots"):
+            typer.echo(f"wrote {path}")
 
 
 def _print_results(rows: list[dict[str, Any]], baseline: str | None) -> None:

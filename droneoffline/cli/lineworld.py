@@ -8,6 +8,25 @@ from typing import Annotated
 
 import typer
 
+from droneoffline.cli._common import user_errors
+from droneoffline.errors import DroneOfflineError, refuse_non_folder
+
+#: The longest chain ``--states`` takes (the paper's figure goes to 200; the tables grow with it).
+MAX_STATES = 10_000
+
+
+def _chain_lengths(states: str) -> list[int]:
+    """``--states`` as distinct chain lengths of 2 to :data:`MAX_STATES` (else one line)."""
+    try:
+        sizes = [int(x) for x in states.split(",")]
+    except ValueError:
+        raise DroneOfflineError(f"--states must be comma-separated integers, got {states!r}") from None
+    if min(sizes) < 2 or max(sizes) > MAX_STATES:
+        raise DroneOfflineError(f"--states needs chain lengths of 2 to {MAX_STATES:,}, got {states!r}")
+    if len(set(sizes)) < len(sizes):
+        raise DroneOfflineError(f"--states names a chain length twice: {states!r}")
+    return sizes
+
 
 def lineworld(
     out: Annotated[
@@ -22,17 +41,12 @@ def lineworld(
     """Average return in the 200-state chain and average regret against the number of states."""
     from droneoffline.experiments.lineworld import LineworldConfig, study, write_outputs  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
-    try:
-        sizes = [int(x) for x in states.split(",") if x.strip()]
-    except ValueError:
-        typer.echo(f"error: --states must be comma-separated integers, got {states!r}", err=True)
-        raise typer.Exit(2) from None
-    if not sizes or min(sizes) < 2:
-        typer.echo(f"error: --states needs chain lengths of at least 2, got {states!r}", err=True)
-        raise typer.Exit(2)
-    start = time.perf_counter()
-    result = study(sizes, seeds=seeds, cfg=LineworldConfig(iterations=iterations))
-    paths = write_outputs(result, out)
+    with user_errors():
+        sizes = _chain_lengths(states)
+        refuse_non_folder(out)
+        start = time.perf_counter()
+        result = study(sizes, seeds=seeds, cfg=LineworldConfig(iterations=iterations))
+        paths = write_outputs(result, out)
     elapsed = time.perf_counter() - start
     typer.echo(f"lineworld: {len(sizes)} chain lengths x 2 agents x {seeds} seeds in {elapsed:.1f} s")
     for agent in ("online", "offline"):

@@ -43,5 +43,18 @@ def test_the_command_writes_two_figures_and_a_csv(tmp_path: Path) -> None:
         assert (tmp_path / name).stat().st_size > 1000
     rows = (tmp_path / "lineworld.csv").read_text().splitlines()
     assert rows[0] == "kind,agent,x,mean,std" and sum(r.startswith("regret") for r in rows) == 4
-    bad = CliRunner().invoke(app, ["lineworld", "--states", "ten"])
-    assert bad.exit_code == 2 and "comma-separated integers" in bad.stderr
+    mine = tmp_path / "mine.txt"
+    mine.write_text("mine")
+    for args, message in [
+        (["--states", "ten"], "comma-separated integers"),
+        (["--states", "10,,20"], "comma-separated integers"),
+        (["--states", "10,10"], "names a chain length twice"),
+        (["--states", "99999999999"], "chain lengths of 2 to 10,000"),
+        (["--out", str(mine)], f"{mine} is a file, not a folder"),
+    ]:
+        bad = CliRunner().invoke(app, ["lineworld", *args, "--iterations", "1", "--seeds", "1"])
+        assert bad.exit_code == 2 and message in bad.stderr, bad.output
+        assert "chain lengths x 2 agents" not in bad.stdout  # nothing computed
+    assert mine.read_text() == "mine"
+    plotted = CliRunner().invoke(app, ["plot", str(tmp_path), "--out", str(mine / "figures")])
+    assert plotted.exit_code == 2 and f"{mine} is a file, not a folder" in plotted.stderr
