@@ -197,6 +197,10 @@ def verify(
     """Check local datasets against the content hashes in <recipes>/checksums."""
     with user_errors():
         folder = recipes or default_recipes_dir()
+        if recipes is not None and not (recipes / suite.CHECKSUMS_FILE).is_file():
+            raise DroneOfflineError(
+                f"--recipes {recipes}: no {suite.CHECKSUMS_FILE} file there to verify against"
+            )
         checksums = suite.read_checksums(folder)
         targets = (
             [resolve(d) for d in dataset_ids]

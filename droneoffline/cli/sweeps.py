@@ -29,6 +29,11 @@ def keep(
     with user_errors():
         if not runs.is_dir():
             raise DroneOfflineError(f"no runs folder at {runs}")
+        if into.resolve() == runs.resolve() or runs.resolve() in into.resolve().parents:
+            # the copies would be runs of the folder too, each seed then counted twice
+            raise DroneOfflineError(
+                f"--into {into} is inside {runs}: keep the copies outside the runs folder"
+            )
         kept = keep_finished(runs, into)
     typer.echo(f"kept {len(kept)} finished runs from {runs} in {into}")
 

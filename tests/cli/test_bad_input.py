@@ -84,6 +84,13 @@ def test_paths_the_system_refuses_are_one_line(hover_expert: str, tmp_path: Path
     (kept / "bc" / "evaluations.json").write_text("[1, 2]")
     _one_line(runner.invoke(app, ["keep", str(tmp_path / "runs"), "--into", str(kept)]), "nothing was copied")
     assert (kept / "bc" / "evaluations.json").read_text() == "[1, 2]"
+    for inside in (tmp_path / "runs", tmp_path / "runs" / "kept"):
+        _one_line(runner.invoke(app, ["keep", str(tmp_path / "runs"), "--into", str(inside)]), "is inside")
+    assert not (tmp_path / "runs" / "kept").exists()
+    # verify against a recipes folder without checksums is bad input, not "nothing to verify"
+    _one_line(
+        runner.invoke(app, ["datasets", "verify", "--recipes", str(tmp_path / "nope")]), "no checksums file"
+    )
     # a metrics.csv that is not text
     (run / "metrics.csv").write_bytes(b"\xff\xfe\x00garbage")
     _one_line(runner.invoke(app, ["results", str(tmp_path / "runs")]), "metrics.csv is unreadable")
