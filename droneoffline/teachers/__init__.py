@@ -40,6 +40,8 @@ def _parse_kwargs(
             raise TeacherSpecError(
                 f"malformed teacher spec {spec!r}: unknown argument {key!r}; valid: {', '.join(allowed)}"
             )
+        if key in out:
+            raise TeacherSpecError(f"malformed teacher spec {spec!r}: {key!r} is given twice")
         out[key] = allowed[key](spec, key, value.strip())
     return out
 

@@ -103,6 +103,7 @@ def test_spec_strings_round_trip() -> None:
         ("pid:std=abc", "std must be a number, got 'abc'"),
         ("pid:std", "expected key=value"),
         ("pid:gain=2", "unknown argument 'gain'; valid: std, action_scale"),
+        ("pid:std=0.1,std=0.2", "'std' is given twice"),
         ("pid:std=-1", "std must be a finite number >= 0"),
         ("pid:std=inf", "std must be a finite number >= 0, got inf"),
         ("random:std=1", "random takes no arguments"),
