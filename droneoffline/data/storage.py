@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -301,6 +302,7 @@ def load(did_or_text: DatasetId | str) -> Any:
 
     did = resolve(did_or_text) if isinstance(did_or_text, str) else did_or_text
     path = dataset_path(did) / "data"
+    metadata(did)  # metadata of the wrong shape: one line here, not Minari's AttributeError
     try:
         # Minari joins a relative MINARI_DATASETS_PATH with itself; hand it the absolute one
         with minari_root(datasets_root()):
@@ -311,7 +313,7 @@ def load(did_or_text: DatasetId | str) -> Any:
                 raise ValueError(
                     f"{len(f.keys())} episodes in the file, {dataset.total_episodes} in the metadata"
                 )
-    except (OSError, KeyError, ValueError, json.JSONDecodeError) as err:
+    except (OSError, KeyError, ValueError, TypeError, AttributeError, json.JSONDecodeError) as err:
         raise DatasetFileError(
             f"dataset {did.alias!r} at {path} is unreadable ({type(err).__name__}: {err})"
         ) from None
@@ -324,9 +326,27 @@ def metadata(did: DatasetId) -> dict[str, Any]:
 
     path = dataset_path(did) / "data"
     try:
-        return dict(MinariStorage.read_raw_metadata(path))
-    except (OSError, ValueError) as err:
+        meta = MinariStorage.read_raw_metadata(path)
+    except (OSError, ValueError, AttributeError, TypeError) as err:
         raise DatasetFileError(f"metadata of {did.alias!r} at {path} is unreadable: {err}") from None
+    if not isinstance(meta, dict):
+        raise DatasetFileError(f"metadata of {did.alias!r} at {path} is not an object")
+    bad = [k for k in REFERENCE_KEYS if k in meta and not _is_number(meta[k])]
+    if not isinstance(meta.get("droneoffline", {}), dict):
+        bad.append("droneoffline")
+    if bad:
+        raise DatasetFileError(
+            f"metadata of {did.alias!r} at {path}: {', '.join(bad)} is not what a dataset records"
+        )
+    return dict(meta)
+
+
+#: The metadata that put a dataset's returns on the normalised scale (random 0, expert 100).
+REFERENCE_KEYS = ("ref_min_score", "ref_max_score")
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def read_episodes(did: DatasetId) -> list[Episode]:

@@ -268,6 +268,8 @@ def summary(did: DatasetId) -> dict[str, Any]:
     episodes = episodes_of(did)
     returns = np.array([e.episode_return for e in episodes])
     lengths = np.array([len(e) for e in episodes])
+    if any(k not in meta for k in ("ref_min_score", "ref_max_score")):
+        raise DroneOfflineError(f"{did.alias} records no reference scores (ref_min_score, ref_max_score)")
     refs = ReferenceScores(float(meta["ref_min_score"]), float(meta["ref_max_score"]))
     return {
         "id": did.full,

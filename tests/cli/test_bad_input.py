@@ -227,3 +227,19 @@ def test_run_files_that_do_not_read_as_a_run_are_one_line(hover_expert: str, tmp
     (run / "checkpoint" / "state.pkl").write_bytes(b"garbage")
     (run / "state.json").write_text('{"step": 1}')
     _one_line(runner.invoke(app, ["train", "--resume", str(run)]), "does not load as a checkpoint's state")
+
+
+def test_dataset_metadata_of_the_wrong_shape_is_one_line(hover_expert: str, datasets_dir: Path) -> None:
+    meta_path = datasets_dir / "droneoffline" / "hover" / "expert-v0" / "data" / "metadata.json"
+    good = json.loads(meta_path.read_text())
+    shapes = {
+        '"x"': "is not an object",
+        "[]": "is not an object",
+        json.dumps({**good, "ref_max_score": "abc"}): "ref_max_score is not what a dataset records",
+        json.dumps({**good, "droneoffline": None}): "droneoffline is not what a dataset records",
+        json.dumps({k: v for k, v in good.items() if k != "ref_max_score"}): "records no reference scores",
+    }
+    for text, message in shapes.items():
+        meta_path.write_text(text)
+        for command in ("show", "card"):
+            _one_line(runner.invoke(app, ["datasets", command, hover_expert]), message)
