@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 from collections.abc import Callable
@@ -19,6 +20,8 @@ def write_with(path: Path, writer: Callable[[Path], object]) -> None:
     If the writer fails, the temporary file is removed and ``path`` is left as it was.
     """
     tmp = path.with_name(path.name + ".part")
+    if not path.parent.is_dir():  # named as the file asked for, not as its temporary twin
+        raise FileNotFoundError(errno.ENOENT, f"no folder {path.parent}", str(path))
     try:
         writer(tmp)
         os.replace(tmp, path)

@@ -25,7 +25,7 @@ from droneoffline.data.baselines import load_measured
 from droneoffline.data.ids import parse_output_id
 from droneoffline.data.recipes import default_recipes_dir, load_recipes
 from droneoffline.data.storage import dataset_path, exists, metadata
-from droneoffline.errors import DroneOfflineError, read_json, refuse_existing
+from droneoffline.errors import DroneOfflineError, read_json, refuse_existing, refuse_non_folder
 from droneoffline.files import write_text
 
 app = typer.Typer(
@@ -343,6 +343,7 @@ def gap(
         did = resolve(dataset_id)
         if out is not None:
             refuse_existing(out)
+            refuse_non_folder(out.parent)
         with Progress(states, f"gap {did.alias}", "states", quiet=quiet) as bar:
             report = action_gap(did, states, draws, seed, on_state=bar.advance)
         if out is not None:

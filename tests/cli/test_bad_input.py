@@ -67,6 +67,12 @@ def test_paths_the_system_refuses_are_one_line(hover_expert: str, tmp_path: Path
     ]
     _one_line(runner.invoke(app, missing), f"cannot read {tmp_path / 'no.md'}")
     assert not fresh.parent.exists()
+    # a file asked for in a folder that is not there is named as asked, not as its temporary twin
+    nowhere = tmp_path / "no-such" / "card.md"
+    _one_line(
+        runner.invoke(app, ["datasets", "card", hover_expert, "--out", str(nowhere)]),
+        f"{nowhere}: no folder {nowhere.parent}",
+    )
     # a card is never written over what is there
     _one_line(
         runner.invoke(app, ["datasets", "card", hover_expert, "--out", str(plain)]), "exists: remove it"
