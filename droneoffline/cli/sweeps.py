@@ -34,7 +34,9 @@ def keep(
             raise DroneOfflineError(
                 f"--into {into} is inside {runs}: keep the copies outside the runs folder"
             )
-        kept = keep_finished(runs, into)
+        kept = keep_finished(
+            runs, into, on_skipped=lambda run, why: typer.echo(f"skipped {run}: {why}", err=True)
+        )
     typer.echo(f"kept {len(kept)} finished runs from {runs} in {into}")
 
 

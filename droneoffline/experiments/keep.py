@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import json
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 from droneoffline.errors import DroneOfflineError
@@ -104,10 +105,14 @@ def _merged_evaluations(run_dir: Path, target: Path) -> list[dict]:
     return [e for e in theirs if tuple(e.get(k) for k in EVALUATION_KEY) not in ours] + mine
 
 
-def keep_finished(runs_root: Path, dest: Path) -> list[Path]:
+def keep_finished(
+    runs_root: Path, dest: Path, on_skipped: Callable[[Path, str], None] | None = None
+) -> list[Path]:
     """Every finished run under ``runs_root`` (a folder with a config.json), copied to ``dest``.
 
     Nothing is copied where any copy would overwrite another run's files (:class:`KeepError`).
+    ``on_skipped(folder, why)``: each folder whose config.json is no offline run's, and no teach
+    run's either (those are left out quietly), so a broken run is not passed over unseen.
     """
     finished = []
     for config in sorted(runs_root.rglob("config.json")):
@@ -116,7 +121,9 @@ def keep_finished(runs_root: Path, dest: Path) -> list[Path]:
             continue
         try:
             cfg = load_config(run_dir)
-        except DroneOfflineError:  # not an offline run's config (a teach run has its own)
+        except DroneOfflineError as err:  # not an offline run's config (a teach run has its own)
+            if on_skipped is not None and not _is_teach_config(config):
+                on_skipped(run_dir, str(err))
             continue
         if is_finished(run_dir, cfg):
             finished.append(run_dir)
@@ -130,3 +137,12 @@ def keep_finished(runs_root: Path, dest: Path) -> list[Path]:
         except EvaluationsError as err:
             raise KeepError(f"{err}; nothing was copied") from None
     return [keep(run_dir, dest / run_dir.relative_to(runs_root)) for run_dir in finished]
+
+
+def _is_teach_config(path: Path) -> bool:
+    """Whether ``path`` is the config.json of a ``teach`` run (online SAC)."""
+    try:
+        raw = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(raw, dict) and raw.get("algo") == "sac"

@@ -80,6 +80,7 @@ def test_paths_the_system_refuses_are_one_line(hover_expert: str, tmp_path: Path
     assert plain.read_text() == "mine"
     # an evaluations file that cannot take one more: refused before the episodes, left as it was
     good = (run / "evaluations.json").read_text()
+    good_config = (run / "config.json").read_text()
     (run / "evaluations.json").write_text("{not json")
     _one_line(runner.invoke(app, ["evaluate", str(run), "--episodes", "1"]), "is not a list of evaluations")
     assert (run / "evaluations.json").read_text() == "{not json"
@@ -90,6 +91,12 @@ def test_paths_the_system_refuses_are_one_line(hover_expert: str, tmp_path: Path
     (kept / "bc" / "evaluations.json").write_text("[1, 2]")
     _one_line(runner.invoke(app, ["keep", str(tmp_path / "runs"), "--into", str(kept)]), "nothing was copied")
     assert (kept / "bc" / "evaluations.json").read_text() == "[1, 2]"
+    # a run whose config is broken is named, not passed over in silence
+    (run / "config.json").write_text("[]")
+    skipped = runner.invoke(app, ["keep", str(tmp_path / "runs"), "--into", str(tmp_path / "kept-2")])
+    assert skipped.exit_code == 0 and "kept 0 finished runs" in skipped.stdout
+    assert f"skipped {run}: " in skipped.stderr
+    (run / "config.json").write_text(good_config)
     for inside in (tmp_path / "runs", tmp_path / "runs" / "kept"):
         _one_line(runner.invoke(app, ["keep", str(tmp_path / "runs"), "--into", str(inside)]), "is inside")
     assert not (tmp_path / "runs" / "kept").exists()
