@@ -12,7 +12,6 @@ from tqdm import tqdm
 from droneoffline.cli import _common as opt
 from droneoffline.cli._common import quiet_d3rlpy, resumable, user_errors
 from droneoffline.runs import TrainingError
-from droneoffline.signals import terminate_as_interrupt
 
 
 def _check_resume(cfg: Any, given: dict[str, Any]) -> None:
@@ -78,7 +77,7 @@ def train(
 
     quiet_d3rlpy()
     settings = settings or {}
-    with user_errors("interrupted"), terminate_as_interrupt():
+    with user_errors("interrupted"):  # SIGTERM: main() makes it Ctrl-C for every command
         where = training.check_device(device or training.default_device())
         if resume is not None:
             cfg = runs.load_config(resume)
