@@ -1,10 +1,15 @@
-"""The one base class of the errors a user can cause (bad ids, specs, files); the CLI prints them."""
+"""The one base class of the errors a user can cause (bad ids, specs, files), which the CLI
+prints, and the checks and limits of input that every stage shares."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 from typing import Any
+
+#: The largest seed anything takes, a run's or an episode's: NumPy's, PyTorch's and the
+#: environments' seeds are 32-bit.
+MAX_SEED = 2**32 - 1
 
 
 class DroneOfflineError(ValueError):

@@ -31,7 +31,7 @@ from droneoffline.data import resolve
 from droneoffline.data.ids import DatasetId
 from droneoffline.data.reference import ReferenceScores
 from droneoffline.data.storage import metadata
-from droneoffline.errors import DroneOfflineError
+from droneoffline.errors import MAX_SEED, DroneOfflineError
 from droneoffline.files import existing_dir, replace_dir, write_text, write_with
 
 METRICS_FIELDS = (
@@ -71,10 +71,6 @@ COMMON_FIELDS = (
     "ref_max_score",
     "init_from",
 )
-
-
-#: The largest seed a run takes (NumPy's and PyTorch's seeds are 32-bit).
-MAX_SEED = 2**32 - 1
 
 
 @dataclasses.dataclass

@@ -16,6 +16,7 @@ from droneoffline.data import collect_episodes, reference_scores, write_dataset
 from droneoffline.data.ids import LOCAL, DatasetId, DatasetIdError, parse_output_id
 from droneoffline.data.reference import EXPERT_TEACHER
 from droneoffline.data.storage import ensure_new, next_version, noise_mode_metadata
+from droneoffline.errors import MAX_SEED
 
 #: Action noise (Gaussian std) of each kind when --noise is not given. Medium is the
 #: teacher with large noise (about a third to a half of the expert's return on most tasks).
@@ -40,7 +41,7 @@ def collect(
         typer.Option(help="Keep noisy actions in [-1, 1] by clipping (clip) or redrawing (truncate)."),
     ] = "clip",
     seed: Annotated[
-        int, typer.Option(min=0, max=2**32 - 1, help="Seed of the first episode; episode i uses SEED+i.")
+        int, typer.Option(min=0, max=MAX_SEED, help="Seed of the first episode; episode i uses SEED+i.")
     ] = 0,
     workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = DEFAULT_WORKERS,
     dataset_id: Annotated[

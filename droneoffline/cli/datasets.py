@@ -25,7 +25,7 @@ from droneoffline.data.baselines import load_measured
 from droneoffline.data.ids import parse_output_id
 from droneoffline.data.recipes import default_recipes_dir, load_recipes
 from droneoffline.data.storage import dataset_path, exists, metadata
-from droneoffline.errors import DroneOfflineError, read_json, refuse_existing, refuse_non_folder
+from droneoffline.errors import MAX_SEED, DroneOfflineError, read_json, refuse_existing, refuse_non_folder
 from droneoffline.files import write_text
 
 app = typer.Typer(
@@ -328,7 +328,7 @@ def gap(
     dataset_id: Annotated[str, typer.Argument(help="Dataset id or alias, e.g. hover-medium-v1.")],
     states: Annotated[int, typer.Option(min=2, help="Dataset states to branch from.")] = 100,
     draws: Annotated[int, typer.Option(min=1, help="Noise draws of the behaviour after each action.")] = 8,
-    seed: Annotated[int, typer.Option(min=0, max=2**32 - 1, help="Seed of the state and draw choice.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="Seed of the state and draw choice.")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
     out: Annotated[
         Path | None,

@@ -10,7 +10,7 @@ import typer
 
 from droneoffline.cli import _common as opt
 from droneoffline.cli._common import quiet_d3rlpy, user_errors
-from droneoffline.errors import DroneOfflineError, refuse_new_file, refuse_non_folder
+from droneoffline.errors import MAX_SEED, DroneOfflineError, refuse_new_file, refuse_non_folder
 
 if TYPE_CHECKING:
     from droneoffline.experiments.plots import Run
@@ -22,7 +22,7 @@ def render(
     task: Annotated[str | None, typer.Option(help="Task to fly (default: the run's).")] = None,
     out: Annotated[Path | None, typer.Option(help="GIF to write (e.g. flight.gif).")] = None,
     plot: Annotated[Path | None, typer.Option(help="3-D trajectory PNG to write.")] = None,
-    seed: Annotated[int, typer.Option(min=0, max=2**32 - 1, help="Episode seed.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="Episode seed.")] = 0,
     device: opt.Device = None,
 ) -> None:
     """A GIF of one episode from the PyBullet camera, and/or a 3-D trajectory plot with the targets."""

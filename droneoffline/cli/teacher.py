@@ -12,6 +12,7 @@ from tqdm import tqdm
 from droneoffline import envs
 from droneoffline.cli._common import user_errors
 from droneoffline.envs.rollout import EpisodeResult, run_episodes, summarise
+from droneoffline.errors import MAX_SEED
 from droneoffline.teachers import make_teacher
 
 app = typer.Typer(
@@ -34,7 +35,7 @@ def check(
     teacher: Annotated[
         str, typer.Option(help="Teacher spec, e.g. pid, pid:std=0.1, random, sac:hover.")
     ] = "pid",
-    seed: Annotated[int, typer.Option(min=0, max=2**32 - 1, help="First episode seed.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="First episode seed.")] = 0,
     stochastic: Annotated[bool, typer.Option(help="Sample from the teacher instead of its mean.")] = False,
     as_json: Annotated[
         bool, typer.Option("--json", help="One JSON object per task instead of a table.")

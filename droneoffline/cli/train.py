@@ -11,6 +11,7 @@ from tqdm import tqdm
 
 from droneoffline.cli import _common as opt
 from droneoffline.cli._common import quiet_d3rlpy, resumable, user_errors
+from droneoffline.errors import MAX_SEED
 from droneoffline.runs import TrainingError
 
 
@@ -249,7 +250,7 @@ def teach(
         int | None, typer.Option(min=100, help="Environment steps (default: the paper's, 2e5; gate 5e5).")
     ] = None,
     seed: Annotated[
-        int, typer.Option(min=0, max=2**32 - 1, help="Seed of networks, exploration and episodes.")
+        int, typer.Option(min=0, max=MAX_SEED, help="Seed of networks, exploration and episodes.")
     ] = 0,
     preset: Annotated[str, typer.Option(help="Network sizes and learning rates: cpu or paper.")] = "cpu",
     eval_every: Annotated[int, typer.Option(min=1, help="Steps between evaluations.")] = 1000,

@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 from droneoffline import envs
-from droneoffline.errors import DroneOfflineError
+from droneoffline.errors import MAX_SEED, DroneOfflineError
 from droneoffline.teachers import Teacher, make_teacher
 
 
@@ -48,10 +48,6 @@ class Episode:
 #: actions lands exactly on the bounds), ``truncate`` redraws each out-of-box coordinate,
 #: so the actions follow the Gaussian truncated to the box and none sits on a bound.
 NOISE_MODES = ("clip", "truncate")
-
-
-#: The largest episode seed (the environments' and NumPy's seeds are 32-bit).
-MAX_EPISODE_SEED = 2**32 - 1
 
 #: The largest std that truncated noise takes: at 100 about 1 draw in 125 falls inside [-1, 1].
 MAX_TRUNCATED_NOISE = 100.0
@@ -190,9 +186,9 @@ def _check_collection(seed: int, episodes: int, noise: float | None, noise_mode:
     """One line for seeds, noise or a noise mode that a collection cannot take."""
     if noise_mode not in NOISE_MODES:
         raise DroneOfflineError(f"unknown noise mode {noise_mode!r}; valid: {', '.join(NOISE_MODES)}")
-    if seed < 0 or seed + episodes - 1 > MAX_EPISODE_SEED:
+    if seed < 0 or seed + episodes - 1 > MAX_SEED:
         raise DroneOfflineError(
-            f"episode seeds {seed}-{seed + episodes - 1} are outside 0-{MAX_EPISODE_SEED} (32-bit seeds)"
+            f"episode seeds {seed}-{seed + episodes - 1} are outside 0-{MAX_SEED} (32-bit seeds)"
         )
     if noise is not None and not math.isfinite(noise):
         raise DroneOfflineError(f"action noise must be a finite number, not {noise}")

@@ -18,6 +18,7 @@ from typing import Any
 from droneoffline import envs
 from droneoffline.algos import registry
 from droneoffline.data import parse_dataset_id
+from droneoffline.errors import MAX_SEED
 from droneoffline.evaluate import evaluate_run, has_final_evaluation, save_evaluation
 from droneoffline.experiments.existing import (
     Keep,
@@ -29,7 +30,7 @@ from droneoffline.experiments.existing import (
 )
 from droneoffline.experiments.keep import KeepError
 from droneoffline.experiments.keep import keep as keep_run
-from droneoffline.runs import MAX_SEED, RunConfig, checkpoint_dir, saved_step
+from droneoffline.runs import RunConfig, checkpoint_dir, saved_step
 from droneoffline.signals import terminate_as_interrupt
 from droneoffline.train import default_device, train_or_resume
 
