@@ -283,14 +283,19 @@ def train(
     return last
 
 
-def train_or_resume(cfg: RunConfig, run_dir: Path, device: str = "cpu:0") -> dict[str, float]:
+def train_or_resume(
+    cfg: RunConfig,
+    run_dir: Path,
+    device: str = "cpu:0",
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
+) -> dict[str, float]:
     """Resume ``run_dir`` where it has a checkpoint, else start it (sweeps, the transfer study).
 
     A folder that a run left before its first checkpoint holds nothing to keep: it is removed
-    and the run starts again.
+    and the run starts again. ``on_step`` is :func:`train`'s.
     """
     if checkpoint_dir(run_dir) is not None:
-        return train(load_config(run_dir), run_dir, resume=True, device=device)
+        return train(load_config(run_dir), run_dir, resume=True, on_step=on_step, device=device)
     if (run_dir / "model.d3").exists():
         raise TrainingError(
             f"{run_dir} was checkpointed before runs kept their random states and cannot resume "
@@ -298,4 +303,4 @@ def train_or_resume(cfg: RunConfig, run_dir: Path, device: str = "cpu:0") -> dic
         )
     if (run_dir / "config.json").exists():
         shutil.rmtree(run_dir)  # only a config.json and the header of metrics.csv: nothing to keep
-    return train(cfg, run_dir, device=device)
+    return train(cfg, run_dir, on_step=on_step, device=device)

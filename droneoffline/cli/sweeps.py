@@ -214,15 +214,32 @@ def transfer(
     ] = 500,
     final_episodes: opt.FinalEpisodes = FINAL_EPISODES,
 ) -> None:
-    """The offline-transfer study (paper figure 5): fine-tune hover-trained agents on HoverDownfall."""
+    """The offline-transfer study (paper figure 5): fine-tune hover-trained agents on HoverDownfall.
+
+    Each run's evaluations print as they come and go, timestamped, to OUT/transfer.log too.
+    Stopped (Ctrl-C), the same command resumes where the runs were; finished runs are reused.
+    """
     from droneoffline.data import resolve  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.experiments.sweep import parse_seeds  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.experiments.transfer import plot_transfer, run_transfer  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     quiet_d3rlpy()
-    with user_errors("interrupted: finished runs are kept; the same command goes on"):
+    log = RunLog(out / "transfer.log")
+    stopped = "interrupted: finished runs are kept; the same command goes on"
+    with user_errors(stopped), _logged_end(log, stopped):
         resolve(source)
         resolve(target)
+        if out.exists() and not out.is_dir():
+            raise DroneOfflineError(f"--out {out} is a file: give a folder")
+        log.say(
+            f"transfer: {algos} x seeds {seeds}, {source} ({pretrain_steps:,} updates) "
+            f"then {target} ({steps:,}) into {out}"
+        )
+
+        def say(line: str) -> None:  # the log file appears with the first run, after every check
+            log.start()
+            log.say(line)
+
         runs = run_transfer(
             out,
             algos=tuple(a for a in algos.split(",") if a),
@@ -233,6 +250,6 @@ def transfer(
             finetune_steps=steps,
             eval_every=eval_every,
             final_episodes=final_episodes,
-            on_run=typer.echo,
+            say=say,
         )
-    typer.echo(f"wrote {plot_transfer(runs, out / 'transfer_policy_loss.png')}")
+        log.say(f"wrote {plot_transfer(runs, out / 'transfer_policy_loss.png')}")

@@ -4,7 +4,8 @@ Each algorithm is trained on the hover data, then trained on from that model wit
 HoverDownfall data; the policy (actor) loss of the fine-tuning, mean +- std over seeds, is
 the figure. Runs: ``OUT/pretrain/<algo>/seed-<s>`` and ``OUT/finetune/<algo>/seed-<s>``;
 each ends with its final model evaluated (as a sweep's runs do), which makes it finished:
-finished ones are reused, and ``droneoffline keep`` copies them.
+finished ones are reused, and ``droneoffline keep`` copies them. ``say`` hears each run's
+start (and where it resumes from), each evaluation and each end.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from droneoffline.algos.registry import FINAL_EPISODES
 from droneoffline.errors import DroneOfflineError
 from droneoffline.evaluate import evaluate_run, save_evaluation
 from droneoffline.experiments.sweep import finished
-from droneoffline.runs import RunConfig
+from droneoffline.runs import RunConfig, checkpoint_dir, saved_step
 from droneoffline.train import train_or_resume
 
 
@@ -36,12 +37,18 @@ def run_transfer(
     eval_every: int = 500,
     eval_episodes: int = 3,
     final_episodes: int = FINAL_EPISODES,
-    on_run: Callable[[str], None] | None = None,
+    say: Callable[[str], None] | None = None,
 ) -> list[Path]:
     """Pre-train on ``source``, fine-tune on ``target``; the fine-tuning run directories."""
 
+    def tell(line: str) -> None:
+        if say:
+            say(line)
+
     def run(algo: str, dataset: str, seed: int, steps: int, run_dir: Path, *, init_from: str = "") -> None:
+        name = f"{run_dir.parent.parent.name}/{algo}/seed-{seed}"
         if finished(run_dir, steps, final_episodes):
+            tell(f"  {name}: finished earlier")
             return
         if not finished(run_dir, steps):
             cfg = RunConfig.resolve(
@@ -53,9 +60,22 @@ def run_transfer(
                 eval_episodes=eval_episodes,
                 init_from=init_from,
             )
-            train_or_resume(cfg, run_dir)
+            start = saved_step(run_dir) if checkpoint_dir(run_dir) is not None else 0  # 0: a new run
+            tell(f"  {name} on {dataset}: " + (f"resumes from update {start:,}" if start else "starts"))
+
+            def progress(step: int, last: dict[str, float]) -> None:
+                if step % eval_every == 0 or step == steps:
+                    score = last.get("normalized_score")
+                    shown = "" if score is None else f", normalised score {score:.1f}"
+                    tell(f"  {name}: update {step:,} of {steps:,}{shown}")
+
+            train_or_resume(cfg, run_dir, on_step=progress)
         if final_episodes:
-            save_evaluation(run_dir, evaluate_run(run_dir, final_episodes))
+            evaluation = evaluate_run(run_dir, final_episodes)
+            save_evaluation(run_dir, evaluation)
+            score = evaluation.get("normalized_score")
+            shown = "" if score is None else f", normalised score {score:.1f}"
+            tell(f"  {name}: finished, {final_episodes} episodes of the final model{shown}")
 
     if not algos:
         raise DroneOfflineError("no algorithms: give --algos, e.g. cql,adv-cql")
@@ -66,12 +86,8 @@ def run_transfer(
         for seed in seeds:
             pre = out / "pretrain" / algo / f"seed-{seed}"
             run(algo, source, seed, pretrain_steps, pre)
-            if on_run:
-                on_run(f"pre-trained {algo} seed {seed} on {source}")
             fine = out / "finetune" / algo / f"seed-{seed}"
             run(algo, target, seed, finetune_steps, fine, init_from=str(pre))
-            if on_run:
-                on_run(f"fine-tuned {algo} seed {seed} on {target}")
             finetuned.append(fine)
     return finetuned
 

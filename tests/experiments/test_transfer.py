@@ -37,6 +37,16 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert (out / "transfer_policy_loss.png").stat().st_size > 5000
+    # progress shows as it goes, each evaluation of each run, and the same lines go to the log
+    for line in (
+        "pretrain/cql/seed-0 on hover-expert-v0: starts",
+        "pretrain/cql/seed-0: update 3 of 6",
+        "finetune/adv-cql/seed-1: update 6 of 6, normalised score",
+        "finetune/adv-cql/seed-1: finished, 1 episodes of the final model",
+    ):
+        assert line in result.output
+    logged = (out / "transfer.log").read_text()
+    assert logged.count("update 3 of 6") == 8 and "transfer: cql,adv-cql x seeds 0-1" in logged
     fine = out / "finetune" / "adv-cql" / "seed-1"
     cfg = json.loads((fine / "config.json").read_text())
     assert cfg["dataset"] == "hover_downfall-expert-v0" and cfg["init_from"].endswith(
@@ -57,6 +67,7 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
 
     again = runner.invoke(app, args)  # finished runs are reused
     assert again.exit_code == 0 and (fine / "metrics.csv").read_text().splitlines() == rows
+    assert again.output.count("finished earlier") == 8 and " of 6" not in again.output
     # every run ends with its final model evaluated, so keep takes all eight; the report draws
     # the figure from their small files (no model)
     for run in sorted(out.glob("*/*/seed-*")):
