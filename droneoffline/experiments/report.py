@@ -9,8 +9,10 @@ import uuid
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from droneoffline.algos.registry import command_line, run_preset
-from droneoffline.errors import read_json
+from droneoffline.errors import DroneOfflineError, read_json
 from droneoffline.experiments.figures import plot_exp_cql, plot_learning_curves
 from droneoffline.experiments.plots import (
     ResultsError,
@@ -283,7 +285,85 @@ def _transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> lis
     if not finetuned:
         return [*lines, f"No figure yet: `{folder}` holds no finished fine-tuning runs.", ""]
     fig = plot_transfer(finetuned, figures / "transfer_policy_loss.png")
-    return [*lines, f"![{fig.stem}](figures/{fig.name})", ""]
+    return [*lines, f"![{fig.stem}](figures/{fig.name})", "", *_transfer_table(folder, finetuned)]
+
+
+#: The study the page reports: these algorithms, these seeds (``droneoffline transfer``'s defaults
+#: but for the seeds).
+TRANSFER_ALGOS = ("cql", "adv-cql")
+TRANSFER_SEEDS = (0, 1, 2)
+
+
+def _final_evaluation(run: Path) -> dict[str, Any] | None:
+    """The largest saved evaluation of a run's final model (``evaluations.json``), if any."""
+    try:
+        saved = read_json(run / "evaluations.json", "the run's evaluations")
+    except DroneOfflineError:
+        return None
+    return max(saved, key=lambda e: e.get("episodes", 0), default=None) if isinstance(saved, list) else None
+
+
+def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
+    """Per algorithm: the pre-trained model's score on its own data, then the fine-tuned one's
+    after the first evaluation and at the end (saved final evaluations), over the kept seeds;
+    and the seeds the study still needs, with the command that runs them."""
+
+    def cell(values: list[float]) -> str:
+        return f"{np.mean(values):.1f} +- {np.std(values):.1f}" if values else "-"
+
+    def rate(evaluations: list[dict[str, Any]], key: str) -> str:
+        return f"{100 * np.mean([e[key] for e in evaluations]):.0f}%" if evaluations else "-"
+
+    def first_score(run: Path) -> float | None:
+        with (run / "metrics.csv").open(newline="") as f:
+            rows = [r for r in csv.DictReader(f) if r.get("normalized_score")]
+        return float(rows[0]["normalized_score"]) if rows else None
+
+    by_algo: dict[str, list[Path]] = {}
+    for run in finetuned:
+        by_algo.setdefault(read_json(run / "config.json", "the run's config")["algo"], []).append(run)
+    lines = [
+        "Normalised scores, mean +- std over seeds: the pre-trained model on its own data and the "
+        "fine-tuned one on the new task, each from its saved final evaluation; the fine-tuning's "
+        "first periodic evaluation shows where it starts.",
+        "",
+        "| algorithm | seeds | pre-trained, on its data | fine-tuning, first evaluation | fine-tuned "
+        "| success | crash |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    missing: dict[str, list[int]] = {}
+    for algo in [*TRANSFER_ALGOS, *sorted(set(by_algo) - set(TRANSFER_ALGOS))]:
+        runs = sorted(by_algo.get(algo, []))
+        seeds = [int(read_json(r / "config.json", "the run's config")["seed"]) for r in runs]
+        missing_here = [s for s in TRANSFER_SEEDS if s not in seeds]
+        if missing_here and algo in TRANSFER_ALGOS:
+            missing[algo] = missing_here
+        if not runs:
+            continue
+        pre = [_final_evaluation(folder / "pretrain" / algo / f"seed-{s}") for s in seeds]
+        fine = [_final_evaluation(r) for r in runs]
+        first = [v for v in (first_score(r) for r in runs) if v is not None]
+        got = [e for e in fine if e]
+        lines.append(
+            f"| {algo} | {', '.join(map(str, seeds))} "
+            f"| {cell([e['normalized_score'] for e in pre if e])} | {cell(first)} "
+            f"| {cell([e['normalized_score'] for e in got])} "
+            f"| {rate(got, 'success_rate')} | {rate(got, 'crash_rate')} |"
+        )
+    lines.append("")
+    if missing:
+        todo = ", ".join(f"{algo} seeds {', '.join(map(str, s))}" for algo, s in missing.items())
+        seeds = ",".join(map(str, sorted({s for v in missing.values() for s in v})))
+        lines += [
+            f"Still to run: {todo} (finished runs in the folder are reused):",
+            "",
+            "```",
+            f"droneoffline transfer --algos {','.join(missing)} --seeds {seeds} --out runs/transfer",
+            f"droneoffline keep runs/transfer --into {folder}",
+            "```",
+            "",
+        ]
+    return lines
 
 
 #: The columns of the headline table, in the order the field reads them.

@@ -102,7 +102,19 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
     page = tmp_path / "page" / "report.md"
     made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(kept)])
     assert made.exit_code == 0, made.output
-    assert "![transfer_policy_loss](figures/transfer_policy_loss.png)" in page.read_text()
+    text = page.read_text()
+    assert "![transfer_policy_loss](figures/transfer_policy_loss.png)" in text
+    # beside the figure, the final scores from the kept runs' saved evaluations, and the seeds the
+    # study (cql and adv-cql, seeds 0-2) still needs with the command that runs them
+    scores = [
+        json.loads((kept / "finetune" / "adv-cql" / f"seed-{s}" / "evaluations.json").read_text())[0]
+        for s in (0, 1)
+    ]
+    values = np.array([e["normalized_score"] for e in scores])
+    (row,) = [line for line in text.splitlines() if line.startswith("| adv-cql | 0, 1 |")]
+    assert row.split(" | ")[4] == f"{values.mean():.1f} +- {values.std():.1f}"
+    assert "Still to run: cql seeds 2, adv-cql seeds 2" in text
+    assert "droneoffline transfer --algos cql,adv-cql --seeds 2 --out runs/transfer" in text
     assert (page.parent / "figures" / "transfer_policy_loss.png").stat().st_size > 5000
     missing = runner.invoke(
         app, ["report", str(runs), "--out", str(page), "--transfer", str(tmp_path / "no")]
