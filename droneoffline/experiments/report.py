@@ -353,12 +353,12 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
     lines.append("")
     if missing:
         todo = ", ".join(f"{algo} seeds {', '.join(map(str, s))}" for algo, s in missing.items())
-        seeds = ",".join(map(str, sorted({s for v in missing.values() for s in v})))
+        needed = ",".join(map(str, sorted({s for v in missing.values() for s in v})))
         lines += [
             f"Still to run: {todo} (finished runs in the folder are reused):",
             "",
             "```",
-            f"droneoffline transfer --algos {','.join(missing)} --seeds {seeds} --out runs/transfer",
+            f"droneoffline transfer --algos {','.join(missing)} --seeds {needed} --out runs/transfer",
             f"droneoffline keep runs/transfer --into {folder}",
             "```",
             "",
