@@ -202,7 +202,7 @@ def report(
     ] = Path("benchmarks/gap"),
     transfer: Annotated[
         Path | None,
-        typer.Option(help="A `droneoffline transfer` folder: its fine-tuning runs make the transfer figure."),
+        typer.Option(help="A `droneoffline transfer` folder: its runs make the transfer figure and table."),
     ] = None,
     table: Annotated[
         Path | None,
