@@ -283,7 +283,12 @@ def coverage_section(
         "",
         f"What `{source}` asks for: each dataset with each algorithm at seeds "
         f"{', '.join(map(str, plan.seeds))} ({plan.preset} preset), and the seeds finished so far. "
-        f"{complete} of {len(plan.cells)} cells are complete; {left} runs are left.",
+        f"{complete} of {len(plan.cells)} cells are complete"
+        + (
+            f"; {left} run{' is' if left == 1 else 's are'} left."
+            if left
+            else ": every run it asks for is finished."
+        ),
         "",
         "| dataset | " + " | ".join(c.label for c in columns) + " |",
         "|---|" + "---|" * len(columns),

@@ -63,6 +63,15 @@ def test_the_page_opens_with_each_cells_finished_seeds(hover_expert: str, tmp_pa
     assert f"one a core):\n\n```\n{sweep}\n```" in text
     assert text.index("## The reference table") < text.index("## Results")
 
+    # a plan the runs fill says so, and lists no sweep
+    done = tmp_path / "done.toml"
+    done.write_text(PLAN.replace("[0, 1, 2]", "[0, 1]").replace(', "td3+bc"', ""))
+    made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--table", str(done)])
+    assert made.exit_code == 0, made.output
+    text = page.read_text()
+    assert "1 of 1 cells are complete: every run it asks for is finished." in text
+    assert "droneoffline sweep" not in text.split("## Results")[0]
+
 
 @pytest.mark.parametrize(
     ("plan", "message"),
