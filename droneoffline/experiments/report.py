@@ -314,10 +314,11 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
     def rate(evaluations: list[dict[str, Any]], key: str) -> str:
         return f"{100 * np.mean([e[key] for e in evaluations]):.0f}%" if evaluations else "-"
 
+    from droneoffline.experiments.transfer import metric_series  # noqa: PLC0415  (loaded with the section)
+
     def first_score(run: Path) -> float | None:
-        with (run / "metrics.csv").open(newline="") as f:
-            rows = [r for r in csv.DictReader(f) if r.get("normalized_score")]
-        return float(rows[0]["normalized_score"]) if rows else None
+        _, scores = metric_series(run, "normalized_score")
+        return float(scores[0]) if len(scores) else None
 
     by_algo: dict[str, list[Path]] = {}
     for run in finetuned:

@@ -92,7 +92,8 @@ def run_transfer(
     return finetuned
 
 
-def _series(run: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
+def metric_series(run: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
+    """A run's ``column`` against its update steps, from the rows of metrics.csv that have it."""
     with (run / "metrics.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if r.get(column)]
     return np.array([int(r["step"]) for r in rows]), np.array([float(r[column]) for r in rows])
@@ -113,7 +114,7 @@ def plot_transfer(runs: list[Path], path: Path) -> Path:
     panels = (("actor_loss", "policy loss"), ("normalized_score", "normalised score"))
     for ax, (column, label) in zip(axes, panels, strict=True):
         for algo, members in sorted(by_algo.items()):
-            series = [_series(run, column) for run in members]
+            series = [metric_series(run, column) for run in members]
             n = min(len(steps) for steps, _ in series)
             if n == 0:
                 continue
