@@ -129,8 +129,9 @@ def build(
     record: Annotated[
         bool,
         typer.Option(
-            help="Record the content hashes in <recipes>/checksums, replacing those there, and write "
-            "the cards into <recipes> (the suite's maintainers)."
+            help="Record the content hashes in <recipes>/checksums, replacing those there, write "
+            "the cards into <recipes>, and record a recipe's missing actions file by flying its "
+            "teacher (the suite's maintainers)."
         ),
     ] = False,
     quiet: Quiet = False,
@@ -140,6 +141,8 @@ def build(
     A dataset that exists already is skipped. A hash that differs from the recorded one is
     an error (the dataset is kept, for inspection; `datasets get` would not install it).
     Cards go beside the datasets (<dataset>/card.md); with --record, into <recipes> too.
+    A recipe that names recorded actions (the SAC-policy kinds) flies them; with --record,
+    where that file is missing, its teacher flies first and the actions it drew are recorded.
     """
     with user_errors():
         folder = recipes or default_recipes_dir()
@@ -157,6 +160,12 @@ def build(
             typer.echo(f"{did.alias:<32} exists, skipped")
         else:
             total = recipe.episodes or 0
+            if record and suite.needs_recording(recipe):
+                with (
+                    user_errors(f"interrupted: the actions of {did.alias} were not recorded"),
+                    Progress(total, f"record {did.alias}'s actions", "episodes", quiet=quiet) as bar,
+                ):
+                    suite.record_actions(recipe, workers=workers, on_episodes=bar.advance)
             with (
                 user_errors(f"interrupted: {did.alias} was not written"),
                 Progress(total, f"build {did.alias}", "episodes", quiet=quiet or not total) as bar,

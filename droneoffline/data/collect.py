@@ -10,6 +10,8 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -151,8 +153,16 @@ def record_episode(
 
 
 def _worker(
-    task: str, teacher_spec: str, seeds: list[int], noise: float | None, noise_mode: str
+    task: str,
+    teacher_spec: str,
+    seeds: list[int],
+    noise: float | None,
+    noise_mode: str,
+    *,
+    actions: Path | None = None,
 ) -> list[Episode]:
+    if actions is not None:
+        return _replay_worker(task, seeds, actions)
     env = envs.make(task, disable_env_checker=True)
     teacher = make_teacher(teacher_spec)
     torch = sys.modules.get("torch")
@@ -162,6 +172,30 @@ def _worker(
         return [rollout(env, teacher, s, noise, noise_mode) for s in seeds]
     finally:
         env.close()
+
+
+def _replay_worker(task: str, seeds: list[int], actions: Path) -> list[Episode]:
+    """The episodes of ``seeds`` flown with the actions recorded for them, one after another in
+    one env (as :func:`_worker` flies them), each checked to end as it did when recorded."""
+    from droneoffline.data.replay import recorded_actions  # noqa: PLC0415  (replay imports this module)
+
+    recorded = recorded_actions(actions)
+    env = envs.make(task, disable_env_checker=True)
+    out = []
+    try:
+        for s in seeds:
+            acts, terminated = recorded[s]
+            episode = replay_episode(env, s, acts)
+            if bool(episode.terminations[-1]) != terminated:
+                ended = "crashed" if episode.terminations[-1] else "ran on"
+                raise CollectionError(
+                    f"the recorded actions {actions}: the episode from seed {s} {ended} where, recorded, "
+                    f"it {'crashed' if terminated else 'did not'}"
+                )
+            out.append(episode)
+    finally:
+        env.close()
+    return out
 
 
 #: The batches are those a 2-worker collection always made (every recorded checksum was made
@@ -209,16 +243,27 @@ def collect_episodes(
     noise_mode: str = "clip",
     workers: int | None = None,
     on_episodes: Callable[[int], None] | None = None,
+    actions: Path | None = None,
 ) -> list[Episode]:
     """``episodes`` teacher episodes with seeds ``seed .. seed + episodes - 1``, in seed order.
+
+    ``actions``: a file of the actions recorded for those seeds (``replay.write_replay``'s
+    format); each episode then flies them instead of asking the teacher, in the same batches.
 
     The result does not depend on ``workers``: each episode is seeded alone, and the episodes
     are cut into the same batches whatever the worker count (each batch flies in a fresh env,
     its episodes one after another), because on HoverDownfall-v0 an episode's physics depends
     on the episodes flown before it in the same env (see :data:`BATCH_LAYOUT_WORKERS`).
     """
-    teacher = make_teacher(teacher_spec)  # a bad spec fails here, before any process starts
     _check_collection(seed, episodes, noise, noise_mode)
+    if actions is not None:
+        from droneoffline.data.replay import check_recorded_actions  # noqa: PLC0415  (import cycle)
+
+        check_recorded_actions(actions, seed, episodes)  # before any process starts
+        uses_torch = False  # the workers fly recorded actions: no policy to run
+    else:
+        teacher = make_teacher(teacher_spec)  # a bad spec fails here, before any process starts
+        uses_torch = getattr(teacher, "uses_torch", False)
     task = envs.task_name(task)
     seeds = list(range(seed, seed + episodes))
     workers = max(1, min(workers or default_workers(), episodes))
@@ -227,18 +272,18 @@ def collect_episodes(
     results: dict[int, list[Episode]] = {}
     if workers == 1:
         for i, batch in enumerate(batches):
-            results[i] = _worker(task, teacher_spec, batch, noise, noise_mode)
+            results[i] = _worker(task, teacher_spec, batch, noise, noise_mode, actions=actions)
             if on_episodes:
                 on_episodes(len(batch))
         return [ep for i in range(len(batches)) for ep in results[i]]
     # fork is fast, but a torch policy (a SAC teacher) run in a child forked from a process
     # that has run torch can hang in torch's thread pool: such workers start afresh
-    forkable = "fork" in mp.get_all_start_methods() and not getattr(teacher, "uses_torch", False)
+    forkable = "fork" in mp.get_all_start_methods() and not uses_torch
     context = mp.get_context("fork") if forkable else mp.get_context("spawn")
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
     try:
         futures = {
-            executor.submit(_worker, task, teacher_spec, b, noise, noise_mode): i
+            executor.submit(partial(_worker, actions=actions), task, teacher_spec, b, noise, noise_mode): i
             for i, b in enumerate(batches)
         }
         for future in as_completed(futures):

@@ -10,7 +10,9 @@ What the repository keeps of a run (``export``) is small: the policy weights of 
 checkpoint and of the final policy (shipped teachers ``sac:<task>-medium`` and
 ``sac:<task>``), and the buffer as a replay file (``datasets/replay/<task>-sac.npz``; see
 ``droneoffline.data.replay``), from which a build is exact without re-running SAC, which
-takes hours. Which checkpoint is the medium one: ``droneoffline.data.medium``; the recipes'
+takes hours; and the actions the medium policy drew for medium-v2 (``datasets/actions/``),
+recorded once by ``export``, because a policy network's last bits follow the CPU's matrix
+kernels and the env's do not. Which checkpoint is the medium one: ``droneoffline.data.medium``; the recipes'
 text: ``droneoffline.data.learned_recipes``.
 """
 
@@ -28,7 +30,9 @@ from droneoffline.data.collect import rollout
 from droneoffline.data.ids import DatasetId, parse_dataset_id
 from droneoffline.data.learned_recipes import MEDIUM_V2_SEED, replay_file, write_recipes
 from droneoffline.data.medium import checkpoint_scores, pick_held_medium, pick_medium
+from droneoffline.data.recipes import load_recipe
 from droneoffline.data.replay import buffer_arrays, write_replay
+from droneoffline.data.suite import needs_recording, record_actions
 from droneoffline.errors import DroneOfflineError, read_json
 from droneoffline.files import write_text, write_with
 from droneoffline.teachers import make_teacher
@@ -212,6 +216,12 @@ def export(
         held=held,
         settings=provenance["settings"],
     )
+    # the medium policy's draws, recorded once: its network's last bits follow the CPU, the env's do not
+    medium_recipe = load_recipe(recipes_dir / f"{ids['medium'].alias}.toml")
+    if needs_recording(medium_recipe):
+        assert medium_recipe.actions is not None  # needs_recording says so
+        medium_recipe.actions.parent.mkdir(parents=True, exist_ok=True)
+        record_actions(medium_recipe, workers=1)
     provenance |= {
         "medium": {**medium, "in_range": in_range},
         "final": final,

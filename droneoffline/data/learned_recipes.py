@@ -41,6 +41,12 @@ def replay_file(name: str) -> str:
     return f"replay/{name}-sac.npz"
 
 
+def actions_file(alias: str) -> str:
+    """Where a medium recipe's recorded actions lie, relative to the recipes folder: the draws
+    of the SAC policy when the dataset was recorded, which every build flies again."""
+    return f"actions/{alias}.npz"
+
+
 def _recipe(comment: str, fields: dict[str, Any], description: str) -> str:
     """A recipe's text: its comment lines, its fields as TOML, its description last."""
     lines = [f"# {line}" for line in comment.split("\n")]
@@ -109,7 +115,7 @@ def write_recipes(
             f"{m}: the SAC run's checkpoint at step {step} ({how}: {score}),\n"
             "rolled out with its own stochastic policy, tanh(mu + sigma * eps).",
             {"task": task, "kind": "medium", "teacher": f"sac:{name}-medium", "episodes": episodes}
-            | {"seed": MEDIUM_V2_SEED},
+            | {"seed": MEDIUM_V2_SEED, "actions": actions_file(m)},
             f"A SAC policy part-way through learning {task} (step {step} of {run}, normalised score "
             f"{score}), flown with its own stochastic policy ({episodes} episodes).",
         ),

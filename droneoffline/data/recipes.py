@@ -16,6 +16,12 @@ first seed; a combined recipe names the datasets it joins::
     kind = "medium-expert"
     combine = ["hover-medium-v0", "hover-expert-v0"]
 
+A collected recipe may also name the actions its teacher drew when the dataset was recorded
+(``actions = "actions/hover-medium-v2.npz"``, beside the recipes): a build then flies those
+actions from the same seeds instead of asking the teacher again. The SAC-policy kinds ship
+so, because a policy network's last bits follow the CPU's matrix kernels, and the env's do
+not; ``datasets build --record`` flies the teacher and records the file where it is missing.
+
 and a replayed recipe names a shipped replay buffer (``data.learned``) and how much of it::
 
     task = "hover"                 # hover-medium-replay-v0.toml
@@ -37,7 +43,7 @@ from droneoffline.data.ids import DatasetId, parse_dataset_id
 from droneoffline.errors import DroneOfflineError
 from droneoffline.teachers import TeacherSpecError, make_teacher
 
-_COLLECTED = {"task", "kind", "teacher", "noise", "noise_mode", "episodes", "seed", "description"}
+_COLLECTED = {"task", "kind", "teacher", "noise", "noise_mode", "episodes", "seed", "actions", "description"}
 _COMBINED = {"task", "kind", "combine", "description"}
 _REPLAYED = {"task", "kind", "replay", "steps", "description"}
 
@@ -66,6 +72,8 @@ class Recipe:
     #: a replayed recipe: the replay buffer's file (beside the recipes) and its transitions
     replay: Path | None = None
     steps: int | None = None
+    #: a collected recipe's recorded actions (beside the recipes; None: the teacher flies)
+    actions: Path | None = None
 
     @property
     def is_combined(self) -> bool:
@@ -168,6 +176,11 @@ def _collected(path: Path, raw: dict[str, Any], did: DatasetId, description: str
     if episodes < 1:
         raise RecipeError(f"recipe {path}: field 'episodes' must be >= 1, got {episodes}")
     seed = _field(path, raw, "seed", int)
+    actions = None
+    if "actions" in raw:
+        actions = path.parent / _field(path, raw, "actions", str)
+        if actions.suffix != ".npz":
+            raise RecipeError(f"recipe {path}: field 'actions' must name a .npz file, got {raw['actions']!r}")
     return Recipe(
         path,
         did,
@@ -177,6 +190,7 @@ def _collected(path: Path, raw: dict[str, Any], did: DatasetId, description: str
         noise_mode=noise_mode,
         episodes=episodes,
         seed=seed,
+        actions=actions,
     )
 
 
@@ -218,10 +232,17 @@ def what_it_tests(
             "data of almost no skill."
         )
     if recipe.teacher.startswith("sac:"):
+        shipped = (
+            " The actions the policy drew when the data were recorded ship with the recipe, so a "
+            "build flies those again and is exact on any machine."
+            if recipe.actions is not None
+            else ""
+        )
         return (
             f"A checkpoint of a learning SAC policy (`{recipe.teacher}`) sampled with its own noise: "
             "a policy of medium skill whose mistakes are its own, not added noise, as D4RL's medium "
             "data are. It tests whether an algorithm can improve on a consistent sub-optimal policy."
+            + shipped
         )
     if did.kind == "expert":
         return (

@@ -61,6 +61,50 @@ def buffer_arrays(source: Path) -> dict[str, Any]:
     return arrays
 
 
+def episode_arrays(episodes: list[Episode]) -> dict[str, Any]:
+    """Episodes as a replay file's arrays (actions, lengths, reset seeds, end flags): what a
+    recipe's recorded actions keep of a teacher's rollout."""
+    return {
+        "actions": np.concatenate([e.actions for e in episodes]).astype(np.float32),
+        "lengths": np.array([len(e) for e in episodes], dtype=np.int64),
+        "seeds": np.array([e.seed for e in episodes], dtype=np.int64),
+        "terminated": np.array([bool(e.terminations[-1]) for e in episodes]),
+        "truncated": np.array([bool(e.truncations[-1]) for e in episodes]),
+    }
+
+
+def _read_recorded(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    try:
+        with np.load(path) as z:
+            actions, lengths, seeds, terminated = z["actions"], z["lengths"], z["seeds"], z["terminated"]
+    except UNREADABLE_NPZ as err:
+        raise ReplayError(f"the recorded actions {path} are unreadable: {err}") from None
+    if int(lengths.sum()) != len(actions) or not len(lengths) == len(seeds) == len(terminated):
+        raise ReplayError(f"the recorded actions {path}: their episodes' lengths, seeds and flags disagree")
+    return actions, lengths, seeds, terminated
+
+
+def check_recorded_actions(path: Path, seed: int, episodes: int) -> None:
+    """One line unless ``path`` holds the recorded actions of exactly the episodes from seeds
+    ``seed .. seed + episodes - 1``, in that order."""
+    if not path.is_file():
+        raise ReplayError(f"the recorded actions {path} are missing")
+    _, _, seeds, _ = _read_recorded(path)
+    if not np.array_equal(seeds, np.arange(seed, seed + episodes)):
+        first = f"{int(seeds[0])}-{int(seeds[-1])}" if len(seeds) else "none"
+        raise ReplayError(
+            f"the recorded actions {path} hold the episodes of seeds {first}, not "
+            f"{seed}-{seed + episodes - 1} as the recipe says"
+        )
+
+
+def recorded_actions(path: Path) -> dict[int, tuple[np.ndarray, bool]]:
+    """Reset seed -> (that episode's recorded actions, whether it crashed), from a replay file."""
+    actions, lengths, seeds, terminated = _read_recorded(path)
+    cuts = np.cumsum(lengths)[:-1]
+    return {int(s): (a, bool(t)) for s, a, t in zip(seeds, np.split(actions, cuts), terminated, strict=True)}
+
+
 def write_replay(arrays: dict[str, Any], target: Path) -> None:
     """Write :func:`buffer_arrays`' result as a compressed replay file, atomically."""
 

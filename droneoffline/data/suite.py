@@ -17,7 +17,7 @@ from droneoffline.data.collect import Episode, collect_episodes
 from droneoffline.data.ids import DatasetId
 from droneoffline.data.recipes import Recipe, RecipeError, what_it_tests
 from droneoffline.data.reference import ReferenceScores, normalized_score, reference_scores
-from droneoffline.data.replay import replay_episodes
+from droneoffline.data.replay import episode_arrays, replay_episodes, write_replay
 from droneoffline.data.storage import (
     DATA_LICENSE,
     DatasetFileError,
@@ -189,11 +189,68 @@ def combine(
     )
 
 
+def needs_recording(recipe: Recipe) -> bool:
+    """Whether the recipe names recorded actions that are not there yet (``--record`` flies its
+    teacher and records them)."""
+    return recipe.actions is not None and not recipe.actions.exists()
+
+
+def _same_episodes(a: list[Episode], b: list[Episode]) -> bool:
+    fields = ("observations", "actions", "rewards", "terminations", "truncations")
+    return len(a) == len(b) and all(
+        x.seed == y.seed
+        and all(np.array_equal(getattr(x, f), getattr(y, f)) for f in fields)
+        and all(np.array_equal(x.infos[k], y.infos[k]) for k in x.infos)
+        for x, y in zip(a, b, strict=True)
+    )
+
+
+def record_actions(
+    recipe: Recipe, workers: int | None = None, on_episodes: Callable[[int], None] | None = None
+) -> Path:
+    """Fly a recipe's teacher and write the actions it drew to the recipe's ``actions`` file.
+
+    The file is written only once the episodes replay from it exactly (flown again from the
+    recorded actions, in the same batches); an existing file is never replaced.
+    """
+    assert recipe.actions is not None
+    if recipe.actions.exists():
+        raise RecipeError(f"recipe {recipe.path}: its recorded actions {recipe.actions} exist already")
+    kwargs: dict[str, Any] = {"noise": recipe.noise, "noise_mode": recipe.noise_mode, "workers": workers}
+    did = recipe.dataset_id
+    flown = collect_episodes(
+        did.task, recipe.teacher, recipe.episodes, recipe.seed, on_episodes=on_episodes, **kwargs
+    )
+    target = recipe.actions
+    scratch = target.with_name(f".{target.stem}.checking.npz")
+    write_replay(episode_arrays(flown), scratch)
+    try:
+        again = collect_episodes(
+            did.task, recipe.teacher, recipe.episodes, recipe.seed, actions=scratch, **kwargs
+        )
+        if not _same_episodes(flown, again):
+            raise RecipeError(
+                f"recipe {recipe.path}: the actions {recipe.teacher} drew do not replay to the same episodes "
+                "(is the env deterministic?); nothing was recorded"
+            )
+        scratch.replace(target)
+    finally:
+        scratch.unlink(missing_ok=True)
+    return target
+
+
 def build(
     recipe: Recipe, workers: int | None = None, on_episodes: Callable[[int], None] | None = None
 ) -> Path:
-    """Make one dataset from its recipe (combined recipes need their sources built)."""
+    """Make one dataset from its recipe (combined recipes need their sources built).
+
+    A recipe with recorded actions flies them (see :func:`record_actions` for making them)."""
     did = recipe.dataset_id
+    if recipe.actions is not None and not recipe.actions.is_file():
+        raise RecipeError(
+            f"recipe {recipe.path}: its recorded actions {recipe.actions} are missing "
+            f"(`datasets build {did.alias} --record` flies {recipe.teacher} and records them)"
+        )
     description = recipe.description or f"{did.alias} built from {recipe.path.name}"
     if recipe.is_combined:
         missing = [s.alias for s in recipe.combine if not exists(s)]
@@ -228,6 +285,7 @@ def build(
         noise_mode=recipe.noise_mode,
         workers=workers,
         on_episodes=on_episodes,
+        actions=recipe.actions,
     )
     extra = {
         "kind": did.kind,
@@ -236,6 +294,8 @@ def build(
         "episodes": recipe.episodes,
         "recipe": recipe.path.name,
     }
+    if recipe.actions is not None:
+        extra["actions"] = recipe.actions.relative_to(recipe.path.parent).as_posix()
     extra.update(noise_mode_metadata(recipe.noise_mode))
     return write_dataset(
         did,
