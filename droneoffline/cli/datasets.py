@@ -393,7 +393,8 @@ def from_teach(
     Flies every kept policy (20 stochastic episodes each, cached in RUN/checkpoints.json),
     takes the first that scores 30-50 normalised (else the nearest 40) as the medium
     checkpoint, ships it and the final policy as teachers sac:NAME-medium and sac:NAME,
-    ships the buffer to <recipes>/replay/NAME-sac.npz, and writes the recipes of medium,
+    ships the buffer to <recipes>/replay/NAME-sac.npz, records the medium checkpoint's own
+    draws to <recipes>/actions/<medium id>.npz (what a build flies), and writes the recipes of medium,
     medium-replay (to the medium checkpoint, and to where the run held that level),
     full-replay and medium-expert; `datasets build` makes them. A task's first run takes
     <task>-medium-v2, -medium-replay-v0/-v1, -full-replay-v0 and -medium-expert-v2; a run
