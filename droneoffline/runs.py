@@ -366,6 +366,51 @@ def write_config(run_dir: Path, values: dict[str, Any]) -> None:
     write_text(run_dir / "versions.json", json.dumps(versions(), indent=1))
 
 
+#: What a run records of the data it trains on (its dataset's id, content hash and size): a
+#: run never goes on, nor counts in a results table, on data other than those it began with.
+DATA_FILE = "data.json"
+
+
+def data_record(dataset: str) -> dict[str, Any]:
+    """The id, content hash (``datasets verify``'s) and size of a local dataset, as a run records it."""
+    from droneoffline.data.suite import content_hash  # noqa: PLC0415  (h5py: only when a run starts)
+
+    did = resolve(dataset)
+    meta = metadata(did)
+    return {
+        "dataset": did.full,
+        "sha256": content_hash(did),
+        "episodes": int(meta.get("total_episodes", 0)),
+        "steps": int(meta.get("total_steps", 0)),
+    }
+
+
+def recorded_data(run_dir: Path) -> dict[str, Any] | None:
+    """What a run's ``data.json`` says (None for a run made before runs recorded their data)."""
+    path = run_dir / DATA_FILE
+    if not path.exists():
+        return None
+    try:
+        record = json.loads(path.read_text())
+        if not isinstance(record, dict) or not isinstance(record.get("sha256"), str):
+            raise ValueError("no sha256")
+    except (OSError, ValueError, UnicodeDecodeError) as err:
+        raise TrainingError(f"{path} does not read as a run's data record ({err})") from None
+    return record
+
+
+def check_same_data(run_dir: Path, now: dict[str, Any]) -> None:
+    """One line unless the dataset here is the content ``run_dir`` was trained on so far."""
+    then = recorded_data(run_dir)
+    if then is not None and then["sha256"] != now["sha256"]:
+        raise TrainingError(
+            f"{run_dir} was trained on {then.get('dataset', now['dataset'])} with content hash "
+            f"{then['sha256'][:12]}..., and that dataset here now hashes {now['sha256'][:12]}...: "
+            "going on would train one run on two datasets; rebuild the data it began with, or "
+            "start a new run (nothing was changed)"
+        )
+
+
 #: The packages whose versions a run records (``versions.json``) and ``report`` prints.
 PACKAGES = ("droneoffline", "d3rlpy", "torch", "gymnasium", "minari", "pybullet", "numpy", "scipy", "ray")
 

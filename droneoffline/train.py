@@ -29,11 +29,14 @@ from droneoffline.data.convert import arrays_to_replay_buffer, episodes_to_array
 from droneoffline.evaluate import evaluate_policy
 from droneoffline.files import write_text, write_with
 from droneoffline.runs import (
+    DATA_FILE,
     MetricsLog,
     RunConfig,
     TrainingError,
     capture_random_state,
+    check_same_data,
     checkpoint_dir,
+    data_record,
     load_config,
     load_model,
     load_pickle,
@@ -240,12 +243,15 @@ def train(
             f"{run_dir} holds files but no run: give a new or empty --out (nothing was written)"
         )
     run = _Run(cfg, run_dir, device)
+    data = data_record(cfg.dataset)
     if resume:
+        check_same_data(run_dir, data)
         run.restore()
     else:
         run.build()  # everything that can fail is built before the run folder appears
         run_dir.mkdir(parents=True, exist_ok=True)
         write_config(run_dir, cfg.to_json())
+        write_text(run_dir / DATA_FILE, json.dumps(data, indent=1))
     metrics = MetricsLog(run_dir / "metrics.csv", resume_step=run.step if resume else None)
     last: dict[str, float] = {}
     # a resumed run's clock goes on from its last row: `seconds` is the run's training time

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset
+from droneoffline.experiments import plots
 
 
 @pytest.fixture(autouse=True)
@@ -27,6 +28,14 @@ def make_dataset(
         did, eps, teacher_spec=teacher, description="test data", ref_min_score=8.0, ref_max_score=194.0
     )
     return alias
+
+
+@pytest.fixture(autouse=True)
+def fixture_data_are_not_the_suites(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The tests' small datasets take suite ids (hover-expert-v0) without the suite's content:
+    results read their runs as they read a user's own (no suite hash to hold them to). The tests
+    of that check, and of the committed runs, put the suite's hashes back."""
+    monkeypatch.setattr(plots, "suite_checksums", dict)
 
 
 @pytest.fixture(autouse=True)

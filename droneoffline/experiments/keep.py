@@ -1,7 +1,7 @@
 """Keeping finished runs' small files, the ones a results page is made from, apart from their models.
 
 ``benchmarks/cpu`` holds every seed behind the results page this way: each finished run's
-``config.json``, ``metrics.csv``, ``evaluations.json`` and ``versions.json`` (kilobytes), in
+``config.json``, ``metrics.csv``, ``evaluations.json``, ``versions.json`` and ``data.json`` (kilobytes), in
 the sweep's layout, and no model or checkpoint (megabytes, and nothing a table reads).
 """
 
@@ -25,7 +25,7 @@ from droneoffline.files import write_text, write_with
 from droneoffline.runs import RunConfig, load_config, saved_step
 
 #: What a results page, its figures and the commands it prints are made from.
-SMALL_FILES = ("config.json", "metrics.csv", "evaluations.json", "versions.json")
+SMALL_FILES = ("config.json", "metrics.csv", "evaluations.json", "versions.json", "data.json")
 
 
 def is_finished(run_dir: Path, cfg: RunConfig) -> bool:

@@ -128,7 +128,46 @@ def find_runs(root: Path) -> list[Run]:
             ) from None
         if run is not None:
             runs.append(run)
+    _check_data(runs, root)
     return runs
+
+
+def suite_checksums() -> dict[str, str]:
+    """The suite's recorded content hashes, by alias (the package's ``datasets/checksums``)."""
+    from droneoffline.data.recipes import default_recipes_dir  # noqa: PLC0415  (only where runs are read)
+    from droneoffline.data.suite import read_checksums  # noqa: PLC0415  (h5py: the same)
+
+    return read_checksums(default_recipes_dir())
+
+
+def _check_data(runs: list[Run], root: Path) -> None:
+    """One :class:`ResultsError` where a run records a suite dataset's content other than the
+    suite's recorded hash (data.json): its scores are not results on that dataset."""
+    from droneoffline.data.ids import parse_dataset_id  # noqa: PLC0415  (only where runs are read)
+    from droneoffline.runs import recorded_data  # noqa: PLC0415  (the same)
+
+    checksums: dict[str, str] | None = None
+    stale: list[str] = []
+    for run in runs:
+        record = recorded_data(run.path)
+        if record is None:
+            continue  # made before runs recorded their data
+        did = parse_dataset_id(str(record.get("dataset", run.dataset)))
+        if not did.is_suite:
+            continue
+        if checksums is None:
+            checksums = suite_checksums()
+        recorded = checksums.get(did.alias)
+        if recorded is not None and recorded != record["sha256"]:
+            ours = f"{did.alias} {record['sha256'][:12]}..., the suite's {recorded[:12]}..."
+            stale.append(f"{run.path} ({ours})")
+    if stale:
+        shown = ", ".join(stale[:3]) + (f" and {len(stale) - 3} more" if len(stale) > 3 else "")
+        raise ResultsError(
+            f"{len(stale)} run{'s' if len(stale) > 1 else ''} under {root} trained on other content "
+            f"than the suite records for {'their datasets' if len(stale) > 1 else 'its dataset'}: "
+            f"{shown}; they are not results on these datasets, move them out of {root}"
+        )
 
 
 def _read_run(cfg_path: Path) -> Run | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -24,7 +25,9 @@ from droneoffline.algos.torch.adv_cql import AGGREGATE_SEED
 from droneoffline.cli import app
 from droneoffline.data import collect_episodes, load, parse_dataset_id, write_dataset
 from droneoffline.data.convert import to_arrays, to_replay_buffer
-from droneoffline.data.storage import datasets_root, minari_root
+from droneoffline.data.storage import dataset_path, datasets_root, minari_root
+from droneoffline.data.suite import content_hash
+from droneoffline.experiments import plots
 from droneoffline.runs import RunConfig, TrainingError, load_run
 from droneoffline.train import build_algo, train
 
@@ -614,3 +617,41 @@ def test_the_final_evaluation_is_the_saved_one_of_the_last_update_on_the_standar
     assert found is not None and found["normalized_score"] == 3.0
     save_evaluation(run, {"step": 10, "episodes": 20, "seed": EVAL_SEED, "normalized_score": 4.0})  # again
     assert final_evaluation(run, 10, 20)["normalized_score"] == 4.0  # type: ignore[index]
+
+
+def test_a_run_records_its_data_and_goes_on_only_on_the_same_content(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    cfg = RunConfig.resolve("bc", hover_expert, steps=20, eval_every=10, eval_episodes=1)
+    run = tmp_path / "run"
+    _train_until_ctrl_c(cfg, run, 5)
+    did = parse_dataset_id(hover_expert)
+    record = json.loads((run / "data.json").read_text())
+    steps = sum(len(e.actions) for e in load(did).iterate_episodes())
+    assert record == {"dataset": did.full, "sha256": content_hash(did), "episodes": 4, "steps": steps}
+
+    # the dataset replaced by other content under the same id (rebuilt from another recipe, say)
+    shutil.rmtree(dataset_path(did))
+    make_dataset(hover_expert, episodes=5)
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    refused = runner.invoke(app, ["train", "--resume", str(run)])
+    assert refused.exit_code != 0 and "Traceback" not in refused.output
+    assert "going on would train one run on two datasets" in refused.stderr
+    assert record["sha256"][:12] in refused.stderr
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+
+
+def test_results_refuse_runs_on_other_content_than_the_suite_records(
+    hover_expert: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    run = tmp_path / "runs" / "bc" / "seed-0"
+    train(RunConfig.resolve("bc", hover_expert, steps=2, eval_every=2, eval_episodes=1), run)
+    sha = json.loads((run / "data.json").read_text())["sha256"]
+    monkeypatch.setattr(plots, "suite_checksums", lambda: {"hover-expert-v0": sha})
+    same = runner.invoke(app, ["results", str(tmp_path / "runs")])
+    assert same.exit_code == 0, same.output
+    monkeypatch.setattr(plots, "suite_checksums", lambda: {"hover-expert-v0": "0" * 64})
+    other = runner.invoke(app, ["results", str(tmp_path / "runs")])
+    assert other.exit_code != 0 and "Traceback" not in other.output
+    assert "1 run under" in other.stderr and "trained on other content than the suite records" in other.stderr
+    assert f"{run} (hover-expert-v0 {sha[:12]}..., the suite's 000000000000...)" in other.stderr

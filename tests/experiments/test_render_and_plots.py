@@ -14,6 +14,7 @@ from scipy import stats
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
+from droneoffline.experiments.keep import SMALL_FILES
 from droneoffline.experiments.plots import Run, bootstrap_ci, group_runs, iqm
 from droneoffline.runs import RunConfig
 from droneoffline.train import train
@@ -235,7 +236,7 @@ def test_plot_and_results_over_seeds(hover_expert: str, tmp_path: Path) -> None:
     kept = runner.invoke(app, ["keep", str(runs), "--into", str(tmp_path / "kept")])
     assert kept.exit_code == 0 and "kept 5 finished runs" in kept.stdout, kept.output
     copies = sorted(p.relative_to(tmp_path / "kept") for p in (tmp_path / "kept").rglob("*") if p.is_file())
-    assert {p.name for p in copies} == {"config.json", "metrics.csv", "evaluations.json", "versions.json"}
+    assert {p.name for p in copies} == set(SMALL_FILES)
     from_kept = tmp_path / "from-kept.md"
     assert (
         runner.invoke(

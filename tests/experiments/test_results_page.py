@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from droneoffline.experiments import plots
 from droneoffline.experiments.cards import write_cards
 from droneoffline.experiments.plots import Run
+from droneoffline.experiments.plots import suite_checksums as the_suites_checksums  # before conftest's patch
 from droneoffline.experiments.report import (
     SUMMARY_BEGIN,
     SUMMARY_END,
@@ -27,6 +29,8 @@ def test_the_results_page_is_the_report_of_the_committed_runs(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(REPO)  # the page names the runs by their paths in the repository
+    # every committed run that records its data trained on the content the suite records now
+    monkeypatch.setattr(plots, "suite_checksums", the_suites_checksums)
     transfer = Path("benchmarks/transfer")  # as `make results-page` passes it, once it exists
     made = write_report(
         Path("benchmarks/cpu"),

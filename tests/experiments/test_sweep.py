@@ -16,7 +16,7 @@ from conftest import make_dataset
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
-from droneoffline.experiments.keep import KeepError, conflict, keep
+from droneoffline.experiments.keep import SMALL_FILES, KeepError, conflict, keep
 from droneoffline.experiments.sweep import PlannedRun, SweepError, _report_progress, parse_seeds, plan
 from droneoffline.runs import load_run, saved_step
 
@@ -182,7 +182,7 @@ def test_a_sweep_over_datasets_evaluates_every_final_model_keeps_it_and_never_ov
         assert [(e["episodes"], e["step"]) for e in saved] == [(2, 2)]
     assert result.stdout.count("      kept ") == 2
     copies = {p: p.read_bytes() for p in kept.rglob("*") if p.is_file()}
-    assert {p.name for p in copies} == {"config.json", "metrics.csv", "evaluations.json", "versions.json"}
+    assert {p.name for p in copies} == set(SMALL_FILES)
     log = (out / "sweep.log").read_text().splitlines()
     assert log[0].endswith(f"sweep: 2 runs (hover-medium-v0,hover-expert-v0 x bc x seeds 0) into {out}")
     assert sum(line.endswith("hover-expert-v0/bc/seed-0: queued") for line in log) == 1
