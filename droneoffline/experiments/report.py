@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import csv
 import os
 import shutil
 import uuid
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from droneoffline.algos.registry import command_line, run_preset
-from droneoffline.errors import DroneOfflineError, read_json
+from droneoffline.errors import read_json
 from droneoffline.experiments.figures import plot_exp_cql, plot_learning_curves
 from droneoffline.experiments.plots import (
     ResultsError,
@@ -26,6 +23,7 @@ from droneoffline.experiments.plots import (
     use_saved_evaluations,
 )
 from droneoffline.experiments.table import coverage_section, load_plan
+from droneoffline.experiments.transfer_page import TRANSFER_TO_RUN, transfer_runs, transfer_section
 from droneoffline.files import write_text
 from droneoffline.runs import RunConfig, run_versions
 
@@ -51,23 +49,6 @@ def run_versions_table(runs: list[Run]) -> list[tuple[str, str]]:
 def command_of(run: Run) -> str:
     """The ``droneoffline train`` command that reproduces a run, from its config.json."""
     return command_line(RunConfig.from_json(read_json(run.path / "config.json", "the run's config")))
-
-
-def _trained_to_the_end(run: Path) -> bool:
-    """Whether a run's metrics reach the updates its config asks for (a kept copy has no state)."""
-    with (run / "metrics.csv").open(newline="") as f:
-        steps = [int(row["step"]) for row in csv.DictReader(f) if row.get("step")]
-    return bool(steps) and steps[-1] >= int(read_json(run / "config.json", "the run's config")["steps"])
-
-
-def transfer_runs(folder: Path, stage: str = "finetune") -> list[Path]:
-    """The finished runs of one stage of a ``droneoffline transfer`` folder: ``<stage>/<algo>/seed-N``."""
-    if not folder.is_dir():
-        raise ResultsError(f"no transfer folder {folder}")
-    found = sorted(
-        p.parent for p in folder.glob(f"{stage}/*/seed-*/metrics.csv") if (p.parent / "config.json").is_file()
-    )
-    return [run for run in found if _trained_to_the_end(run)]
 
 
 def write_report(
@@ -211,7 +192,7 @@ def _write_report(
     for fig in exp_cql:
         lines += [f"![{fig.stem}](figures/{fig.name})", ""]
     if transfer is not None and finetuned is not None:
-        lines += _transfer_section(transfer, finetuned, staged)
+        lines += transfer_section(transfer, finetuned, staged)
     elif table is not None:
         lines += TRANSFER_TO_RUN
     lines += [
@@ -247,124 +228,6 @@ def _move_figures(staged: Path, out: Path) -> None:
     target.mkdir(parents=True, exist_ok=True)
     for figure in drawn:
         os.replace(figure, target / figure.name)
-
-
-#: What a page with a table plan says while no transfer runs are committed (the paper's figure 5).
-TRANSFER_TO_RUN = [
-    "## Offline transfer to HoverDownfall",
-    "",
-    "The paper's figure 5 (CQL and ADV-CQL trained on hover-expert-v0, then on "
-    "hover_downfall-expert-v0) has no committed runs yet. These make them, three seeds, and keep "
-    "their small files where `make results-page` draws the figure from:",
-    "",
-    "```",
-    "droneoffline transfer --algos cql,adv-cql --seeds 0-2 --out runs/transfer",
-    "droneoffline keep runs/transfer --into benchmarks/transfer",
-    "```",
-    "",
-]
-
-
-def _transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> list[str]:
-    """The paper's figure 5 from the finished transfer runs under ``folder``."""
-    from droneoffline.experiments.transfer import plot_transfer  # noqa: PLC0415  (matplotlib: slow to import)
-
-    def datasets(runs: list[Path]) -> str:
-        names = sorted({read_json(r / "config.json", "the run's config")["dataset"] for r in runs})
-        return ", ".join(f"`{n}`" for n in names) or "(none kept)"
-
-    lines = [
-        "## Transfer",
-        "",
-        "The paper's figure 5: agents trained on one task's data, then trained on from that model with "
-        f"another's (`droneoffline transfer`; the runs under `{folder}`: trained on "
-        f"{datasets(transfer_runs(folder, 'pretrain'))}, then on {datasets(finetuned)}): the policy loss "
-        "and the normalised score of the fine-tuning, mean +- std over seeds.",
-        "",
-    ]
-    if not finetuned:
-        return [*lines, f"No figure yet: `{folder}` holds no finished fine-tuning runs.", ""]
-    fig = plot_transfer(finetuned, figures / "transfer_policy_loss.png")
-    return [*lines, f"![{fig.stem}](figures/{fig.name})", "", *_transfer_table(folder, finetuned)]
-
-
-#: The study the page reports: these algorithms, these seeds (``droneoffline transfer``'s defaults
-#: but for the seeds).
-TRANSFER_ALGOS = ("cql", "adv-cql")
-TRANSFER_SEEDS = (0, 1, 2)
-
-
-def _final_evaluation(run: Path) -> dict[str, Any] | None:
-    """The largest saved evaluation of a run's final model (``evaluations.json``), if any."""
-    try:
-        saved = read_json(run / "evaluations.json", "the run's evaluations")
-    except DroneOfflineError:
-        return None
-    return max(saved, key=lambda e: e.get("episodes", 0), default=None) if isinstance(saved, list) else None
-
-
-def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
-    """Per algorithm: the pre-trained model's score on its own data, then the fine-tuned one's
-    after the first evaluation and at the end (saved final evaluations), over the kept seeds;
-    and the seeds the study still needs, with the command that runs them."""
-
-    def cell(values: list[float]) -> str:
-        return f"{np.mean(values):.1f} +- {np.std(values):.1f}" if values else "-"
-
-    def rate(evaluations: list[dict[str, Any]], key: str) -> str:
-        return f"{100 * np.mean([e[key] for e in evaluations]):.0f}%" if evaluations else "-"
-
-    from droneoffline.experiments.transfer import metric_series  # noqa: PLC0415  (loaded with the section)
-
-    def first_score(run: Path) -> float | None:
-        _, scores = metric_series(run, "normalized_score")
-        return float(scores[0]) if len(scores) else None
-
-    by_algo: dict[str, list[Path]] = {}
-    for run in finetuned:
-        by_algo.setdefault(read_json(run / "config.json", "the run's config")["algo"], []).append(run)
-    lines = [
-        "Normalised scores, mean +- std over seeds: the pre-trained model on its own data and the "
-        "fine-tuned one on the new task, each from its saved final evaluation; the fine-tuning's "
-        "first periodic evaluation shows where it starts.",
-        "",
-        "| algorithm | seeds | pre-trained, on its data | fine-tuning, first evaluation | fine-tuned "
-        "| success | crash |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    missing: dict[str, list[int]] = {}
-    for algo in [*TRANSFER_ALGOS, *sorted(set(by_algo) - set(TRANSFER_ALGOS))]:
-        runs = sorted(by_algo.get(algo, []))
-        seeds = [int(read_json(r / "config.json", "the run's config")["seed"]) for r in runs]
-        missing_here = [s for s in TRANSFER_SEEDS if s not in seeds]
-        if missing_here and algo in TRANSFER_ALGOS:
-            missing[algo] = missing_here
-        if not runs:
-            continue
-        pre = [_final_evaluation(folder / "pretrain" / algo / f"seed-{s}") for s in seeds]
-        fine = [_final_evaluation(r) for r in runs]
-        first = [v for v in (first_score(r) for r in runs) if v is not None]
-        got = [e for e in fine if e]
-        lines.append(
-            f"| {algo} | {', '.join(map(str, seeds))} "
-            f"| {cell([e['normalized_score'] for e in pre if e])} | {cell(first)} "
-            f"| {cell([e['normalized_score'] for e in got])} "
-            f"| {rate(got, 'success_rate')} | {rate(got, 'crash_rate')} |"
-        )
-    lines.append("")
-    if missing:
-        todo = ", ".join(f"{algo} seeds {', '.join(map(str, s))}" for algo, s in missing.items())
-        needed = ",".join(map(str, sorted({s for v in missing.values() for s in v})))
-        lines += [
-            f"Still to run: {todo} (finished runs in the folder are reused):",
-            "",
-            "```",
-            f"droneoffline transfer --algos {','.join(missing)} --seeds {needed} --out runs/transfer",
-            f"droneoffline keep runs/transfer --into {folder}",
-            "```",
-            "",
-        ]
-    return lines
 
 
 #: The columns of the headline table, in the order the field reads them.
