@@ -367,7 +367,8 @@ def write_config(run_dir: Path, values: dict[str, Any]) -> None:
 
 
 #: What a run records of the data it trains on (its dataset's id, content hash and size): a
-#: run never goes on, nor counts in a results table, on data other than those it began with.
+#: run never goes on on data other than those it began with, and ``results``/``report`` leave
+#: no run on a suite id in a table unless it trained on the content the suite records.
 DATA_FILE = "data.json"
 
 

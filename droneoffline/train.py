@@ -242,16 +242,18 @@ def train(
         raise TrainingError(
             f"{run_dir} holds files but no run: give a new or empty --out (nothing was written)"
         )
-    run = _Run(cfg, run_dir, device)
+    if resume:
+        check_same_data(run_dir, data_record(cfg.dataset))  # before anything of the run is loaded
+    run = _Run(cfg, run_dir, device)  # a missing or unfit dataset is refused here
     data = data_record(cfg.dataset)
     if resume:
-        check_same_data(run_dir, data)
         run.restore()
     else:
         run.build()  # everything that can fail is built before the run folder appears
         run_dir.mkdir(parents=True, exist_ok=True)
-        write_config(run_dir, cfg.to_json())
+        # the data first: a run with a config.json always says what it was trained on
         write_text(run_dir / DATA_FILE, json.dumps(data, indent=1))
+        write_config(run_dir, cfg.to_json())
     metrics = MetricsLog(run_dir / "metrics.csv", resume_step=run.step if resume else None)
     last: dict[str, float] = {}
     # a resumed run's clock goes on from its last row: `seconds` is the run's training time

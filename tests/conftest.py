@@ -33,8 +33,8 @@ def make_dataset(
 @pytest.fixture(autouse=True)
 def fixture_data_are_not_the_suites(monkeypatch: pytest.MonkeyPatch) -> None:
     """The tests' small datasets take suite ids (hover-expert-v0) without the suite's content:
-    results read their runs as they read a user's own (no suite hash to hold them to). The tests
-    of that check, and of the committed runs, put the suite's hashes back."""
+    results read their runs as they read a user's own (no suite hash to hold them to). The test
+    of that check sets hashes of its own; the tests of the committed runs put the suite's back."""
     monkeypatch.setattr(plots, "suite_checksums", dict)
 
 

@@ -23,7 +23,7 @@ from droneoffline.data import (
 )
 from droneoffline.data.baselines import load_measured
 from droneoffline.data.ids import parse_output_id
-from droneoffline.data.recipes import default_recipes_dir, load_recipes
+from droneoffline.data.recipes import Recipe, default_recipes_dir, load_recipes
 from droneoffline.data.storage import dataset_path, exists, metadata
 from droneoffline.errors import MAX_SEED, DroneOfflineError, read_json, refuse_existing, refuse_non_folder
 from droneoffline.files import write_text
@@ -156,21 +156,7 @@ def build(
     mismatched = []
     for did in order:
         recipe = book[did]
-        if exists(did):
-            typer.echo(f"{did.alias:<32} exists, skipped")
-        else:
-            total = recipe.episodes or 0
-            if record and suite.needs_recording(recipe):
-                with (
-                    user_errors(f"interrupted: the actions of {did.alias} were not recorded"),
-                    Progress(total, f"record {did.alias}'s actions", "episodes", quiet=quiet) as bar,
-                ):
-                    suite.record_actions(recipe, workers=workers, on_episodes=bar.advance)
-            with (
-                user_errors(f"interrupted: {did.alias} was not written"),
-                Progress(total, f"build {did.alias}", "episodes", quiet=quiet or not total) as bar,
-            ):
-                suite.build(recipe, workers=workers, on_episodes=bar.advance)
+        _make(recipe, record=record, workers=workers, quiet=quiet)
         digest = suite.content_hash(did)
         recorded = checksums.get(did.alias)
         if record:
@@ -194,6 +180,33 @@ def build(
     if mismatched:
         typer.echo(f"error: content differs from the recorded checksums: {', '.join(mismatched)}", err=True)
         raise typer.Exit(1)
+
+
+def _make(recipe: Recipe, *, record: bool, workers: int | None, quiet: bool) -> None:
+    """Build one dataset of ``datasets build`` (with ``record``, its missing actions recorded
+    first), or say it exists."""
+    did = recipe.dataset_id
+    if exists(did):
+        typer.echo(f"{did.alias:<32} exists, skipped")
+        if record and suite.needs_recording(recipe):
+            typer.echo(
+                f"warning: {did.alias} exists, so its actions were not recorded "
+                f"(`datasets delete {did.alias}`, then build it with --record)",
+                err=True,
+            )
+        return
+    total = recipe.episodes or 0
+    if record and suite.needs_recording(recipe):
+        with (
+            user_errors(f"interrupted: the actions of {did.alias} were not recorded"),
+            Progress(total, f"record {did.alias}'s actions", "episodes", quiet=quiet) as bar,
+        ):
+            suite.record_actions(recipe, workers=workers, on_episodes=bar.advance)
+    with (
+        user_errors(f"interrupted: {did.alias} was not written"),
+        Progress(total, f"build {did.alias}", "episodes", quiet=quiet or not total) as bar,
+    ):
+        suite.build(recipe, workers=workers, on_episodes=bar.advance)
 
 
 @app.command("verify")

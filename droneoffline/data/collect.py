@@ -10,7 +10,6 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 
 import gymnasium as gym
@@ -185,7 +184,10 @@ def _replay_worker(task: str, seeds: list[int], actions: Path) -> list[Episode]:
     try:
         for s in seeds:
             acts, terminated = recorded[s]
-            episode = replay_episode(env, s, acts)
+            try:
+                episode = replay_episode(env, s, acts)
+            except CollectionError as err:
+                raise CollectionError(f"the recorded actions {actions}: {err}") from None
             if bool(episode.terminations[-1]) != terminated:
                 ended = "crashed" if episode.terminations[-1] else "ran on"
                 raise CollectionError(
@@ -283,7 +285,7 @@ def collect_episodes(
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
     try:
         futures = {
-            executor.submit(partial(_worker, actions=actions), task, teacher_spec, b, noise, noise_mode): i
+            executor.submit(_worker, task, teacher_spec, b, noise, noise_mode, actions=actions): i
             for i, b in enumerate(batches)
         }
         for future in as_completed(futures):

@@ -31,7 +31,12 @@ from droneoffline.data.ids import DatasetId, parse_dataset_id
 from droneoffline.data.learned_recipes import MEDIUM_V2_SEED, replay_file, write_recipes
 from droneoffline.data.medium import checkpoint_scores, pick_held_medium, pick_medium
 from droneoffline.data.recipes import load_recipe
-from droneoffline.data.replay import buffer_arrays, write_replay
+from droneoffline.data.replay import (
+    ReplayError,
+    buffer_arrays,
+    check_recorded_actions,
+    write_replay,
+)
 from droneoffline.data.suite import needs_recording, record_actions
 from droneoffline.errors import DroneOfflineError, read_json
 from droneoffline.files import write_text, write_with
@@ -168,10 +173,12 @@ def export(
     ``name`` (default: the task) names what is shipped: the teachers ``sac:NAME`` and
     ``sac:NAME-medium``, the record ``NAME.json``, the buffer ``replay/NAME-sac.npz``. A name
     already shipped from another run, or ids another run's record claims, are refused (nothing
-    is written); the same run again rewrites its own files and recipes. Everything is checked
-    and measured before the first file is written, and the record, which says what the run
-    shipped, is written last. ``shipped_dir``: default the package's shipped teachers.
-    ``settings``: the run's SAC settings, recorded.
+    is written); the same run again rewrites its own files and recipes, and keeps the medium
+    draws it recorded (``actions/``) where they are the recipe's episodes. Everything is checked
+    and measured before the first file is written but the medium draws, recorded after the
+    recipes (where that fails the run's files stand without its record: export again); the
+    record, which says what the run shipped, is written last. ``shipped_dir``: default the
+    package's shipped teachers. ``settings``: the run's SAC settings, recorded.
 
     Returns what was chosen: the medium checkpoint, its score, the final policy's score, the ids.
     """
@@ -219,9 +226,15 @@ def export(
     # the medium policy's draws, recorded once: its network's last bits follow the CPU, the env's do not
     medium_recipe = load_recipe(recipes_dir / f"{ids['medium'].alias}.toml")
     if needs_recording(medium_recipe):
-        assert medium_recipe.actions is not None  # needs_recording says so
-        medium_recipe.actions.parent.mkdir(parents=True, exist_ok=True)
         record_actions(medium_recipe, workers=1)
+    else:  # this run exported before: its recorded draws are kept, if they are this recipe's episodes
+        assert medium_recipe.actions is not None
+        try:
+            check_recorded_actions(medium_recipe.actions, medium_recipe.seed, medium_recipe.episodes)
+        except ReplayError as err:
+            raise DroneOfflineError(
+                f"{err}; they were recorded for another medium rollout: remove the file and export again"
+            ) from None
     provenance |= {
         "medium": {**medium, "in_range": in_range},
         "final": final,

@@ -178,9 +178,13 @@ def _collected(path: Path, raw: dict[str, Any], did: DatasetId, description: str
     seed = _field(path, raw, "seed", int)
     actions = None
     if "actions" in raw:
-        actions = path.parent / _field(path, raw, "actions", str)
-        if actions.suffix != ".npz":
-            raise RecipeError(f"recipe {path}: field 'actions' must name a .npz file, got {raw['actions']!r}")
+        given = Path(_field(path, raw, "actions", str))
+        if given.suffix != ".npz" or given.is_absolute() or ".." in given.parts:
+            raise RecipeError(
+                f"recipe {path}: field 'actions' must name a .npz file inside the recipes folder "
+                f"(a relative path), got {raw['actions']!r}"
+            )
+        actions = path.parent / given
     return Recipe(
         path,
         did,

@@ -79,8 +79,15 @@ def _read_recorded(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
             actions, lengths, seeds, terminated = z["actions"], z["lengths"], z["seeds"], z["terminated"]
     except UNREADABLE_NPZ as err:
         raise ReplayError(f"the recorded actions {path} are unreadable: {err}") from None
-    if int(lengths.sum()) != len(actions) or not len(lengths) == len(seeds) == len(terminated):
-        raise ReplayError(f"the recorded actions {path}: their episodes' lengths, seeds and flags disagree")
+    if (
+        actions.ndim != 2
+        or (len(lengths) and int(lengths.min()) < 1)
+        or int(lengths.sum()) != len(actions)
+        or not len(lengths) == len(seeds) == len(terminated)
+    ):
+        raise ReplayError(
+            f"the recorded actions {path}: their episodes' actions, lengths, seeds and flags disagree"
+        )
     return actions, lengths, seeds, terminated
 
 

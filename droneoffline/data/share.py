@@ -68,6 +68,7 @@ def aggregate(
         )
     meta = metadata(did)
     extra = dict(meta.get("droneoffline") or {})
+    extra.pop("actions", None)  # the new episodes are the teacher's own draws, not recorded ones
     teacher = recorded_teacher(meta)
     if not teacher:
         raise DroneOfflineError(f"{did.alias} records no teacher to aggregate with")

@@ -218,6 +218,7 @@ def record_actions(
         raise RecipeError(f"recipe {recipe.path}: its recorded actions {recipe.actions} exist already")
     kwargs: dict[str, Any] = {"noise": recipe.noise, "noise_mode": recipe.noise_mode, "workers": workers}
     did = recipe.dataset_id
+    recipe.actions.parent.mkdir(parents=True, exist_ok=True)
     flown = collect_episodes(
         did.task, recipe.teacher, recipe.episodes, recipe.seed, on_episodes=on_episodes, **kwargs
     )
@@ -225,9 +226,15 @@ def record_actions(
     scratch = target.with_name(f".{target.stem}.checking.npz")
     write_replay(episode_arrays(flown), scratch)
     try:
-        again = collect_episodes(
-            did.task, recipe.teacher, recipe.episodes, recipe.seed, actions=scratch, **kwargs
-        )
+        try:
+            again = collect_episodes(
+                did.task, recipe.teacher, recipe.episodes, recipe.seed, actions=scratch, **kwargs
+            )
+        except DroneOfflineError as err:
+            raise RecipeError(
+                f"recipe {recipe.path}: the actions {recipe.teacher} drew do not fly again as they did "
+                f"({str(err).replace(str(scratch), str(target))}); nothing was recorded"
+            ) from None
         if not _same_episodes(flown, again):
             raise RecipeError(
                 f"recipe {recipe.path}: the actions {recipe.teacher} drew do not replay to the same episodes "

@@ -163,10 +163,12 @@ def _check_data(runs: list[Run], root: Path) -> None:
             stale.append(f"{run.path} ({ours})")
     if stale:
         shown = ", ".join(stale[:3]) + (f" and {len(stale) - 3} more" if len(stale) > 3 else "")
+        many = len(stale) > 1
         raise ResultsError(
-            f"{len(stale)} run{'s' if len(stale) > 1 else ''} under {root} trained on other content "
-            f"than the suite records for {'their datasets' if len(stale) > 1 else 'its dataset'}: "
-            f"{shown}; they are not results on these datasets, move them out of {root}"
+            f"{len(stale)} run{'s' if many else ''} under {root} trained on other content than the "
+            f"suite records for {'their datasets' if many else 'its dataset'}: {shown}; "
+            f"{'they are not results on these datasets' if many else 'it is no result on that dataset'}, "
+            f"move {'them' if many else 'it'} out of {root}"
         )
 
 

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from droneoffline.cli import app
 from droneoffline.data import parse_dataset_id, suite
 from droneoffline.data.collect import collect_episodes
-from droneoffline.data.recipes import load_recipe, load_recipes
+from droneoffline.data.recipes import RecipeError, load_recipe, load_recipes
 from droneoffline.data.storage import metadata, read_episodes
 from droneoffline.errors import DroneOfflineError
 
@@ -43,18 +43,23 @@ def test_record_writes_the_teachers_actions_and_a_build_flies_them_again(
 ) -> None:
     folder = _folder(tmp_path)
     actions = folder / "actions" / "hover-medium-v5.npz"
-    actions.parent.mkdir()
 
     # without the file a build stops in one line that names it and says how to make it
     missing = _build(folder)
     assert missing.exit_code != 0
     assert f"its recorded actions {actions} are missing" in missing.stderr
     assert "--record" in missing.stderr and "Traceback" not in missing.output
-    assert not list(actions.parent.iterdir())
+    assert not actions.parent.exists()
+
+    # --record makes the folder, records, builds; on a dataset that exists it records nothing and says so
 
     recorded = _build(folder, "--record")
     assert recorded.exit_code == 0, recorded.output
     assert actions.is_file() and not [p for p in actions.parent.iterdir() if p != actions]
+    actions.rename(tmp_path / "aside.npz")
+    exists = _build(folder, "--record")
+    assert "exists, so its actions were not recorded" in exists.stderr and not actions.exists()
+    (tmp_path / "aside.npz").rename(actions)
     did = parse_dataset_id("hover-medium-v5")
     first = read_episodes(did)
     # the file holds the actions the teacher drew, episode by episode, with their seeds
@@ -101,10 +106,21 @@ def test_recorded_actions_that_do_not_fit_the_recipe_are_refused_in_one_line(
     np.savez_compressed(actions, **arrays)
     with pytest.raises(DroneOfflineError, match="the episode from seed 300000"):
         suite.build(recipe, workers=1)
+    arrays["terminated"] = ~arrays["terminated"]
+    np.savez_compressed(actions, **{**arrays, "lengths": np.r_[arrays["lengths"][:-1], 0]})
+    with pytest.raises(DroneOfflineError, match="actions, lengths, seeds and flags disagree"):
+        suite.build(recipe, workers=1)
     actions.write_bytes(b"not a zip")
     with pytest.raises(DroneOfflineError, match="are unreadable"):
         suite.build(recipe, workers=1)
     assert not suite.exists(recipe.dataset_id)
+
+
+@pytest.mark.parametrize("where", ["/tmp/elsewhere.npz", "../actions.npz", "actions/x.txt"])
+def test_recorded_actions_lie_in_the_recipes_folder(tmp_path: Path, where: str) -> None:
+    folder = _folder(tmp_path, RECIPE.replace("actions/hover-medium-v5.npz", where))
+    with pytest.raises(RecipeError, match=r"must name a \.npz file inside the recipes folder"):
+        load_recipe(folder / "hover-medium-v5.toml")
 
 
 def test_record_never_replaces_recorded_actions(tmp_path: Path) -> None:
@@ -114,7 +130,7 @@ def test_record_never_replaces_recorded_actions(tmp_path: Path) -> None:
     actions.write_bytes(b"kept")
     recipe = load_recipe(folder / "hover-medium-v5.toml")
     assert not suite.needs_recording(recipe)
-    with pytest.raises(suite.RecipeError, match="exist already"):
+    with pytest.raises(RecipeError, match="exist already"):
         suite.record_actions(recipe, workers=1)
     assert actions.read_bytes() == b"kept"
 
