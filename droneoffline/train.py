@@ -245,10 +245,10 @@ def train(
     if resume:
         check_same_data(run_dir, data_record(cfg.dataset))  # before anything of the run is loaded
     run = _Run(cfg, run_dir, device)  # a missing or unfit dataset is refused here
-    data = data_record(cfg.dataset)
     if resume:
         run.restore()
     else:
+        data = data_record(cfg.dataset)  # the content hash reads every episode: once a run
         run.build()  # everything that can fail is built before the run folder appears
         run_dir.mkdir(parents=True, exist_ok=True)
         # the data first: a run with a config.json always says what it was trained on
