@@ -358,7 +358,11 @@ def gap(
     ] = None,
     quiet: Quiet = False,
 ) -> None:
-    """The true value of one step's action: replay episodes, branch, follow the behaviour."""
+    """The true value of one step's action: replay episodes, branch, follow the behaviour.
+
+    Candidates: the data's teacher's mean action (uniform random data: the task's PID expert's),
+    the data's own action and a uniform one.
+    """
     from droneoffline.data.gap import GAMMA, action_gap  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():

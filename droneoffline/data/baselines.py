@@ -80,14 +80,13 @@ def gap_excluded(recipe: Recipe) -> str | None:
     """Why the action gap does not apply to a recipe's data, or None where it does.
 
     The gap branches on one state and follows the data's behaviour policy after it, so it
-    needs a single behaviour policy with a teacher to follow.
+    needs a single behaviour policy (uniform random actions are one; their candidate teacher
+    is the task's PID expert).
     """
     if recipe.is_combined:
         return "the data mix two behaviour policies"
     if recipe.is_replayed:
         return "the data are a learning agent's buffer, made by many policies"
-    if recipe.teacher == "random":
-        return "uniform random actions have no teacher to follow"
     if not envs.replays_alone(recipe.dataset_id.task):
         return f"an episode of {recipe.dataset_id.task} cannot be replayed alone to branch from it"
     return None
@@ -129,12 +128,15 @@ def measured_section(recipe: Recipe, measured: dict[str, Any] | None) -> list[st
     if excluded is not None:
         lines.append(f"Action gap: not measured, {excluded}.")
     elif gap:
-        then = (
-            "the data's behaviour"
-            if recipe.noise is not None
-            else "the teacher's mean action (the data record no noise std: the gap does not follow "
-            "the teacher's own draws)"
-        )
+        if recipe.teacher == "random":
+            then = "uniform random actions, the data's behaviour; the teacher is the task's PID expert"
+        elif recipe.noise is not None:
+            then = "the data's behaviour"
+        else:
+            then = (
+                "the teacher's mean action (the data record no noise std: the gap does not follow "
+                "the teacher's own draws)"
+            )
         lines.append(
             f"Action gap ({gap_command(alias, gap)}; the discounted return after one action, then "
             f"{then}): teacher minus the data's action {gap['gap_teacher_data']:+.2f} +- "

@@ -14,7 +14,10 @@ random action. Also reported: the spread of the return over the noise draws, whi
 noise a single TD target carries, against which a critic must resolve the gaps.
 
 A dataset that records no noise std (collected with the teacher's own) is followed with
-the teacher's mean action, not its own draws.
+the teacher's mean action, not its own draws. Uniform random data have no teacher of their
+own: their candidate "teacher" is the task's PID expert (the reference teacher of every
+normalised score), and after the branch they go on with uniform random actions, their own
+behaviour.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 from droneoffline import envs
 from droneoffline.data.collect import Episode, behaviour_action
 from droneoffline.data.ids import DatasetId
+from droneoffline.data.reference import EXPERT_TEACHER
 from droneoffline.errors import DroneOfflineError
 from droneoffline.teachers import Teacher, make_teacher
 
@@ -71,7 +75,7 @@ def _branch(
     action: np.ndarray,
     *,
     teacher: Teacher,
-    noise: float,
+    noise: float | None,
     mode: str,
     rng: np.random.Generator,
 ) -> float:
@@ -111,8 +115,8 @@ def action_gap(
         )
     meta = metadata(did)
     spec = recorded_teacher(meta)
-    if not spec or spec == "random":
-        raise DroneOfflineError(f"{did.alias} records no teacher to follow (teacher {spec or 'none'!r})")
+    if not spec:
+        raise DroneOfflineError(f"{did.alias} records no teacher to follow (teacher 'none')")
     episodes = [e for e in episodes_of(did) if e.seed >= 0]
     if not episodes:
         raise ReplayError(f"{did.alias} records no episode seeds, so its episodes cannot be replayed")
@@ -120,8 +124,11 @@ def action_gap(
     if states > held:
         raise DroneOfflineError(f"--states {states}: {did.alias} holds {held:,} states to branch from")
     recorded, mode = recorded_noise(meta)
-    noise = recorded or 0.0  # none recorded: the teacher's mean (see the module's note)
     teacher = make_teacher(spec)
+    if spec == "random":  # uniform draws after the branch; the PID expert's action is the candidate
+        noise, candidate = None, make_teacher(EXPERT_TEACHER)
+    else:  # none recorded: the teacher's mean (see the module's note)
+        noise, candidate = recorded or 0.0, teacher
     rng = np.random.default_rng(seed)
     env = envs.make(did.task, disable_env_checker=True)
     values: dict[str, list[np.ndarray]] = {name: [] for name in CANDIDATES}
@@ -129,7 +136,7 @@ def action_gap(
         for _ in range(states):
             episode = episodes[int(rng.integers(len(episodes)))]
             k = int(rng.integers(len(episode)))
-            mean, _ = teacher.distribution(episode.observations[k][None])
+            mean, _ = candidate.distribution(episode.observations[k][None])
             actions = {
                 "teacher": np.clip(mean[0], -1, 1).astype(np.float32),
                 "data": episode.actions[k],

@@ -72,8 +72,13 @@ def test_the_section_says_what_is_measured_and_gives_the_command_of_what_is_not(
     assert "Action gap: not measured, the data are a learning agent's buffer" in "\n".join(
         measured_section(replay, figures)
     )
-    for alias in ("hover-random-v0", "hover-medium-expert-v1"):
-        assert gap_excluded(_recipe(alias)) is not None
+    assert gap_excluded(_recipe("hover-medium-expert-v1")) is not None
+    random = _recipe("hover-random-v0")  # one behaviour policy, the PID expert as its candidate teacher
+    assert gap_excluded(random) is None
+    assert (
+        "then uniform random actions, the data's behaviour; the teacher is the task's PID expert"
+        in "\n".join(measured_section(random, figures))
+    )
 
 
 def test_replacing_the_section_touches_nothing_else_and_a_card_without_one_gets_it_before_get_it() -> None:

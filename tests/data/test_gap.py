@@ -6,14 +6,19 @@ import json
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 from conftest import make_dataset
 from typer.testing import CliRunner
 
+from droneoffline import envs
 from droneoffline.cli import app
 from droneoffline.data import parse_dataset_id
-from droneoffline.data.gap import ReplayError, action_gap
-from droneoffline.data.storage import dataset_path
+from droneoffline.data.collect import collect_episodes
+from droneoffline.data.gap import ReplayError, _branch, action_gap
+from droneoffline.data.storage import dataset_path, write_dataset
+from droneoffline.data.suite import episodes_of
+from droneoffline.teachers import make_teacher
 
 runner = CliRunner()
 
@@ -55,9 +60,49 @@ def test_a_dataset_that_does_not_replay_or_has_no_teacher_is_refused_in_one_line
     result = runner.invoke(app, ["datasets", "gap", "hover-expert-v0", "--states", "2", "--seed", "3"])
     assert result.exit_code == 2 and len(result.stderr.strip().splitlines()) == 1
 
-    make_dataset("hover-random-v0", episodes=1, teacher="random", noise=None)
-    refused = runner.invoke(app, ["datasets", "gap", "hover-random-v0"])
+    did = parse_dataset_id("hover-medium-replay-v0")  # a buffer: no teacher recorded
+    eps = collect_episodes("hover", "pid:std=0.1", 1, seed=0, noise=0.1, workers=1)
+    write_dataset(did, eps, teacher_spec="", description="test data", ref_min_score=8.0, ref_max_score=194.0)
+    refused = runner.invoke(app, ["datasets", "gap", "hover-medium-replay-v0"])
     assert refused.exit_code == 2 and "records no teacher to follow" in refused.stderr
+
+
+def test_random_data_are_measured_against_the_pid_expert_and_go_on_uniformly() -> None:
+    make_dataset("hover-random-v0", episodes=2, teacher="random", noise=None)
+    did = parse_dataset_id("hover-random-v0")
+    report = action_gap(did, states=2, draws=2, seed=0)
+    # the data's action is a uniform draw and so is the third candidate: the expert's action is
+    # the one that differs, and the return after it follows uniform draws, which differ by draw
+    assert report.q["teacher"] != report.q["data"]
+    assert report.return_noise > 0
+    # the candidate is the PID expert's mean action: branching by hand with it gives the same return
+    rng = np.random.default_rng(0)
+    episodes = [e for e in episodes_of(did) if e.seed >= 0]
+    episode = episodes[int(rng.integers(len(episodes)))]
+    k = int(rng.integers(len(episode)))
+    mean, _ = make_teacher("pid:std=0.1").distribution(episode.observations[k][None])
+    expert = np.clip(mean[0], -1, 1).astype(np.float32)
+    rng.uniform(-1, 1, size=4)
+    draw_seeds = rng.integers(2**32, size=2)
+    env = envs.make("hover", disable_env_checker=True)
+    try:
+        first = [
+            _branch(
+                env,
+                episode,
+                k,
+                expert,
+                teacher=make_teacher("random"),
+                noise=None,
+                mode="clip",
+                rng=np.random.default_rng(s),
+            )
+            for s in draw_seeds
+        ]
+    finally:
+        env.close()
+    again = action_gap(did, states=1, draws=2, seed=0)
+    assert again.q["teacher"] == pytest.approx(float(np.mean(first)))
 
 
 def test_gap_out_saves_the_report_and_never_replaces_a_file(tmp_path: Path) -> None:
