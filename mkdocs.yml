@@ -76,6 +76,7 @@ nav:
       - CQL and ADV-CQL on hover-medium: notes/hover-medium.md
       - The medium-replay check: notes/medium-replay-check.md
       - What the reference table shows: notes/reference-table.md
+      - What the cards' baselines say: notes/cards.md
       - The SAC teachers: notes/sac-teachers.md
       - Design: notes/design.md
       - Speed: notes/speed.md
