@@ -22,6 +22,7 @@ from droneoffline.data import (
     unlisted_local,
 )
 from droneoffline.data.baselines import load_measured
+from droneoffline.data.card import dataset_card
 from droneoffline.data.ids import parse_output_id
 from droneoffline.data.recipes import Recipe, default_recipes_dir, load_recipes
 from droneoffline.data.storage import dataset_path, exists, metadata
@@ -169,7 +170,7 @@ def build(
         else:
             state = f"DIFFERS from checksums ({recorded[:12]}...)"
             mismatched.append(did.alias)
-        text = suite.card(did, recipe, digest)
+        text = dataset_card(did, recipe, digest)
         write_text(dataset_path(did) / suite.CARD_FILE, text)
         if record:
             write_text(folder / f"{did.alias}.md", text)
@@ -256,7 +257,7 @@ def card(
     with user_errors():
         if out is not None:
             refuse_existing(out)
-        text = suite.card(resolve(dataset_id))
+        text = dataset_card(resolve(dataset_id))
         if out is not None:
             write_text(out, text)
             typer.echo(f"wrote {out}")

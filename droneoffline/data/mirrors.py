@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from droneoffline.data import share, suite
+from droneoffline.data.card import dataset_card
 from droneoffline.data.ids import DatasetId, closest
 from droneoffline.data.recipes import Recipe, load_recipes
 from droneoffline.data.release import (  # noqa: F401  (re-exported: get reads what release writes)
@@ -196,7 +197,7 @@ class Getter:
                     f"{did.alias}: the build's content hash {actual[:12]}... is not the suite's "
                     f"{expected[:12]}... (another platform or package versions?); it was removed"
                 )
-            write_text(dataset_path(did) / suite.CARD_FILE, suite.card(did, recipe, actual))
+            write_text(dataset_path(did) / suite.CARD_FILE, dataset_card(did, recipe, actual))
             return Got(did.alias, did.full, "built", time.perf_counter() - start, 0, actual)
 
     def _index(self, mirror: str) -> dict[str, IndexEntry]:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from droneoffline import __version__
 from droneoffline.data import share, suite
+from droneoffline.data.card import dataset_card
 from droneoffline.data.ids import DatasetId
 from droneoffline.data.storage import exists, metadata
 from droneoffline.data.transfer import MirrorError, Policy, join, read_small
@@ -75,7 +76,7 @@ def release(
             if card.is_file():
                 shutil.copyfile(card, stage / card.name)
             else:
-                (stage / card.name).write_text(suite.card(did, checksum=checksums[did.alias]))
+                (stage / card.name).write_text(dataset_card(did, checksum=checksums[did.alias]))
             meta = metadata(did)
             entry = IndexEntry(
                 id=did.full,

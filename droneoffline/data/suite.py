@@ -12,10 +12,9 @@ import h5py
 import numpy as np
 
 from droneoffline import envs
-from droneoffline.data.baselines import load_measured, measured_section
 from droneoffline.data.collect import Episode, collect_episodes
 from droneoffline.data.ids import DatasetId
-from droneoffline.data.recipes import Recipe, RecipeError, what_it_tests
+from droneoffline.data.recipes import Recipe, RecipeError
 from droneoffline.data.reference import ReferenceScores, normalized_score, reference_scores
 from droneoffline.data.replay import episode_arrays, replay_episodes, write_replay
 from droneoffline.data.storage import (
@@ -357,91 +356,3 @@ def summary(did: DatasetId) -> dict[str, Any]:
         "teacher": meta.get("algorithm_name"),
         "description": meta.get("description"),
     }
-
-
-def _noise_cell(extra: dict[str, Any]) -> str:
-    if extra.get("noise") is None:
-        return "-"
-    if extra.get("noise_mode", "clip") == "truncate":
-        return f"{extra['noise']:g}, truncated to the action box (no action on a bound)"
-    return f"{extra['noise']:g}"
-
-
-def card(did: DatasetId, recipe: Recipe | None = None, checksum: str | None = None) -> str:
-    """A markdown dataset card, generated from the dataset itself."""
-    s = summary(did)
-    meta = metadata(did)
-    extra = meta.get("droneoffline", {})
-    rows = [
-        ("Dataset id", f"`{s['id']}` (alias `{s['alias']}`)"),
-        ("Environment", f"`{s['env_id']}`"),
-        ("Teacher", f"`{s['teacher']}`"),
-        ("Action noise (std)", _noise_cell(extra)),
-        ("Episodes", f"{s['episodes']:,}"),
-        ("Steps (transitions)", f"{s['steps']:,}"),
-        ("Mean episode length", f"{s['mean_length']:.1f}"),
-        (
-            "Return",
-            f"{s['mean_return']:.2f} +- {s['std_return']:.2f} (min {s['min_return']:.2f}, "
-            f"max {s['max_return']:.2f})",
-        ),
-        ("Normalised score", f"{s['normalized_score']:.1f}"),
-        ("Success rate", f"{s['success_rate']:.1%}"),
-        ("Crash rate", f"{s['crash_rate']:.1%}"),
-        (
-            "Reference scores",
-            f"min {s['ref_min_score']:.3f} (random), max {s['ref_max_score']:.3f} (expert teacher)",
-        ),
-    ]
-    if extra.get("combined"):
-        rows.append(("Combines", ", ".join(f"`{a}`" for a in extra["combined"])))
-    if checksum:
-        rows.append(("Content hash (sha256)", f"`{checksum}`"))
-    if did.is_suite:
-        rows.append(("Licence", f"{LICENSE_NAME} ({LICENSE_URL})"))
-    lines = [f"# {s['alias']}", "", str(s["description"]), ""]
-    if recipe is not None:
-        lines += [f"Made from the recipe `{recipe.path.name}`.", ""]
-    lines += ["| | |", "|---|---|"]
-    lines += [f"| {k} | {v} |" for k, v in rows]
-    if recipe is not None:
-        lines += ["", "## What the data test", "", what_it_tests(recipe)]
-        lines += ["", *measured_section(recipe, load_measured(recipe.path.parent).get(s["alias"]))]
-    if did.is_suite:
-        lines += [
-            "",
-            "## Get it",
-            "",
-            "From a mirror, else built from its recipe (its content hash is checked either way), or",
-            "rebuilt and checked:",
-            "",
-            "```",
-            f"droneoffline datasets get {s['alias']}",
-            f"droneoffline datasets build {s['alias']}",
-            f"droneoffline datasets verify {s['alias']}",
-            "```",
-        ]
-    lines += [
-        "",
-        "## Load it",
-        "",
-        "With Minari, or as D4RL's arrays:",
-        "",
-        "```python",
-        "import minari",
-        f'dataset = minari.load_dataset("{s["id"]}")',
-        "",
-        "from droneoffline.data import qlearning_dataset",
-        f'arrays = qlearning_dataset("{s["alias"]}")',
-        "```",
-        "",
-    ]
-    if did.is_suite:
-        lines += [
-            "## Licence",
-            "",
-            f"The data are licensed under {LICENSE_NAME}: cite droneoffline and the ADV-CQL paper "
-            "(CITATION.cff and the BibTeX in the README).",
-            "",
-        ]
-    return "\n".join(lines)

@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 from droneoffline import envs
 from droneoffline.cli import app
 from droneoffline.data import parse_dataset_id, share, suite
+from droneoffline.data.card import combined_cells, dataset_card
 from droneoffline.data.collect import noisy_action
 from droneoffline.data.recipes import RecipeError, default_recipes_dir, load_recipe, load_recipes
 from droneoffline.data.storage import DatasetExistsError, metadata
@@ -123,6 +124,26 @@ def test_a_combined_recipe_joins_its_sources_in_order(tmp_path: Path) -> None:
     np.testing.assert_array_equal(both[2].actions, expert[0].actions)
     meta = metadata(parse_dataset_id("hover-medium-expert-v0"))
     assert meta["ref_max_score"] == metadata(parse_dataset_id("hover-expert-v0"))["ref_max_score"]
+    # its metadata name the last source's teacher alone; its card names each source's
+    assert meta["algorithm_name"] == "pid:std=0.1"
+    did = parse_dataset_id("hover-medium-expert-v0")
+    teachers = "| Teacher | `pid:std=0.1` (`hover-medium-v0`), `pid:std=0.1` (`hover-expert-v0`) |"
+    for recipe in (load_recipe(folder / "hover-medium-expert-v0.toml"), None):  # None: the local sources'
+        text = dataset_card(did, recipe)
+        assert teachers in text
+        assert "| Action noise (std) | 1 (`hover-medium-v0`), 0.1 (`hover-expert-v0`) |" in text
+
+
+def test_every_committed_combined_card_names_each_sources_teacher_and_noise() -> None:
+    combined = [r for r in load_recipes(REPO_RECIPES).values() if r.is_combined]
+    assert len(combined) >= 17
+    for recipe in combined:
+        sources = [s.alias for s in recipe.combine]
+        teacher, noise = combined_cells(sources, REPO_RECIPES)
+        card = (REPO_RECIPES / f"{recipe.dataset_id.alias}.md").read_text()
+        assert f"| Teacher | {teacher} |" in card and f"| Action noise (std) | {noise} |" in card
+        for source in sources:
+            assert f"`{load_recipe(REPO_RECIPES / f'{source}.toml').teacher}` (`{source}`)" in teacher
 
 
 @pytest.mark.parametrize(
