@@ -80,6 +80,11 @@ def behaviour_action(
     return noisy_action(mean[0], noise, rng, mode)
 
 
+def episode_rng(seed: int) -> np.random.Generator:
+    """The generator an episode's action draws take, seeded from the episode seed alone."""
+    return np.random.default_rng([seed, 0x5EED])
+
+
 def rollout(
     env: gym.Env, teacher: Teacher, seed: int, noise: float | None, noise_mode: str = "clip"
 ) -> Episode:
@@ -90,20 +95,26 @@ def rollout(
     :data:`NOISE_MODES`). The action noise is seeded from the episode seed, so an episode is
     reproducible alone, whichever worker runs it.
     """
-    rng = np.random.default_rng([seed, 0x5EED])
+    rng = episode_rng(seed)
     return record_episode(env, seed, lambda obs, _t: behaviour_action(teacher, obs, noise, rng, noise_mode))
 
 
-def replay_episode(env: gym.Env, seed: int, actions: np.ndarray) -> Episode:
-    """The episode that ``actions`` make from ``env.reset(seed=seed)`` (the env is deterministic).
+def replay_episode(
+    env: gym.Env, seed: int, actions: np.ndarray | Callable[[np.ndarray, int], np.ndarray], steps: int = 0
+) -> Episode:
+    """The episode that ``actions`` make from ``env.reset(seed=seed)`` (the env is deterministic):
+    an array, or ``choose(obs, t)`` giving action t of ``steps``.
 
     An episode that ends before its actions do is an error; one whose actions run out first
     is cut there, its last step marked truncated (a replay buffer's episode in progress).
     """
-    episode = record_episode(env, seed, lambda _obs, t: actions[t], max_steps=len(actions))
-    if len(episode) < len(actions):
+    if not callable(actions):
+        steps, recorded = len(actions), actions
+        actions = lambda _obs, t: recorded[t]  # noqa: E731
+    episode = record_episode(env, seed, actions, max_steps=steps)
+    if len(episode) < steps:
         raise CollectionError(
-            f"the episode from seed {seed} ended after {len(episode)} of its {len(actions)} actions"
+            f"the episode from seed {seed} ended after {len(episode)} of its {steps} actions"
         )
     return episode
 
@@ -161,31 +172,37 @@ def _worker(
     actions: Path | None = None,
 ) -> list[Episode]:
     if actions is not None:
-        return _replay_worker(task, seeds, actions)
+        return _replay_worker(task, teacher_spec, seeds, actions)
     env = envs.make(task, disable_env_checker=True)
     teacher = make_teacher(teacher_spec)
-    torch = sys.modules.get("torch")
-    if torch is not None:  # a policy network (SAC): one thread a worker, the workers are the parallelism
-        torch.set_num_threads(1)
+    _one_torch_thread()
     try:
         return [rollout(env, teacher, s, noise, noise_mode) for s in seeds]
     finally:
         env.close()
 
 
-def _replay_worker(task: str, seeds: list[int], actions: Path) -> list[Episode]:
+def _one_torch_thread() -> None:
+    torch = sys.modules.get("torch")
+    if torch is not None:  # a policy network (SAC): one thread a worker, the workers are the parallelism
+        torch.set_num_threads(1)
+
+
+def _replay_worker(task: str, teacher_spec: str, seeds: list[int], actions: Path) -> list[Episode]:
     """The episodes of ``seeds`` flown with the actions recorded for them, one after another in
-    one env (as :func:`_worker` flies them), each checked to end as it did when recorded."""
+    one env (as :func:`_worker` flies them), each checked to end as it did when recorded; a
+    file of a policy's corrections runs ``teacher_spec``'s policy to decode them."""
     from droneoffline.data.replay import recorded_actions  # noqa: PLC0415  (replay imports this module)
 
-    recorded = recorded_actions(actions)
+    recorded = recorded_actions(actions, teacher_spec)
+    _one_torch_thread()
     env = envs.make(task, disable_env_checker=True)
     out = []
     try:
         for s in seeds:
-            acts, terminated = recorded[s]
+            steps, choose, terminated = recorded[s]
             try:
-                episode = replay_episode(env, s, acts)
+                episode = replay_episode(env, s, choose, steps)
             except CollectionError as err:
                 raise CollectionError(f"the recorded actions {actions}: {err}") from None
             if bool(episode.terminations[-1]) != terminated:
@@ -259,10 +276,11 @@ def collect_episodes(
     """
     _check_collection(seed, episodes, noise, noise_mode)
     if actions is not None:
-        from droneoffline.data.replay import check_recorded_actions  # noqa: PLC0415  (import cycle)
+        from droneoffline.data.replay import check_recorded_actions, holds_corrections  # noqa: PLC0415  (a cycle)
 
         check_recorded_actions(actions, seed, episodes)  # before any process starts
-        uses_torch = False  # the workers fly recorded actions: no policy to run
+        # the workers fly recorded actions: no policy to run, unless they decode its corrections
+        uses_torch = holds_corrections(actions)
     else:
         teacher = make_teacher(teacher_spec)  # a bad spec fails here, before any process starts
         uses_torch = getattr(teacher, "uses_torch", False)

@@ -10,7 +10,8 @@ What the repository keeps of a run (``export``) is small: the policy weights of 
 checkpoint and of the final policy (shipped teachers ``sac:<task>-medium`` and
 ``sac:<task>``), and the buffer as a replay file (``datasets/replay/<task>-sac.npz``; see
 ``droneoffline.data.replay``), from which a build is exact without re-running SAC, which
-takes hours; and the actions the medium policy drew for medium-v2 (``datasets/actions/``),
+takes hours; and the actions the medium policy drew for medium-v2 (``datasets/actions/``,
+kept as corrections to the policy's float64 prediction, ``droneoffline.data.corrected``),
 recorded once by ``export``, because a policy network's last bits follow the CPU's matrix
 kernels and the env's do not. Which checkpoint is the medium one: ``droneoffline.data.medium``; the recipes'
 text: ``droneoffline.data.learned_recipes``.

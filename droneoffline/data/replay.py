@@ -18,6 +18,7 @@ import numpy as np
 
 from droneoffline import envs
 from droneoffline.data.collect import CollectionError, Episode, replay_episode
+from droneoffline.data.corrected import CORRECTED_KEYS, CorrectionError, Decoder, is_corrected
 from droneoffline.errors import DroneOfflineError
 from droneoffline.files import write_with
 
@@ -73,22 +74,28 @@ def episode_arrays(episodes: list[Episode]) -> dict[str, Any]:
     }
 
 
-def _read_recorded(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _read_recorded(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+    """A recorded-actions file: its actions' members (``actions``, or a SAC policy's corrections,
+    see :mod:`droneoffline.data.corrected`), and its episodes' lengths, seeds and end flags."""
     try:
         with np.load(path) as z:
-            actions, lengths, seeds, terminated = z["actions"], z["lengths"], z["seeds"], z["terminated"]
+            keys = CORRECTED_KEYS if is_corrected(z.files) else ("actions",)
+            members = {k: z[k] for k in keys}
+            lengths, seeds, terminated = z["lengths"], z["seeds"], z["terminated"]
     except UNREADABLE_NPZ as err:
         raise ReplayError(f"the recorded actions {path} are unreadable: {err}") from None
+    rows = members.get("actions", members.get("steps"))
+    assert rows is not None
     if (
-        actions.ndim != 2
+        rows.ndim != 2
         or (len(lengths) and int(lengths.min()) < 1)
-        or int(lengths.sum()) != len(actions)
+        or int(lengths.sum()) != len(rows)
         or not len(lengths) == len(seeds) == len(terminated)
     ):
         raise ReplayError(
             f"the recorded actions {path}: their episodes' actions, lengths, seeds and flags disagree"
         )
-    return actions, lengths, seeds, terminated
+    return members, lengths, seeds, terminated
 
 
 def check_recorded_actions(path: Path, seed: int, episodes: int) -> None:
@@ -105,11 +112,41 @@ def check_recorded_actions(path: Path, seed: int, episodes: int) -> None:
         )
 
 
-def recorded_actions(path: Path) -> dict[int, tuple[np.ndarray, bool]]:
-    """Reset seed -> (that episode's recorded actions, whether it crashed), from a replay file."""
-    actions, lengths, seeds, terminated = _read_recorded(path)
-    cuts = np.cumsum(lengths)[:-1]
-    return {int(s): (a, bool(t)) for s, a, t in zip(seeds, np.split(actions, cuts), terminated, strict=True)}
+def holds_corrections(path: Path) -> bool:
+    """Whether a recorded-actions file keeps a policy's corrections (flying it runs the policy)."""
+    try:
+        with np.load(path) as z:
+            return is_corrected(z.files)
+    except UNREADABLE_NPZ as err:
+        raise ReplayError(f"the recorded actions {path} are unreadable: {err}") from None
+
+
+#: one recorded episode as a replay flies it: its length, choose(obs, t), whether it crashed
+Recorded = tuple[int, Callable[[np.ndarray, int], np.ndarray], bool]
+
+
+def _flies(actions: np.ndarray) -> Callable[[np.ndarray, int], np.ndarray]:
+    return lambda _obs, t: actions[t]
+
+
+def recorded_actions(path: Path, teacher_spec: str = "") -> dict[int, Recorded]:
+    """Reset seed -> (its length, ``choose(obs, t)`` giving its recorded action t, whether it
+    crashed), from a recorded-actions file; corrections are decoded with ``teacher_spec``'s policy."""
+    members, lengths, seeds, terminated = _read_recorded(path)
+    flags = {int(s): bool(t) for s, t in zip(seeds, terminated, strict=True)}
+    if "actions" in members:
+        cuts = np.cumsum(lengths)[:-1]
+        split = zip(seeds, np.split(members["actions"], cuts), strict=True)
+        return {int(s): (len(a), _flies(a), flags[int(s)]) for s, a in split}
+    from droneoffline.teachers import make_teacher  # noqa: PLC0415  (torch, where a policy decodes)
+
+    try:
+        decoder = Decoder(members, lengths, seeds, make_teacher(teacher_spec))
+    except CorrectionError as err:
+        raise ReplayError(f"the recorded actions {path}: {err}") from None
+    return {
+        int(s): (int(n), decoder.chooser(int(s)), flags[int(s)]) for s, n in zip(seeds, lengths, strict=True)
+    }
 
 
 def write_replay(arrays: dict[str, Any], target: Path) -> None:

@@ -13,10 +13,11 @@ import numpy as np
 
 from droneoffline import envs
 from droneoffline.data.collect import Episode, collect_episodes
+from droneoffline.data.corrected import Predictor, correct
 from droneoffline.data.ids import DatasetId
 from droneoffline.data.recipes import Recipe, RecipeError
 from droneoffline.data.reference import ReferenceScores, normalized_score, reference_scores
-from droneoffline.data.replay import episode_arrays, replay_episodes, write_replay
+from droneoffline.data.replay import episode_arrays, holds_corrections, replay_episodes, write_replay
 from droneoffline.data.storage import (
     DATA_LICENSE,
     DatasetFileError,
@@ -30,6 +31,7 @@ from droneoffline.data.storage import (
     write_dataset,
 )
 from droneoffline.errors import DroneOfflineError
+from droneoffline.teachers import make_teacher
 
 CHECKSUMS_FILE = "checksums"
 #: A built dataset's card, in its folder beside ``data/``.
@@ -207,7 +209,8 @@ def _same_episodes(a: list[Episode], b: list[Episode]) -> bool:
 def record_actions(
     recipe: Recipe, workers: int | None = None, on_episodes: Callable[[int], None] | None = None
 ) -> Path:
-    """Fly a recipe's teacher and write the actions it drew to the recipe's ``actions`` file.
+    """Fly a recipe's teacher and write the actions it drew to the recipe's ``actions`` file
+    (a SAC policy's as corrections to its float64 prediction, :mod:`droneoffline.data.corrected`).
 
     The file is written only once the episodes replay from it exactly (flown again from the
     recorded actions, in the same batches); an existing file is never replaced.
@@ -215,19 +218,72 @@ def record_actions(
     assert recipe.actions is not None
     if recipe.actions.exists():
         raise RecipeError(f"recipe {recipe.path}: its recorded actions {recipe.actions} exist already")
-    kwargs: dict[str, Any] = {"noise": recipe.noise, "noise_mode": recipe.noise_mode, "workers": workers}
-    did = recipe.dataset_id
     recipe.actions.parent.mkdir(parents=True, exist_ok=True)
     flown = collect_episodes(
-        did.task, recipe.teacher, recipe.episodes, recipe.seed, on_episodes=on_episodes, **kwargs
+        recipe.dataset_id.task,
+        recipe.teacher,
+        recipe.episodes,
+        recipe.seed,
+        on_episodes=on_episodes,
+        **_collection(recipe, workers),
     )
+    return _keep_recorded(recipe, flown, workers)
+
+
+def correct_recorded_actions(recipe: Recipe, workers: int | None = None) -> bool:
+    """Rewrite a SAC recipe's recorded actions, kept whole, as corrections to its policy's
+    prediction: the same actions, a third of the bytes. False (nothing written) where they are
+    corrections already or the teacher is no SAC policy."""
+    assert recipe.actions is not None
+    if holds_corrections(recipe.actions) or not hasattr(make_teacher(recipe.teacher), "head64"):
+        return False
+    flown = collect_episodes(
+        recipe.dataset_id.task,
+        recipe.teacher,
+        recipe.episodes,
+        recipe.seed,
+        actions=recipe.actions,
+        **_collection(recipe, workers),
+    )
+    _keep_recorded(recipe, flown, workers)
+    return True
+
+
+def _collection(recipe: Recipe, workers: int | None) -> dict[str, Any]:
+    return {"noise": recipe.noise, "noise_mode": recipe.noise_mode, "workers": workers}
+
+
+def recorded_arrays(episodes: list[Episode], teacher_spec: str) -> dict[str, Any]:
+    """What a recipe's recorded-actions file keeps of ``episodes``: their actions, or for a SAC
+    policy the corrections to what its weights predict."""
+    arrays = episode_arrays(episodes)
+    teacher = make_teacher(teacher_spec)
+    if not hasattr(teacher, "head64"):
+        return arrays
+    del arrays["actions"]
+    corrections = correct(episodes, Predictor(teacher))
+    steps = corrections["steps"]
+    if not len(steps) or np.abs(steps).max() < 2**31:
+        corrections["steps"] = steps.astype(np.int32)
+    return arrays | corrections
+
+
+def _keep_recorded(recipe: Recipe, flown: list[Episode], workers: int | None) -> Path:
+    """Write ``flown``'s recorded actions to the recipe's file once they fly again to the same
+    episodes (in the same batches); nothing is written otherwise."""
+    assert recipe.actions is not None
     target = recipe.actions
     scratch = target.with_name(f".{target.stem}.checking.npz")
-    write_replay(episode_arrays(flown), scratch)
+    write_replay(recorded_arrays(flown, recipe.teacher), scratch)
     try:
         try:
             again = collect_episodes(
-                did.task, recipe.teacher, recipe.episodes, recipe.seed, actions=scratch, **kwargs
+                recipe.dataset_id.task,
+                recipe.teacher,
+                recipe.episodes,
+                recipe.seed,
+                actions=scratch,
+                **_collection(recipe, workers),
             )
         except DroneOfflineError as err:
             raise RecipeError(

@@ -7,6 +7,7 @@ read off the weights).
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
@@ -54,12 +55,24 @@ class SACTeacher(GaussianTeacher):
                 raise ValueError(f"{self.path} holds a {type(algo).__name__} model, not SAC")
             self._policy = algo.impl.modules.policy
         self._obs_dim = int(self._policy._encoder._layers[0].in_features)
+        self._policy64: Any = None
 
     def _head(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         x, _ = as_batch(obs, self._obs_dim)
         torch = self._torch
         with torch.no_grad():
             out = self._policy(torch.as_tensor(x, dtype=torch.float32))
+        return out.mu.cpu().numpy(), out.logstd.cpu().numpy()
+
+    def head64(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """mu and logstd from a float64 copy of the network: what ``droneoffline.data.corrected``
+        predicts the draws from, the same to about 1e-15 on any machine."""
+        if self._policy64 is None:
+            self._policy64 = copy.deepcopy(self._policy).double()
+        x, _ = as_batch(obs, self._obs_dim)
+        torch = self._torch
+        with torch.no_grad():
+            out = self._policy64(torch.as_tensor(x, dtype=torch.float64))
         return out.mu.cpu().numpy(), out.logstd.cpu().numpy()
 
     def distribution(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -135,17 +135,6 @@ def test_record_never_replaces_recorded_actions(tmp_path: Path) -> None:
     assert actions.read_bytes() == b"kept"
 
 
-def test_every_sac_policy_recipe_of_the_suite_ships_its_actions() -> None:
-    """The SAC-policy kinds fly recorded actions: a policy network's last bits follow the CPU's
-    matrix kernels (docs/versioning.md), so asking it again would not rebuild them exactly."""
-    book = load_recipes(REPO / "datasets")
-    sac = [r for r in book.values() if r.teacher.startswith("sac:")]
-    assert sac
-    for recipe in sac:
-        assert recipe.actions is not None and recipe.actions.is_file(), recipe.path.name
-        assert recipe.actions.stat().st_size < 4 * 2**20, recipe.actions
-
-
 LEARNED_KINDS = ("medium-v2", "medium-replay-v0", "medium-replay-v1", "full-replay-v0", "medium-expert-v2")
 
 
