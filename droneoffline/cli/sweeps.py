@@ -213,11 +213,20 @@ def transfer(
         int, typer.Option(min=1, help="Updates between evaluations (and loss points).")
     ] = 500,
     final_episodes: opt.FinalEpisodes = FINAL_EPISODES,
+    arms: Annotated[
+        str,
+        typer.Option(
+            help="Which runs: all; transfer (pre-training and fine-tuning); scratch (the baseline "
+            "trained on the target data from scratch, as many updates as the fine-tuning)."
+        ),
+    ] = "all",
 ) -> None:
     """The offline-transfer study (paper figure 5): fine-tune hover-trained agents on HoverDownfall.
 
-    Each run's evaluations print as they come and go, timestamped, to OUT/transfer.log too.
-    Stopped (Ctrl-C), the same command resumes where the runs were; finished runs are reused.
+    Beside each fine-tuning, the same algorithm trained on the target data from scratch says
+    what the pre-training buys (OUT/scratch). Each run's evaluations print as they come and
+    go, timestamped, to OUT/transfer.log too. Stopped (Ctrl-C), the same command resumes where
+    the runs were; finished runs are reused.
     """
     from droneoffline.data import resolve  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.experiments.sweep import parse_seeds  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -233,7 +242,7 @@ def transfer(
             raise DroneOfflineError(f"--out {out} is a file: give a folder")
         log.say(
             f"transfer: {algos} x seeds {seeds}, {source} ({pretrain_steps:,} updates) "
-            f"then {target} ({steps:,}) into {out}"
+            f"then {target} ({steps:,}) into {out}" + ("" if arms == "all" else f", {arms} runs only")
         )
 
         def say(line: str) -> None:  # the log file appears with the first run, after every check
@@ -250,6 +259,7 @@ def transfer(
             finetune_steps=steps,
             eval_every=eval_every,
             final_episodes=final_episodes,
+            arms=arms,
             say=say,
         )
         log.say(f"wrote {plot_transfer(runs, out / 'transfer_policy_loss.png')}")

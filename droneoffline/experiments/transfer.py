@@ -2,7 +2,10 @@
 
 Each algorithm is trained on the hover data, then trained on from that model with the
 HoverDownfall data; the policy (actor) loss of the fine-tuning, mean +- std over seeds, is
-the figure. Runs: ``OUT/pretrain/<algo>/seed-<s>`` and ``OUT/finetune/<algo>/seed-<s>``;
+the figure. Beside it, the baseline that says what the pre-training buys: the same algorithm
+trained on the HoverDownfall data from scratch, for as many updates as the fine-tuning.
+Runs: ``OUT/pretrain/<algo>/seed-<s>``, ``OUT/finetune/<algo>/seed-<s>`` and
+``OUT/scratch/<algo>/seed-<s>``;
 each ends with its final model evaluated (as a sweep's runs do), which makes it finished:
 finished ones are reused, and ``droneoffline keep`` copies them. ``say`` hears each run's
 start (and where it resumes from), each evaluation and each end.
@@ -37,9 +40,12 @@ def run_transfer(
     eval_every: int = 500,
     eval_episodes: int = 3,
     final_episodes: int = FINAL_EPISODES,
+    arms: str = "all",
     say: Callable[[str], None] | None = None,
 ) -> list[Path]:
-    """Pre-train on ``source``, fine-tune on ``target``; the fine-tuning run directories."""
+    """Pre-train on ``source``, fine-tune on ``target``, and train on ``target`` from scratch
+    (``arms``: ``all``, ``transfer`` for the first two alone, ``scratch`` for the last alone);
+    the fine-tuning and from-scratch run directories."""
 
     def tell(line: str) -> None:
         if say:
@@ -79,17 +85,29 @@ def run_transfer(
 
     if not algos:
         raise DroneOfflineError("no algorithms: give --algos, e.g. cql,adv-cql")
+    if arms not in ARMS:
+        raise DroneOfflineError(f"unknown --arms {arms!r}; valid: {', '.join(ARMS)}")
     for algo in algos:  # every name and setting checked before the first run starts
         RunConfig.resolve(algo, source, seed=seeds[0], steps=pretrain_steps, eval_every=eval_every)
-    finetuned = []
+    made = []
     for algo in algos:
         for seed in seeds:
-            pre = out / "pretrain" / algo / f"seed-{seed}"
-            run(algo, source, seed, pretrain_steps, pre)
-            fine = out / "finetune" / algo / f"seed-{seed}"
-            run(algo, target, seed, finetune_steps, fine, init_from=str(pre))
-            finetuned.append(fine)
-    return finetuned
+            if arms != "scratch":
+                pre = out / "pretrain" / algo / f"seed-{seed}"
+                run(algo, source, seed, pretrain_steps, pre)
+                fine = out / "finetune" / algo / f"seed-{seed}"
+                run(algo, target, seed, finetune_steps, fine, init_from=str(pre))
+                made.append(fine)
+            if arms != "transfer":
+                scratch = out / "scratch" / algo / f"seed-{seed}"
+                run(algo, target, seed, finetune_steps, scratch)
+                made.append(scratch)
+    return made
+
+
+#: Which runs ``transfer --arms`` makes: all, the pre-training and fine-tuning, or the
+#: from-scratch baseline alone.
+ARMS = ("all", "transfer", "scratch")
 
 
 def metric_series(run: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
@@ -101,19 +119,21 @@ def metric_series(run: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
 
 def plot_transfer(runs: list[Path], path: Path) -> Path:
     """Fine-tuning on HoverDownfall, mean +- std over seeds per algorithm: the policy (actor)
-    loss against updates (the paper's figure 5) and, beside it, the normalised score."""
+    loss against updates (the paper's figure 5) and, beside it, the normalised score; runs from
+    scratch (``scratch/<algo>/seed-N``) dashed beside them."""
     import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
 
-    by_algo: dict[str, list[Path]] = {}
+    groups: dict[tuple[str, bool], list[Path]] = {}
     for run in runs:
-        by_algo.setdefault(json.loads((run / "config.json").read_text())["algo"], []).append(run)
+        algo = json.loads((run / "config.json").read_text())["algo"]
+        groups.setdefault((algo, run.parent.parent.name == "scratch"), []).append(run)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     panels = (("actor_loss", "policy loss"), ("normalized_score", "normalised score"))
     for ax, (column, label) in zip(axes, panels, strict=True):
-        for algo, members in sorted(by_algo.items()):
+        for (algo, scratch), members in sorted(groups.items()):
             series = [metric_series(run, column) for run in members]
             n = min(len(steps) for steps, _ in series)
             if n == 0:
@@ -122,9 +142,11 @@ def plot_transfer(runs: list[Path], path: Path) -> Path:
             colour = {"cql": "tab:blue", "adv-cql": "tab:red"}.get(algo)
             mean, std = values.mean(0), values.std(0)
             seeds = f"{len(series)} seed{'s' if len(series) > 1 else ''}"
-            ax.plot(steps, mean, color=colour, marker="o", markersize=3, label=f"{algo} ({seeds})")
-            ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.2)
-        ax.set(xlabel="fine-tuning updates on HoverDownfall", ylabel=label)
+            name = f"{algo} from scratch" if scratch else f"{algo} fine-tuned"
+            style = {"linestyle": "--", "marker": "s"} if scratch else {"marker": "o"}
+            ax.plot(steps, mean, color=colour, markersize=3, label=f"{name} ({seeds})", **style)
+            ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.1 if scratch else 0.2)
+        ax.set(xlabel="updates on HoverDownfall", ylabel=label)
         ax.grid(alpha=0.3)
         ax.legend()
     fig.suptitle("Offline transfer: hover-trained agents fine-tuned on HoverDownfall (mean +- std)")

@@ -63,12 +63,15 @@ def transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> list
         "The paper's figure 5: agents trained on one task's data, then trained on from that model with "
         f"another's (`droneoffline transfer`; the runs under `{folder}`: trained on "
         f"{datasets(transfer_runs(folder, 'pretrain'))}, then on {datasets(finetuned)}): the policy loss "
-        "and the normalised score of the fine-tuning, mean +- std over seeds.",
+        "and the normalised score of the fine-tuning, mean +- std over seeds; dashed, the same "
+        "algorithm trained on the new task's data from scratch for as many updates, which says what "
+        "the pre-training buys.",
         "",
     ]
     if not finetuned:
         return [*lines, f"No figure yet: `{folder}` holds no finished fine-tuning runs.", ""]
-    fig = plot_transfer(finetuned, figures / "transfer_policy_loss.png")
+    scratch = transfer_runs(folder, "scratch")
+    fig = plot_transfer(finetuned + scratch, figures / "transfer_policy_loss.png")
     return [*lines, f"![{fig.stem}](figures/{fig.name})", "", *_transfer_table(folder, finetuned)]
 
 
@@ -107,16 +110,21 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
     by_algo: dict[str, list[Path]] = {}
     for run in finetuned:
         by_algo.setdefault(read_json(run / "config.json", "the run's config")["algo"], []).append(run)
+    scratch: dict[tuple[str, int], Path] = {}
+    for run in transfer_runs(folder, "scratch"):
+        cfg = read_json(run / "config.json", "the run's config")
+        scratch[(cfg["algo"], int(cfg["seed"]))] = run
     lines = [
-        "Normalised scores, mean +- std over seeds: the pre-trained model on its own data and the "
-        "fine-tuned one on the new task, each from its saved final evaluation; the fine-tuning's "
-        "first periodic evaluation shows where it starts.",
+        "Normalised scores, mean +- std over seeds: the pre-trained model on its own data, the "
+        "fine-tuned one on the new task and the one trained there from scratch, each from its saved "
+        "final evaluation; the first periodic evaluations show where the two on the new task start.",
         "",
         "| algorithm | seeds | pre-trained, on its data | fine-tuning, first evaluation | fine-tuned "
-        "| success | crash |",
-        "|---|---|---|---|---|---|---|",
+        "| success | crash | from scratch, first evaluation | from scratch, at the end |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     missing: dict[str, list[int]] = {}
+    missing_scratch: dict[str, list[int]] = {}
     for algo in [*TRANSFER_ALGOS, *sorted(set(by_algo) - set(TRANSFER_ALGOS))]:
         runs = sorted(by_algo.get(algo, []))
         seeds = [int(read_json(r / "config.json", "the run's config")["seed"]) for r in runs]
@@ -129,13 +137,32 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
         fine = [_final_evaluation(r) for r in runs]
         first = [v for v in (first_score(r) for r in runs) if v is not None]
         got = [e for e in fine if e]
+        base = [scratch[(algo, s)] for s in seeds if (algo, s) in scratch]
+        if len(base) < len(seeds) and algo in TRANSFER_ALGOS:
+            missing_scratch[algo] = [s for s in seeds if (algo, s) not in scratch]
+        base_first = [v for v in (first_score(r) for r in base) if v is not None]
+        base_end = [e["normalized_score"] for e in (_final_evaluation(r) for r in base) if e]
         lines.append(
             f"| {algo} | {', '.join(map(str, seeds))} "
             f"| {cell([e['normalized_score'] for e in pre if e])} | {cell(first)} "
             f"| {cell([e['normalized_score'] for e in got])} "
-            f"| {rate(got, 'success_rate')} | {rate(got, 'crash_rate')} |"
+            f"| {rate(got, 'success_rate')} | {rate(got, 'crash_rate')} "
+            f"| {cell(base_first)} | {cell(base_end)} |"
         )
     lines.append("")
+    if missing_scratch:
+        todo = ", ".join(f"{algo} seeds {', '.join(map(str, s))}" for algo, s in missing_scratch.items())
+        needed = ",".join(map(str, sorted({s for v in missing_scratch.values() for s in v})))
+        lines += [
+            f"From scratch still to run: {todo}:",
+            "",
+            "```",
+            f"droneoffline transfer --arms scratch --algos {','.join(missing_scratch)} --seeds {needed} "
+            "--out runs/transfer",
+            f"droneoffline keep runs/transfer --into {folder}",
+            "```",
+            "",
+        ]
     if missing:
         todo = ", ".join(f"{algo} seeds {', '.join(map(str, s))}" for algo, s in missing.items())
         needed = ",".join(map(str, sorted({s for v in missing.values() for s in v})))

@@ -46,7 +46,11 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
     ):
         assert line in result.output
     logged = (out / "transfer.log").read_text()
-    assert logged.count("update 3 of 6") == 8 and "transfer: cql,adv-cql x seeds 0-1" in logged
+    assert logged.count("update 3 of 6") == 12 and "transfer: cql,adv-cql x seeds 0-1" in logged
+    # beside each fine-tuning, the same algorithm on the target data from scratch, as many updates
+    scratch = json.loads((out / "scratch" / "cql" / "seed-1" / "config.json").read_text())
+    assert scratch["dataset"] == "hover_downfall-expert-v0" and not scratch.get("init_from")
+    assert scratch["steps"] == 6 and "scratch/cql/seed-1 on hover_downfall-expert-v0: starts" in logged
     fine = out / "finetune" / "adv-cql" / "seed-1"
     cfg = json.loads((fine / "config.json").read_text())
     assert cfg["dataset"] == "hover_downfall-expert-v0" and cfg["init_from"].endswith(
@@ -67,15 +71,15 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
 
     again = runner.invoke(app, args)  # finished runs are reused
     assert again.exit_code == 0 and (fine / "metrics.csv").read_text().splitlines() == rows
-    assert again.output.count("finished earlier") == 8 and " of 6" not in again.output
-    # every run ends with its final model evaluated, so keep takes all eight; the report draws
+    assert again.output.count("finished earlier") == 12 and " of 6" not in again.output
+    # every run ends with its final model evaluated, so keep takes all twelve; the report draws
     # the figure from their small files (no model)
     for run in sorted(out.glob("*/*/seed-*")):
         (evaluation,) = json.loads((run / "evaluations.json").read_text())
         assert evaluation["episodes"] == 1 and evaluation["step"] == 6
     kept = tmp_path / "kept"
     keeping = runner.invoke(app, ["keep", str(out), "--into", str(kept)])
-    assert keeping.exit_code == 0 and "kept 8 finished runs" in keeping.stdout
+    assert keeping.exit_code == 0 and "kept 12 finished runs" in keeping.stdout
     assert not list(kept.rglob("model.d3"))
     runs = tmp_path / "runs"
     assert (
@@ -113,6 +117,12 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
     values = np.array([e["normalized_score"] for e in scores])
     (row,) = [line for line in text.splitlines() if line.startswith("| adv-cql | 0, 1 |")]
     assert row.split(" | ")[4] == f"{values.mean():.1f} +- {values.std():.1f}"
+    base = [
+        json.loads((kept / "scratch" / "adv-cql" / f"seed-{s}" / "evaluations.json").read_text())[0]
+        for s in (0, 1)
+    ]
+    ends = np.array([e["normalized_score"] for e in base])
+    assert row.rstrip(" |").split(" | ")[-1] == f"{ends.mean():.1f} +- {ends.std():.1f}"
     assert "Still to run: cql seeds 2, adv-cql seeds 2" in text
     assert "droneoffline transfer --algos cql,adv-cql --seeds 2 --out runs/transfer" in text
     assert (page.parent / "figures" / "transfer_policy_loss.png").stat().st_size > 5000
@@ -120,3 +130,32 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
         app, ["report", str(runs), "--out", str(page), "--transfer", str(tmp_path / "no")]
     )
     assert missing.exit_code == 2 and "no transfer folder" in missing.stderr
+
+
+def test_the_from_scratch_arm_runs_alone_and_a_folder_without_it_says_what_to_run(tmp_path: Path) -> None:
+    make_dataset("hover-expert-v0", episodes=2)
+    make_dataset("hover_downfall-expert-v0", episodes=2)
+    out = tmp_path / "transfer"
+    common = ["--out", str(out), "--pretrain-steps", "4", "--steps", "4", "--eval-every", "2"]
+    common += ["--final-episodes", "1", "--algos", "cql"]
+    bad = runner.invoke(app, ["transfer", *common, "--arms", "both"])
+    assert bad.exit_code == 2 and "unknown --arms 'both'; valid: all, transfer, scratch" in bad.stderr
+    assert not out.exists()
+    only = runner.invoke(app, ["transfer", *common, "--arms", "transfer"])
+    assert only.exit_code == 0, only.output
+    assert not (out / "scratch").exists() and (out / "finetune" / "cql" / "seed-0" / "model.d3").is_file()
+    runs = tmp_path / "runs"
+    args = ["train", "--algo", "bc", "--dataset", "hover-expert-v0", "--steps", "2", "--eval-every", "2"]
+    assert runner.invoke(app, [*args, "--eval-episodes", "1", "--out", str(runs / "bc")]).exit_code == 0
+    page = tmp_path / "page" / "report.md"
+    made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(out)])
+    assert made.exit_code == 0, made.output
+    text = page.read_text()
+    assert "From scratch still to run: cql seeds 0:" in text
+    assert "droneoffline transfer --arms scratch --algos cql --seeds 0 --out runs/transfer" in text
+    alone = runner.invoke(app, ["transfer", *common, "--arms", "scratch"])
+    assert alone.exit_code == 0, alone.output
+    assert "scratch/cql/seed-0 on hover_downfall-expert-v0: starts" in alone.output
+    assert "pretrain/cql/seed-0" not in alone.output  # the transfer runs are not even looked at
+    made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(out)])
+    assert made.exit_code == 0 and "From scratch still to run" not in page.read_text()
