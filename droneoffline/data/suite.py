@@ -219,15 +219,7 @@ def record_actions(
     if recipe.actions.exists():
         raise RecipeError(f"recipe {recipe.path}: its recorded actions {recipe.actions} exist already")
     recipe.actions.parent.mkdir(parents=True, exist_ok=True)
-    flown = collect_episodes(
-        recipe.dataset_id.task,
-        recipe.teacher,
-        recipe.episodes,
-        recipe.seed,
-        on_episodes=on_episodes,
-        **_collection(recipe, workers),
-    )
-    return _keep_recorded(recipe, flown, workers)
+    return _keep_recorded(recipe, _fly(recipe, workers, on_episodes=on_episodes), workers)
 
 
 def correct_recorded_actions(recipe: Recipe, workers: int | None = None) -> bool:
@@ -237,20 +229,22 @@ def correct_recorded_actions(recipe: Recipe, workers: int | None = None) -> bool
     assert recipe.actions is not None
     if holds_corrections(recipe.actions) or not hasattr(make_teacher(recipe.teacher), "head64"):
         return False
-    flown = collect_episodes(
+    _keep_recorded(recipe, _fly(recipe, workers, actions=recipe.actions), workers)
+    return True
+
+
+def _fly(recipe: Recipe, workers: int | None, **extra: Any) -> list[Episode]:
+    """The recipe's episodes, flown by its teacher (or from ``actions``, recorded)."""
+    return collect_episodes(
         recipe.dataset_id.task,
         recipe.teacher,
         recipe.episodes,
         recipe.seed,
-        actions=recipe.actions,
-        **_collection(recipe, workers),
+        noise=recipe.noise,
+        noise_mode=recipe.noise_mode,
+        workers=workers,
+        **extra,
     )
-    _keep_recorded(recipe, flown, workers)
-    return True
-
-
-def _collection(recipe: Recipe, workers: int | None) -> dict[str, Any]:
-    return {"noise": recipe.noise, "noise_mode": recipe.noise_mode, "workers": workers}
 
 
 def recorded_arrays(episodes: list[Episode], teacher_spec: str) -> dict[str, Any]:
@@ -277,14 +271,7 @@ def _keep_recorded(recipe: Recipe, flown: list[Episode], workers: int | None) ->
     write_replay(recorded_arrays(flown, recipe.teacher), scratch)
     try:
         try:
-            again = collect_episodes(
-                recipe.dataset_id.task,
-                recipe.teacher,
-                recipe.episodes,
-                recipe.seed,
-                actions=scratch,
-                **_collection(recipe, workers),
-            )
+            again = _fly(recipe, workers, actions=scratch)
         except DroneOfflineError as err:
             raise RecipeError(
                 f"recipe {recipe.path}: the actions {recipe.teacher} drew do not fly again as they did "
@@ -338,17 +325,7 @@ def build(
                 "recipe": recipe.path.name,
             },
         )
-    episodes = collect_episodes(
-        did.task,
-        recipe.teacher,
-        recipe.episodes,
-        recipe.seed,
-        noise=recipe.noise,
-        noise_mode=recipe.noise_mode,
-        workers=workers,
-        on_episodes=on_episodes,
-        actions=recipe.actions,
-    )
+    episodes = _fly(recipe, workers, on_episodes=on_episodes, actions=recipe.actions)
     extra = {
         "kind": did.kind,
         "noise": recipe.noise,
