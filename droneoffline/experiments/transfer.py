@@ -149,7 +149,10 @@ def plot_transfer(runs: list[Path], path: Path) -> Path:
         ax.set(xlabel="updates on HoverDownfall", ylabel=label)
         ax.grid(alpha=0.3)
         ax.legend()
-    fig.suptitle("Offline transfer: hover-trained agents fine-tuned on HoverDownfall (mean +- std)")
+    fig.suptitle(
+        "Offline transfer: hover-trained agents fine-tuned on HoverDownfall, and trained there "
+        "from scratch (dashed); mean +- std"
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
