@@ -151,28 +151,24 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
         )
     lines.append("")
     if missing_scratch:
-        todo = ", ".join(f"{algo} seeds {', '.join(map(str, s))}" for algo, s in missing_scratch.items())
-        needed = ",".join(map(str, sorted({s for v in missing_scratch.values() for s in v})))
-        lines += [
-            f"From scratch still to run: {todo}:",
-            "",
-            "```",
-            f"droneoffline transfer --arms scratch --algos {','.join(missing_scratch)} --seeds {needed} "
-            "--out runs/transfer",
-            f"droneoffline keep runs/transfer --into {folder}",
-            "```",
-            "",
-        ]
+        lines += _to_run("From scratch still to run", missing_scratch, folder, "--arms scratch ")
     if missing:
-        todo = ", ".join(f"{algo} seeds {', '.join(map(str, s))}" for algo, s in missing.items())
-        needed = ",".join(map(str, sorted({s for v in missing.values() for s in v})))
-        lines += [
-            f"Still to run: {todo} (finished runs in the folder are reused):",
-            "",
-            "```",
-            f"droneoffline transfer --algos {','.join(missing)} --seeds {needed} --out runs/transfer",
-            f"droneoffline keep runs/transfer --into {folder}",
-            "```",
-            "",
-        ]
+        lines += _to_run("Still to run", missing, folder, note=" (finished runs in the folder are reused)")
     return lines
+
+
+def _to_run(
+    title: str, missing: dict[str, list[int]], folder: Path, arms: str = "", note: str = ""
+) -> list[str]:
+    """The page's lines that name the seeds a side of the study still needs, and the commands."""
+    todo = ", ".join(f"{algo} seeds {', '.join(map(str, s))}" for algo, s in missing.items())
+    needed = ",".join(map(str, sorted({s for v in missing.values() for s in v})))
+    return [
+        f"{title}: {todo}{note}:",
+        "",
+        "```",
+        f"droneoffline transfer {arms}--algos {','.join(missing)} --seeds {needed} --out runs/transfer",
+        f"droneoffline keep runs/transfer --into {folder}",
+        "```",
+        "",
+    ]
