@@ -71,7 +71,18 @@ def presets_page() -> str:
         "",
         "Generated at build time from the algorithm registry (`droneoffline.algos.registry`), "
         "with the output of `droneoffline algos list` and `droneoffline algos show NAME`. "
-        "`cpu` is the default without a GPU; `paper` is the paper's appendix.",
+        "`cpu` is the default (the reference table's first regime); `long` trains the same "
+        "networks to where the budget study finds the learners level off "
+        "([the budget note](../notes/budget.md)); `paper` is the paper's appendix.",
+        "",
+        "| preset | networks and batch | updates | on flythrugate | evaluation |",
+        "|---|---|---:|---:|---|",
+        *(
+            f"| `{name}` | {registry.preset_summary(name)} | {run.steps:,} | {run.gate_steps:,} | "
+            f"{run.eval_episodes} episodes every {run.eval_every:,} updates |"
+            for name in registry.PRESETS
+            for run in [registry.run_preset(name)]
+        ),
         "",
         "## droneoffline algos list",
         "",

@@ -16,7 +16,7 @@ from droneoffline.algos.aggregation import (
 )
 from droneoffline.algos.cql import ACTOR_CRITIC, CQL_SETTINGS, cql_preset
 from droneoffline.algos.networks import HIDDEN_UNITS
-from droneoffline.algos.registry import Algorithm, Setting, register
+from droneoffline.algos.registry import PRESETS, Algorithm, Setting, register
 from droneoffline.teachers import make_teacher
 
 #: The readings of the paper's eq. 7 (droneoffline.algos.torch.adv_cql_impl says which is which).
@@ -76,14 +76,15 @@ CONSERVATIVE_TEACHER = Setting(
 
 def _preset(name: str) -> dict[str, Any]:
     """CQL's preset, the posterior's layers (the preset's), and the aggregation: the paper's 10
-    episodes every 10,000 updates; cpu 5 every 2,000 (its runs are 10,000 updates)."""
+    episodes every 10,000 updates (paper, and long, whose runs are of the paper's length);
+    cpu 5 every 2,000 (its runs are 10,000 updates)."""
     return dict(
         cql_preset(name),
         advice="state",
         advice_weight=0.1,
         conservative_teacher=0.0,
         posterior_hidden_units=list(HIDDEN_UNITS[name]),
-        **aggregation_preset(name, 10_000 if name == "paper" else 2000),
+        **aggregation_preset(name, 2000 if name == "cpu" else 10_000),
     )
 
 
@@ -105,7 +106,7 @@ ADV_CQL = register(
         name="adv-cql",
         summary="CQL with advice from a live teacher, and its aggregated episodes (the paper's method)",
         config="droneoffline.algos.torch.adv_cql:ADVCQLConfig",
-        presets={p: _preset(p) for p in ("cpu", "paper")},
+        presets={p: _preset(p) for p in PRESETS},
         encoders=ACTOR_CRITIC,
         settings=(*CQL_SETTINGS, ADVICE, ADVICE_WEIGHT, CONSERVATIVE_TEACHER, *AGGREGATION_SETTINGS),
         configure=_configure,

@@ -50,8 +50,8 @@ AGGREGATION_SETTINGS = (TEACHER, AGGREGATE_EVERY, AGGREGATE_EPISODES, AGGREGATE_
 
 
 def aggregation_preset(name: str, every: int) -> dict[str, Any]:
-    """Every ``every`` updates (0: never) the preset's episodes: the paper's 10, cpu 5."""
-    return {"aggregate_every": every, "aggregate_episodes": 10 if name == "paper" else 5}
+    """Every ``every`` updates (0: never) the preset's episodes: the paper's 10 (paper, long), cpu 5."""
+    return {"aggregate_every": every, "aggregate_episodes": 5 if name == "cpu" else 10}
 
 
 def aggregation_of(run: Any) -> dict[str, Any]:

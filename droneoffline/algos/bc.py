@@ -10,12 +10,10 @@ from droneoffline.algos.aggregation import (
     teacher_when_aggregating,
 )
 from droneoffline.algos.networks import network
-from droneoffline.algos.registry import Algorithm, register
+from droneoffline.algos.registry import PRESETS, Algorithm, register
 
 #: both presets: learning rate 1e-3 (the paper's BC)
-BC_PRESETS = {
-    p: {**network(p), "learning_rate": 1e-3, "policy_type": "deterministic"} for p in ("cpu", "paper")
-}
+BC_PRESETS = {p: {**network(p), "learning_rate": 1e-3, "policy_type": "deterministic"} for p in PRESETS}
 
 BC = register(
     Algorithm(

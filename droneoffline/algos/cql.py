@@ -11,7 +11,7 @@ from droneoffline.algos.aggregation import (
     teacher_when_aggregating,
 )
 from droneoffline.algos.networks import network
-from droneoffline.algos.registry import Algorithm, Setting, register
+from droneoffline.algos.registry import PRESETS, Algorithm, Setting, register
 
 #: CQL's learned entropy temperature. From d3rlpy's 1.0: with the SAC teacher's fixed 0.001
 #: the CQL policy collapses onto full throttle on hover-medium-v0; from 0.1 CQL beats BC on
@@ -69,7 +69,7 @@ CQL = register(
         name="cql",
         summary="conservative Q-learning, CQL(H) (and aggregation of teacher episodes, if asked)",
         config="droneoffline.algos.torch.aggregation:AggregatingCQLConfig",
-        presets={p: {**cql_preset(p), **aggregation_preset(p, 0)} for p in ("cpu", "paper")},
+        presets={p: {**cql_preset(p), **aggregation_preset(p, 0)} for p in PRESETS},
         encoders=ACTOR_CRITIC,
         settings=(*CQL_SETTINGS, *AGGREGATION_SETTINGS),
         configure=configure_aggregation,
@@ -81,7 +81,7 @@ EXP_CQL = register(
         name="exp-cql",
         summary="CQL on the task's expert data, whatever data the others get (the paper's ablation)",
         config="droneoffline.algos.torch.aggregation:AggregatingCQLConfig",
-        presets={p: cql_preset(p) for p in ("cpu", "paper")},
+        presets={p: cql_preset(p) for p in PRESETS},
         encoders=ACTOR_CRITIC,
         settings=CQL_SETTINGS,
         dataset_kind="expert",

@@ -6,7 +6,7 @@ from typing import Any
 
 from droneoffline.algos.cql import ACTOR_CRITIC
 from droneoffline.algos.networks import network
-from droneoffline.algos.registry import Algorithm, register
+from droneoffline.algos.registry import PRESETS, Algorithm, register
 
 
 def _preset(name: str) -> dict[str, Any]:
@@ -31,7 +31,7 @@ IQL = register(
         name="iql",
         summary="implicit Q-learning: an expectile value, advantage-weighted policy extraction",
         config="d3rlpy.algos:IQLConfig",
-        presets={p: _preset(p) for p in ("cpu", "paper")},
+        presets={p: _preset(p) for p in PRESETS},
         encoders=(*ACTOR_CRITIC, "value_encoder_factory"),
     )
 )

@@ -1,11 +1,12 @@
-"""The network sizes and batch sizes of the two presets, shared by every algorithm's declaration."""
+"""The network sizes and batch sizes of the presets, shared by every algorithm's declaration
+(``long`` trains the cpu networks for longer)."""
 
 from __future__ import annotations
 
 #: Hidden layers per preset: the paper's 2 x 1024, and 2 x 256 for a CPU.
-HIDDEN_UNITS: dict[str, tuple[int, ...]] = {"cpu": (256, 256), "paper": (1024, 1024)}
+HIDDEN_UNITS: dict[str, tuple[int, ...]] = {"cpu": (256, 256), "long": (256, 256), "paper": (1024, 1024)}
 #: Batch size per preset.
-BATCH_SIZE: dict[str, int] = {"cpu": 256, "paper": 1024}
+BATCH_SIZE: dict[str, int] = {"cpu": 256, "long": 256, "paper": 1024}
 
 
 def network(preset: str) -> dict[str, object]:

@@ -24,7 +24,9 @@ from typing import Any
 from droneoffline import heavy
 from droneoffline.errors import DroneOfflineError
 
-PRESETS: tuple[str, ...] = ("cpu", "paper")
+#: The presets: ``cpu`` (the default), ``long`` (the cpu networks trained to where the learners
+#: level off) and ``paper`` (the paper's appendix).
+PRESETS: tuple[str, ...] = ("cpu", "long", "paper")
 
 
 class UnknownAlgoError(DroneOfflineError):
@@ -50,8 +52,12 @@ class RunPreset:
 
 #: ``paper``: the paper's appendix (2e5 updates, 5e5 for the gate; 5 episodes every 1,000).
 #: ``cpu``: fewer updates for a 2-core machine without a GPU.
+#: ``long``: the cpu networks and batch for the budget the budget study finds
+#: (``droneoffline.experiments.budget.study_budget`` on ``benchmarks/budget``; a test holds the
+#: two equal), evaluated as the study evaluates (10 episodes every 5,000 updates).
 RUN_PRESETS: dict[str, RunPreset] = {
     "cpu": RunPreset(steps=10_000, gate_steps=20_000, eval_every=1000, eval_episodes=5),
+    "long": RunPreset(steps=100_000, gate_steps=100_000, eval_every=5000, eval_episodes=10),
     "paper": RunPreset(steps=200_000, gate_steps=500_000, eval_every=1000, eval_episodes=5),
 }
 

@@ -6,7 +6,7 @@ from typing import Any
 
 from droneoffline.algos.cql import ACTOR_CRITIC
 from droneoffline.algos.networks import network
-from droneoffline.algos.registry import Algorithm, register
+from droneoffline.algos.registry import PRESETS, Algorithm, register
 
 
 def _preset(name: str) -> dict[str, Any]:
@@ -31,7 +31,7 @@ TD3_PLUS_BC = register(
         name="td3+bc",
         summary="TD3+BC: TD3 whose actor also regresses the data's actions (alpha 2.5)",
         config="d3rlpy.algos:TD3PlusBCConfig",
-        presets={p: _preset(p) for p in ("cpu", "paper")},
+        presets={p: _preset(p) for p in PRESETS},
         encoders=ACTOR_CRITIC,
         observation_scaler="standard",
     )

@@ -21,8 +21,6 @@ if TYPE_CHECKING:
 
     from droneoffline.algos.registry import Algorithm, Setting
 
-PRESETS = ("cpu", "paper")
-
 EXIT_USER_ERROR = 2
 #: Worker processes of collecting commands when --workers is not given: every core (at most 8).
 DEFAULT_WORKERS = default_workers()
@@ -123,7 +121,7 @@ def quiet_d3rlpy() -> None:
 
 def _setting_help(setting: Setting, algos: list[Algorithm]) -> str:
     """The setting's help, its choices, and which algorithms use it with which defaults."""
-    from droneoffline.algos.registry import format_value  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.algos.registry import PRESETS, format_value  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     users = [a for a in algos if a.setting(setting.name) is not None]
     groups: dict[str, list[str]] = {}
@@ -165,6 +163,18 @@ def preset_help() -> str:
 
     parts = [f"{name}: {registry.preset_summary(name)}" for name in registry.PRESETS]
     return f"The preset, networks and batch ({'. '.join(parts)}). Default: cpu."
+
+
+def steps_help(what: str = "Updates") -> str:
+    """The help of ``--steps``: each preset's number of updates (and the gate task's), from the registry."""
+    from droneoffline.algos import registry  # noqa: PLC0415  (the algorithms register on import)
+
+    parts = []
+    for name in registry.PRESETS:
+        run = registry.run_preset(name)
+        gate = f" (gate {run.gate_steps})" if run.gate_steps != run.steps else ""
+        parts.append(f"{name} {run.steps}{gate}")
+    return f"{what} (default: the preset's, {', '.join(parts)})."
 
 
 def with_settings(func: Callable[..., Any]) -> Callable[..., Any]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from typing import Annotated, Any
 
@@ -44,7 +45,17 @@ def _describe(name: str) -> dict[str, Any]:
             p: {k: list(v) if isinstance(v, tuple) else v for k, v in algorithm.presets[p].items()}
             for p in presets
         },
+        "runs": {p: dataclasses.asdict(registry.run_preset(p)) for p in presets},
     }
+
+
+#: The rows of a preset's run in ``algos show``: its length and its evaluation.
+RUN_ROWS = (
+    ("steps", "updates"),
+    ("gate_steps", "updates on flythrugate"),
+    ("eval_every", "evaluation every"),
+    ("eval_episodes", "episodes an evaluation"),
+)
 
 
 @app.command("list")
@@ -93,6 +104,10 @@ def show(
     keys = sorted({k for p in presets for k in info["presets"][p]})
     for key in keys:
         typer.echo(f"  {key:<26}" + "".join(f"{info['presets'][p].get(key, '-')!s:>20}" for p in presets))
+    if not algorithm.online:  # `teach` runs until its teacher is good enough, not for a preset's length
+        typer.echo(f"\n  {'run':<26}" + "".join(f"{p:>20}" for p in presets))
+        for key, label in RUN_ROWS:
+            typer.echo(f"  {label:<26}" + "".join(f"{info['runs'][p][key]:>20,}" for p in presets))
     if settable:
         typer.echo("\n--set FIELD=VALUE takes: " + ", ".join(f"{f} ({t})" for f, t in settable))
     else:

@@ -70,7 +70,7 @@ def sweep(
         ),
     ] = "",
     seeds: Annotated[str, typer.Option(help="Seeds: 0-4, or 0,1,2 (default: the table's).")] = DEFAULT_SEEDS,
-    steps: Annotated[int | None, typer.Option(min=1, help="Updates per run (default: the preset's).")] = None,
+    steps: Annotated[int | None, typer.Option(min=1, help=opt.steps_help("Updates per run"))] = None,
     out: Annotated[Path, typer.Option(help="Runs folder: OUT/<task>/<algo>/seed-<seed>.")] = Path(
         "runs/sweep"
     ),

@@ -40,9 +40,7 @@ def train(
     dataset: Annotated[str | None, typer.Option(help="Dataset id or alias, e.g. hover-expert-v0.")] = None,
     steps: Annotated[
         int | None,
-        typer.Option(
-            min=1, help="Updates (default: the preset's, cpu 10000, paper 200000; the gate twice that)."
-        ),
+        typer.Option(min=1, help=opt.steps_help()),
     ] = None,
     seed: Annotated[
         int | None, typer.Option(min=0, help="Seed of networks, batches and advice (default 0).")
@@ -281,7 +279,9 @@ def teach(
     seed: Annotated[
         int, typer.Option(min=0, max=MAX_SEED, help="Seed of networks, exploration and episodes.")
     ] = 0,
-    preset: Annotated[str, typer.Option(help="Network sizes and learning rates: cpu or paper.")] = "cpu",
+    preset: Annotated[
+        str, typer.Option(help="Network sizes and learning rates: cpu or paper (SAC has no long preset).")
+    ] = "cpu",
     eval_every: Annotated[int, typer.Option(min=1, help="Steps between evaluations.")] = 1000,
     eval_episodes: Annotated[int, typer.Option(min=1, help="Episodes per evaluation.")] = 5,
     early_stop: Annotated[

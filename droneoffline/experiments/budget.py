@@ -18,6 +18,12 @@ says where it peaked. Otherwise (interval below 0, near its best) it is **fallin
 Where a run plateaus: the first evaluation at which the rule, applied to the curve up to
 there, says plateaued, and says so at every later evaluation too. The budget of a preset is
 the latest such step among the learners, rounded up to :data:`ROUND_TO`.
+
+Added when the first runs that peaked and fell were read (the rule above said nothing of
+them): a run that peaked and fell, or is falling near its best, has **settled** at its best
+evaluation (training on does not raise it), a run that plateaued at its plateau; a rising
+run has not settled. The long preset's budget is the latest settling step among all the
+study's runs, rounded up (:func:`study_budget`), and none while a run is still rising.
 """
 
 from __future__ import annotations
@@ -95,6 +101,40 @@ def plateau_step(steps: np.ndarray, scores: np.ndarray) -> int | None:
         else:
             first = None
     return first
+
+
+def settled_at(steps: np.ndarray, scores: np.ndarray) -> int | None:
+    """Where a run settled: its plateau; the step of its best evaluation where it peaked and
+    fell or is falling near its best; None while it rises (or is too short to say)."""
+    at = plateau_step(steps, scores)
+    if at is not None:
+        return at
+    read = verdict(steps, scores)
+    return read.best_step if read.verdict in (PEAKED, FALLING) else None
+
+
+@dataclass(frozen=True)
+class StudyBudget:
+    """The study's reading: each algorithm's budget (None while one of its runs rises) and the
+    preset's, the latest of them (None while any is missing)."""
+
+    per_algo: dict[str, int | None]
+    runs: dict[str, int]
+
+    @property
+    def budget(self) -> int | None:
+        return budget(list(self.per_algo.values()))
+
+
+def study_budget(curves: list[tuple[str, np.ndarray, np.ndarray]]) -> StudyBudget:
+    """:func:`settled_at` of every ``(algo, steps, scores)`` curve, gathered per algorithm."""
+    settled: dict[str, list[int | None]] = {}
+    for algo, steps, scores in curves:
+        settled.setdefault(algo, []).append(settled_at(steps, scores))
+    return StudyBudget(
+        per_algo={algo: budget(found) for algo, found in sorted(settled.items())},
+        runs={algo: len(found) for algo, found in sorted(settled.items())},
+    )
 
 
 def budget(plateaus: list[int | None]) -> int | None:

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from droneoffline.experiments.budget import budget, plateau_step, verdict
+from droneoffline.algos.registry import run_preset
+from droneoffline.experiments.budget import StudyBudget, plateau_step, settled_at, study_budget, verdict
 from droneoffline.experiments.figures import plot_learning_curves
 from droneoffline.experiments.plots import ResultsError, Run, find_runs, split_finished, use_saved_evaluations
 from droneoffline.experiments.report import robustness_section
@@ -41,34 +42,55 @@ def budget_lines(runs: list[Run], final_episodes: int) -> list[str]:
         f"its final model's score on {final_episodes} episodes (the protocol's score). "
         "Evaluations: 10 episodes each.",
         "",
-        "| dataset | algo | seed | updates | verdict | plateau at | at cpu budget | best (at) | final |",
-        "|---|---|---:|---:|---|---:|---:|---:|---:|",
+        "| dataset | algo | seed | updates | verdict | plateau at | settled at | at cpu budget | best (at) "
+        "| final |",
+        "|---|---|---:|---:|---|---:|---:|---:|---:|---:|",
     ]
-    plateaus: dict[str, list[int | None]] = {}
     for r in sorted(runs, key=lambda r: (r.dataset, r.algo, r.seed)):
         read = verdict(r.steps, r.scores)
         at = plateau_step(r.steps, r.scores)
-        plateaus.setdefault(r.algo, []).append(at)
+        settled = settled_at(r.steps, r.scores)
         cpu = _score_at(r, 2 * CPU_STEPS if r.task == "flythrugate" else CPU_STEPS)
         best = int(np.argmax(r.scores))
         lines.append(
             f"| {r.dataset} | {r.algo} | {r.seed} | {r.done:,} | {read.verdict} | "
             + (f"{at:,}" if at is not None else "never")
+            + f" | {'rising' if settled is None else f'{settled:,}'}"
             + f" | {'' if cpu is None else f'{cpu:.1f}'} | {r.scores[best]:.1f} ({int(r.steps[best]):,})"
             + f" | {r.final_score:.1f} |"
         )
+    study = study_of(runs)
     lines += [
         "",
-        "Budget of each algorithm (the latest plateau among its runs, rounded up to 10,000 "
-        "updates; none where a run never plateaued):",
+        "Budget of each algorithm (the latest step at which one of its runs settled, rounded up "
+        "to 10,000 updates; none while a run is still rising):",
         "",
         "| algo | runs | budget |",
         "|---|---:|---:|",
     ]
-    for algo, found in sorted(plateaus.items()):
-        b = budget(found)
-        lines.append(f"| {algo} | {len(found)} | {'none yet' if b is None else f'{b:,}'} |")
+    for algo, b in study.per_algo.items():
+        lines.append(f"| {algo} | {study.runs[algo]} | {'none yet' if b is None else f'{b:,}'} |")
+    missing = [a for a in STUDY_ALGOS if a not in study.per_algo]
+    long = run_preset("long")
+    lines += [
+        "",
+        f"The study's budget so far: **{'none yet' if study.budget is None else f'{study.budget:,}'}** "
+        f"updates, from {', '.join(study.per_algo)}"
+        + (f"; {', '.join(missing)} still to run" if missing else "")
+        + f". The long preset trains {long.steps:,} updates ({long.gate_steps:,} on the gate task), "
+        f"evaluating {long.eval_episodes} episodes every {long.eval_every:,}.",
+    ]
     return lines
+
+
+#: The learners the study reads, in the order of the note.
+STUDY_ALGOS = ("bc", "bc-10", "td3+bc", "iql", "cql", "adv-cql")
+
+
+def study_of(runs: list[Run]) -> StudyBudget:
+    """The study's budget from the runs of its own setting (those under fixed-weight/ are the
+    conservative weight's comparison, not the table's learners)."""
+    return study_budget([(r.algo, r.steps, r.scores) for r in runs if "fixed-weight" not in r.path.parts])
 
 
 def shown_lines(figures: list[str]) -> list[str]:

@@ -84,8 +84,10 @@ def test_every_algorithm_lists_its_settings_with_defaults_per_preset() -> None:
     result = runner.invoke(app, ["algos", "show", "adv-cql"])
     assert result.exit_code == 0, result.output
     lines = {line.split()[0]: line.split() for line in result.stdout.splitlines() if line.startswith("  --")}
-    assert lines["--action-samples"][1:3] == ["4", "10"]
-    assert lines["--aggregate-every"][1:3] == ["2000", "10000"]
+    assert lines["--action-samples"][1:4] == ["4", "4", "10"]  # cpu, long, paper
+    assert lines["--aggregate-every"][1:4] == ["2000", "10000", "10000"]
+    updates = next(line.split()[1:] for line in result.stdout.splitlines() if line.startswith("  updates  "))
+    assert updates == ["10,000", "100,000", "200,000"]
     names = [
         json.loads(line)["algo"]
         for line in runner.invoke(app, ["algos", "list", "--json"]).stdout.splitlines()

@@ -6,7 +6,16 @@ from pathlib import Path
 
 import numpy as np
 
-from droneoffline.experiments.budget import PEAKED, PLATEAU, RISING, budget, plateau_step, verdict
+from droneoffline.experiments.budget import (
+    PEAKED,
+    PLATEAU,
+    RISING,
+    budget,
+    plateau_step,
+    settled_at,
+    study_budget,
+    verdict,
+)
 
 STEPS = np.arange(1, 21) * 5000  # 5,000 to 100,000
 
@@ -37,6 +46,35 @@ def test_a_curve_that_peaks_and_collapses_is_said_to_have_fallen_from_its_peak()
 def test_the_budget_is_the_latest_plateau_rounded_up() -> None:
     assert budget([35_000, 55_000, 20_000]) == 60_000
     assert budget([35_000, None]) is None
+
+
+def test_a_run_settles_at_its_plateau_or_its_peak_and_a_rising_one_keeps_the_budget_open() -> None:
+    rng = np.random.default_rng(1)
+    levels = np.minimum(STEPS / 1000, 40.0) + rng.normal(0, 1.0, len(STEPS))
+    peaks = np.concatenate([np.linspace(5, 31, 6), np.full(14, 20.0)])
+    rising = 0.4 * STEPS / 1000
+    assert settled_at(STEPS, levels) == plateau_step(STEPS, levels)
+    assert settled_at(STEPS, peaks) == 30_000
+    assert settled_at(STEPS, rising) is None
+    study = study_budget([("a", STEPS, levels), ("b", STEPS, peaks)])
+    assert study.per_algo["b"] == 30_000 and study.budget == budget([plateau_step(STEPS, levels), 30_000])
+    assert study_budget([("a", STEPS, levels), ("b", STEPS, rising)]).budget is None
+
+
+def test_the_long_preset_trains_for_the_budget_the_committed_study_finds() -> None:
+    from droneoffline.algos.registry import run_preset  # noqa: PLC0415
+    from droneoffline.experiments.budget_page import study_of  # noqa: PLC0415
+    from droneoffline.experiments.plots import find_runs, split_finished  # noqa: PLC0415
+
+    root = Path(__file__).resolve().parents[2]
+    runs, _ = split_finished(find_runs(root / "benchmarks" / "budget"))
+    found = study_of(runs).budget
+    assert found is not None, "a budget run is still rising: resume it to 200,000 updates"
+    long = run_preset("long")
+    assert (long.steps, long.gate_steps) == (found, found), (
+        f"the budget study now finds {found:,} updates: set the long preset to it"
+    )
+    assert (long.eval_every, long.eval_episodes) == (5000, 10)  # the study's evaluation
 
 
 def test_the_budget_note_is_made_again_from_the_committed_runs(tmp_path: Path) -> None:

@@ -80,6 +80,13 @@ def test_a_two_task_two_algo_two_seed_sweep_on_local_ray_and_its_resumption(tmp_
     longer = runner.invoke(app, [*args[:at], "6", *args[at + 1 :]])  # the same out folder, --steps 6
     assert longer.exit_code == 2
     assert "was made with steps=4 (this sweep: 6): remove it or use another --out" in longer.stderr
+    other = runner.invoke(app, [*args, "--preset", "long"])  # the same runs at another preset
+    errors = [line for line in other.stderr.splitlines() if not line.startswith("note: ")]
+    assert other.exit_code == 2 and len(errors) == 1 and errors[0].startswith("error: ")
+    assert "preset='cpu' (this sweep: 'long')" in other.stderr
+    unknown = runner.invoke(app, [*args[:-1], str(tmp_path / "new"), "--preset", "lng"])
+    assert unknown.exit_code == 2 and "unknown preset 'lng'; valid: cpu, long, paper" in unknown.stderr
+    assert not (tmp_path / "new").exists()
 
 
 def test_a_sweep_passes_the_algorithm_settings_to_every_run_and_checks_them(tmp_path: Path) -> None:
