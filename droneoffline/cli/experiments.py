@@ -181,6 +181,18 @@ def results(
     _print_results(rows, baseline)
 
 
+def _runs_and_plan(text: str) -> tuple[Path, Path]:
+    """``RUNS:PLAN`` of ``--preset-section``, the plan a file (its runs folder may be empty)."""
+    runs, sep, plan = text.rpartition(":")
+    if not sep or not runs or not plan:
+        raise DroneOfflineError(
+            f"--preset-section {text!r}: give RUNS:PLAN, e.g. benchmarks/long:benchmarks/table-long.toml"
+        )
+    if not Path(plan).is_file():
+        raise DroneOfflineError(f"--preset-section {text!r}: no plan file {plan}")
+    return Path(runs), Path(plan)
+
+
 def report(
     runs_dir: Annotated[Path, typer.Argument(help="A folder of runs (searched recursively).")],
     out: Annotated[Path, typer.Option(help="Markdown file to write; figures go beside it.")] = Path(
@@ -235,6 +247,15 @@ def report(
             "finished in each of its cells and the runs left; the summary has its datasets alone."
         ),
     ] = None,
+    preset_section: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Another preset's section before the main one: RUNS:PLAN, its runs folder and "
+            "its table plan (benchmarks/long:benchmarks/table-long.toml); repeatable. Its runs "
+            "left are estimated from --budget's runs where a column has none finished.",
+            metavar="RUNS:PLAN",
+        ),
+    ] = None,
 ) -> None:
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
     from droneoffline.experiments.cards import measured_baselines, write_cards  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -252,7 +273,8 @@ def report(
         measured = measured_baselines(runs_dir, gaps, cards_into, evaluation or 20) if cards_into else None
         if summary_into is not None:
             check_summary_target(summary_into)  # before the page is written
-        path = write_report(runs_dir, out, evaluation, transfer, table)
+        sections = tuple(_runs_and_plan(text) for text in preset_section or ())
+        path = write_report(runs_dir, out, evaluation, transfer, table, sections=sections, timing=budget)
         if summary_into is not None:
             write_summary(summary_into, runs_dir, evaluation, table)
         changed = (

@@ -55,6 +55,13 @@ class TablePlan:
     steps: int | None
     #: the (dataset, column) cells in the plan's order
     cells: tuple[tuple[str, Column], ...]
+    #: the scenarios each final model is flown in too (``sweep --scenario``), or None
+    scenario: str | None = None
+
+    @property
+    def runs_out(self) -> Path:
+        """Where the plan's sweeps train (each preset its own folder: a sweep refuses to mix them)."""
+        return RUNS_OUT if self.preset == "cpu" else RUNS_OUT.with_name(f"{RUNS_OUT.name}-{self.preset}")
 
     @property
     def datasets(self) -> list[str]:
@@ -84,13 +91,27 @@ def load_plan(path: Path) -> TablePlan:
     steps = raw.get("steps")
     if steps is not None and (not isinstance(steps, int) or isinstance(steps, bool) or steps < 1):
         raise bad("`steps`, where given, must be a positive number of updates")
+    scenario = raw.get("scenario")
+    if scenario is not None:
+        from droneoffline.evaluate import scenario_names  # noqa: PLC0415  (the physics, only where asked)
+
+        try:
+            scenario_names(str(scenario))
+        except DroneOfflineError as err:
+            raise bad(f"`scenario`: {err}") from None
     groups = raw.get("group")
     if not isinstance(groups, list) or not groups:
         raise bad("no [[group]] of datasets and algos")
     cells: list[tuple[str, Column]] = []
     for k, group in enumerate(groups, 1):
         cells += _group_cells(k, group, bad)
-    return TablePlan(tuple(sorted(set(seeds))), str(preset), steps, tuple(dict.fromkeys(cells)))
+    return TablePlan(
+        tuple(sorted(set(seeds))),
+        str(preset),
+        steps,
+        tuple(dict.fromkeys(cells)),
+        None if scenario is None else str(scenario),
+    )
 
 
 def _group_cells(k: int, group: Any, bad: Callable[[str], ResultsError]) -> list[tuple[str, Column]]:
@@ -231,8 +252,8 @@ def sweep_commands(
 ) -> list[str]:
     """The sweeps that finish the table: one per set of columns missing runs on the same datasets.
 
-    Each trains into :data:`RUNS_OUT` and keeps its runs in ``keep`` (aggregating columns: in
-    ``keep/aggregation``), evaluating as the runs counted so far on its datasets did
+    Each trains into the plan's :attr:`~TablePlan.runs_out` and keeps its runs in ``keep``
+    (aggregating columns: in ``keep/aggregation``), evaluating as the runs counted so far on its datasets did
     (``final_episodes``: the episodes of the final evaluations the page reads); a sweep skips
     the seeds kept there already (at ``<dataset>/<algo>/seed-N``), so each command can be run
     as it stands, again after an interruption, or beside the others on another core.
@@ -244,7 +265,9 @@ def sweep_commands(
         short = tuple(d for d in plan.datasets if (d, column) in done and done[(d, column)] < want)
         if short:
             missing[column] = short
-    order = {c.algo: k for k, c in enumerate(plan.columns)}
+    order: dict[str, int] = {}
+    for k, c in enumerate(plan.columns):
+        order.setdefault(c.algo, k)
     commands = []
     for (aggregate, datasets, flags), unordered in _sweeps(plan, found, missing).items():
         algos = sorted(unordered, key=order.__getitem__)
@@ -257,7 +280,9 @@ def sweep_commands(
         words += flags
         if final_episodes is not None and final_episodes != FINAL_EPISODES:
             words.append(f"--final-episodes {final_episodes}")
-        out, into = RUNS_OUT, keep
+        if plan.scenario is not None:
+            words.append(f"--scenario {shlex.quote(plan.scenario)}")
+        out, into = plan.runs_out, keep
         if aggregate:
             words += _aggregation_flags(algos, plan.preset)
             out, into = out / "aggregation", into / "aggregation"
@@ -267,11 +292,20 @@ def sweep_commands(
 
 
 def coverage_section(
-    plan: TablePlan, runs: list[Run], source: Path, keep: Path, final_episodes: int | None = None
+    plan: TablePlan,
+    runs: list[Run],
+    source: Path,
+    keep: Path,
+    final_episodes: int | None = None,
+    *,
+    heading: str = "## The reference table",
+    timing: dict[str, float] | None = None,
+    timing_source: str = "",
 ) -> list[str]:
     """The page's section: a matrix of seeds done per cell, the cells complete, the runs left,
-    their compute at the mean wall time of each column's finished runs, and the sweeps that
-    run them, keeping them in ``keep``."""
+    their compute at the mean wall time of each column's finished runs (a column with none yet:
+    ``timing``'s seconds per update of its algorithm, times the cell's updates), and the sweeps
+    that run them, keeping them in ``keep``."""
     found = coverage(plan, runs)
     want = len(plan.seeds)
     done = {cell: len({r.seed for r in group}) for cell, group in found.items()}
@@ -279,7 +313,7 @@ def coverage_section(
     left = sum(want - n for n in done.values())
     columns = plan.columns
     lines = [
-        "## The reference table",
+        heading,
         "",
         f"What `{source}` asks for: each dataset with each algorithm at seeds "
         f"{', '.join(map(str, plan.seeds))} ({plan.preset} preset), and the seeds finished so far. "
@@ -290,28 +324,54 @@ def coverage_section(
             else ": every run it asks for is finished."
         ),
         "",
-        "| dataset | " + " | ".join(c.label for c in columns) + " |",
-        "|---|" + "---|" * len(columns),
+    ]
+    preset = registry.run_preset(plan.preset)
+    hours: dict[tuple[str, Column], float | None] = {}
+    guessed = False  # an estimate from ``timing`` rather than the column's own runs
+    for column in columns:
+        cells = [c for c in plan.cells if c[1] == column]
+        timed = [r.seconds for c in cells for r in found[c]]
+        for c in cells:
+            missing = want - done[c]
+            if not missing:
+                hours[c] = 0.0
+            elif timed:
+                hours[c] = missing * sum(timed) / len(timed) / 3600
+            elif timing and column.algo in timing:
+                steps = (
+                    plan.steps if plan.steps is not None else preset.steps_for(parse_dataset_id(c[0]).task)
+                )
+                hours[c] = missing * steps * timing[column.algo] / 3600
+                guessed = True
+            else:
+                hours[c] = None
+    unknown = list(dict.fromkeys(c[1].label for c in plan.cells if hours[c] is None))
+    total = sum(h for h in hours.values() if h)
+    extra = " | core-hours left" if left else ""
+    lines += [
+        "| dataset | " + " | ".join(c.label for c in columns) + extra + " |",
+        "|---|" + "---|" * len(columns) + ("---:|" if left else ""),
     ]
     for dataset in plan.datasets:
         shown = []
         for column in columns:
             n = done.get((dataset, column))
             shown.append("" if n is None else f"**{n}/{want}**" if n == want else f"{n}/{want}")
-        lines.append(f"| {dataset} | " + " | ".join(shown) + " |")
-    hours = 0.0
-    unknown = []
-    for column in columns:
-        missing = sum(want - done[c] for c in plan.cells if c[1] == column)
-        timed = [r.seconds for c in plan.cells if c[1] == column for r in found[c]]
-        if missing and timed:
-            hours += missing * sum(timed) / len(timed) / 3600
-        elif missing:
-            unknown.append(column.label)
+        row = [h for c, h in hours.items() if c[0] == dataset]
+        tail = ""
+        if left:
+            known = sum(h for h in row if h)
+            tail = f" | {known:.0f}" + ("+" if any(h is None for h in row) else "") + " |"
+        lines.append(f"| {dataset} | " + " | ".join(shown) + (tail or " |"))
     if left:
         estimate = (
-            f"about {math.ceil(hours)} core-hours at the mean wall time of each column's finished runs"
-            if hours
+            f"about {math.ceil(total)} core-hours at the mean wall time of each column's finished runs"
+            + (
+                f" (a column with none finished yet: its algorithm's wall time per update in {timing_source})"
+                if guessed
+                else ""
+            )
+            if total
             else "no estimate yet"
         )
         lines += [

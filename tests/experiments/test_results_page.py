@@ -41,6 +41,8 @@ def test_the_results_page_is_the_report_of_the_committed_runs(
         evaluation=20,
         transfer=transfer if transfer.is_dir() else None,
         table=Path("benchmarks/table.toml"),
+        sections=((Path("benchmarks/long"), Path("benchmarks/table-long.toml")),),
+        timing=Path("benchmarks/budget"),
     )
     committed = REPO / "docs" / "results.md"
     assert made.read_text() == committed.read_text(), "run `make results-page` and commit docs/results.md"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -50,7 +51,8 @@ def test_the_page_opens_with_each_cells_finished_seeds(hover_expert: str, tmp_pa
     made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--table", str(plan_file)])
     assert made.exit_code == 0, made.output
     text = page.read_text()
-    assert "| dataset | bc | td3+bc |" in text and "| hover-expert-v0 | 2/3 | 0/3 |" in text
+    assert "| dataset | bc | td3+bc | core-hours left |" in text
+    assert "| hover-expert-v0 | 2/3 | 0/3 | 0+ |" in text  # TD3+BC has no run to time yet
     assert "0 of 2 cells are complete; 4 runs are left" in text
     assert "(none finished yet of td3+bc)" in text
     # the one sweep that fills both cells, skipping the seeds kept in the page's folder and
@@ -61,7 +63,35 @@ def test_the_page_opens_with_each_cells_finished_seeds(hover_expert: str, tmp_pa
     )
     assert f"skipping the seeds already kept in {runs} (each takes every core" in text
     assert f"one a core):\n\n```\n{sweep}\n```" in text
-    assert text.index("## The reference table") < text.index("## Results")
+    # the preset's section opens with its compact table, the plan's grid after it
+    compact = re.search(r"\| hover-expert-v0 \| \**-?\d+\.\d \+- ", text)
+    assert compact is not None and text.index("## The cpu preset: 4 updates") < compact.start()
+    assert compact.start() < text.index("### The reference table")
+
+    # another preset's section comes first: its plan's grid, estimated from the main runs' BC
+    long_plan = tmp_path / "long.toml"
+    long_plan.write_text(
+        PLAN.replace("seeds = [0, 1, 2]", 'seeds = [0]\npreset = "long"\nscenario = "wind-gusts"')
+    )
+    both = runner.invoke(
+        app,
+        [
+            *("report", str(runs), "--out", str(page), "--table", str(plan_file)),
+            *("--preset-section", f"{tmp_path / 'long-runs'}:{long_plan}"),
+        ],
+    )
+    assert both.exit_code == 0, both.output
+    text = page.read_text()
+    assert text.index("## The long preset: 4 updates") < text.index("## The cpu preset")
+    long_part = text[text.index("## The long preset") : text.index("## The cpu preset")]
+    assert "No run of this preset has finished yet." in long_part
+    assert "| hover-expert-v0 | 0/1 | 0/1 | 0+ |" in long_part
+    assert "(none finished yet of td3+bc)" in long_part
+    assert "its algorithm's wall time per update in" in long_part  # BC's, from the cpu runs
+    assert "--preset long --steps 4 --scenario wind-gusts --out runs/table-long --keep" in long_part
+    for bad in ("no-colon", f"{runs}:{tmp_path / 'missing.toml'}"):
+        refused = runner.invoke(app, ["report", str(runs), "--out", str(page), "--preset-section", bad])
+        assert refused.exit_code == 2 and refused.stderr.startswith("error: --preset-section")
 
     # a plan the runs fill says so, and lists no sweep
     done = tmp_path / "done.toml"
@@ -70,7 +100,7 @@ def test_the_page_opens_with_each_cells_finished_seeds(hover_expert: str, tmp_pa
     assert made.exit_code == 0, made.output
     text = page.read_text()
     assert "1 of 1 cells are complete: every run it asks for is finished." in text
-    assert "droneoffline sweep" not in text.split("## Results")[0]
+    assert "droneoffline sweep" not in text.split("### Every cell")[0]
 
 
 @pytest.mark.parametrize(
