@@ -18,8 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from droneoffline.algos.registry import FINAL_EPISODES
 from droneoffline.evaluate import final_evaluation
-from droneoffline.experiments.plots import ResultsError
+from droneoffline.experiments.plots import ResultsError, find_runs, split_finished, use_saved_evaluations
+from droneoffline.experiments.report import robustness_section
 from droneoffline.files import replace_between
 
 BEGIN = "<!-- advice ablation: made by `make results-page` from benchmarks/cpu; do not edit -->"
@@ -143,5 +145,22 @@ def write_ablation_note(note: Path, cpu: Path) -> bool:
         return False
     if END not in note.read_text():
         raise ResultsError(f"{note}: its ablation table has no {END}")
-    body = "\n".join(ablation_lines(cpu))
+    body = "\n".join([*ablation_lines(cpu), "", *robustness_lines(cpu)]).rstrip()
     return replace_between(note, BEGIN, END, body)
+
+
+def robustness_lines(cpu: Path) -> list[str]:
+    """The ablation runs' final models flown in every scenario, each variant a row."""
+    folder = cpu / "ablation"
+    runs = split_finished(find_runs(folder))[0] if folder.is_dir() else []
+    if not runs:
+        return []
+    use_saved_evaluations(runs, FINAL_EPISODES)
+    return robustness_section(
+        runs,
+        FINAL_EPISODES,
+        heading="### Robustness",
+        plain_only=False,
+        docs="../",
+        variant=lambda r: r.path.relative_to(folder).parts[0],
+    )

@@ -6,6 +6,7 @@ import dataclasses
 import os
 import shutil
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ from droneoffline.experiments.plots import (
     Run,
     describe_unfinished,
     find_runs,
+    group_runs,
     is_plain,
     paired_table,
     results_table,
@@ -522,18 +524,23 @@ def robustness_section(
     heading: str = "## Robustness",
     plain_only: bool = True,
     docs: str = "",
+    variant: Callable[[Run], str] | None = None,
 ) -> list[str]:
     """Per dataset and algorithm (default settings): the final model's nominal normalised score
     and its score in each named scenario it was flown in (``evaluate --scenario``, ``sweep
     --scenario``; each against the reference scores measured in that scenario), mean over the
-    seeds that have it, on ``episodes`` episodes."""
+    seeds that have it, on ``episodes`` episodes. Runs of one dataset and algorithm that differ in
+    their settings are rows of their own, named by what differs (or by ``variant(run)``); under
+    the table, which scenarios cost the models most (:func:`scenario_cost_lines`)."""
     from droneoffline.envs.scenarios import SCENARIOS  # noqa: PLC0415  (the physics of the shifts)
 
     plain = [r for r in runs if (is_plain(r) or not plain_only) and not trains_online(r.algo)]
-    found: dict[tuple[str, str], list[tuple[float, dict[str, float]]]] = {}
-    for r in plain:
-        shifted = scenario_evaluations(r.path, r.done, episodes)
-        if shifted:
+    found: dict[tuple[str, str, str], list[tuple[float, dict[str, float]]]] = {}
+    for (_, dataset, algo, label), group in group_runs(plain).items():
+        for r in group:
+            shifted = scenario_evaluations(r.path, r.done, episodes)
+            if not shifted:
+                continue
             nominal = final_evaluation(r.path, r.done, episodes)  # the same episodes as the scenarios'
             try:
                 scores = {name: float(e["normalized_score"]) for name, e in shifted.items()}
@@ -543,7 +550,7 @@ def robustness_section(
                     f"{r.path / 'evaluations.json'}: an evaluation in a scenario has no numeric "
                     "normalized_score; evaluate the run again"
                 ) from None
-            found.setdefault((r.dataset, r.algo), []).append((base, scores))
+            found.setdefault((dataset, algo, variant(r) if variant else label), []).append((base, scores))
     lines = [heading, ""]
     if not found:
         return [
@@ -564,14 +571,39 @@ def robustness_section(
         "| dataset | algo | seeds | nominal | " + " | ".join(names) + " |",
         "|---|---|---:|---:|" + "---:|" * len(names),
     ]
-    for (dataset, algo), cell in sorted(found.items()):
+    for (dataset, algo, label), cell in sorted(found.items()):
         row = [f"{np.mean([n for n, _ in cell]):.1f}"]
         for name in names:
             got = [sc[name] for _, sc in cell if name in sc]
             text = f"{np.mean(got):.1f}" if got else ""
             row.append(text + (f" ({len(got)})" if got and len(got) < len(cell) else ""))
-        lines.append(f"| {dataset} | {algo} | {len(cell)} | " + " | ".join(row) + " |")
-    return [*lines, ""]
+        shown = f"{algo} ({label})" if label else algo
+        lines.append(f"| {dataset} | {shown} | {len(cell)} | " + " | ".join(row) + " |")
+    return [*lines, "", *scenario_cost_lines([m for cell in found.values() for m in cell], names), ""]
+
+
+def scenario_cost_lines(models: list[tuple[float, dict[str, float]]], names: list[str]) -> list[str]:
+    """Which shifts cost the models most: over the models flown in every one of ``names``, each
+    scenario's mean loss (nominal score minus the scenario's), largest first, and how many
+    models scored lowest in it."""
+    full = [(base, sc) for base, sc in models if all(n in sc for n in names)]
+    if len(full) < 2 or not names:
+        return []
+    loss = {n: float(np.mean([base - sc[n] for base, sc in full])) for n in names}
+    lowest: dict[str, int] = {}
+    for _, sc in full:
+        worst = min(names, key=lambda n: sc[n])
+        lowest[worst] = lowest.get(worst, 0) + 1
+    ranked = sorted(names, key=lambda n: -loss[n])
+    counts = sorted(lowest.items(), key=lambda kv: (-kv[1], names.index(kv[0])))
+    return [
+        f"Over the {len(full)} models flown in every scenario, each scenario's mean loss (the "
+        "nominal score minus the scenario's, normalised points), largest first: "
+        + ", ".join(f"{n} {loss[n]:+.1f}" for n in ranked)
+        + ". The scenario of each model's lowest score: "
+        + ", ".join(f"{n} {k}" for n, k in counts)
+        + "."
+    ]
 
 
 def aggregate_lines(

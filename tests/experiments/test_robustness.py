@@ -167,3 +167,22 @@ def test_aggregating_a_dataset_flown_in_a_scenario_flies_the_new_episodes_in_it(
     )
     assert grown.exit_code == 0, grown.output
     assert load("local/hover-windy-v1").spec.env_spec.kwargs["scenario"] == "wind-constant"
+
+
+def test_the_ranking_of_the_shifts_follows_the_models_losses() -> None:
+    from droneoffline.experiments.report import scenario_cost_lines  # noqa: PLC0415
+
+    names = ["wind-gusts", "offset-payload", "sensor-delay"]
+    models = [
+        (50.0, {"wind-gusts": 49.0, "offset-payload": 30.0, "sensor-delay": 45.0}),
+        (40.0, {"wind-gusts": 41.0, "offset-payload": 38.0, "sensor-delay": 30.0}),
+        (20.0, {"wind-gusts": 20.0, "offset-payload": 10.0}),  # not flown in every one: left out
+    ]
+    (line,) = scenario_cost_lines(models, names)
+    assert line.startswith("Over the 2 models flown in every scenario")
+    assert "largest first: offset-payload +11.0, sensor-delay +7.5, wind-gusts +0.0." in line
+    assert line.endswith("lowest score: offset-payload 1, sensor-delay 1.")
+    # a model that loses most to another shift moves the ranking
+    worse = [*models[:2], (60.0, {"wind-gusts": 20.0, "offset-payload": 59.0, "sensor-delay": 58.0})]
+    assert "largest first: wind-gusts +13.3, offset-payload +7.7" in scenario_cost_lines(worse, names)[0]
+    assert scenario_cost_lines(models[:1], names) == []  # one model ranks nothing
