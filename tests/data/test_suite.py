@@ -56,7 +56,11 @@ def test_the_committed_suite_has_every_task_and_kind_and_enough_expert_data(
     own = ("random", "medium", "expert", "medium-expert", "noisy-expert", "noisy-expert-mix")
     assert {(t, k) for t in envs.TASKS for k in own} <= kinds
     learned = {(t, k) for t, k in kinds if k in ("medium-replay", "full-replay")}
-    assert kinds - learned == {(t, k) for t in envs.TASKS for k in own}
+    # the data of shifted tasks: a kind per scenario, on every task, each recipe naming its scenario
+    shifted = {(d.task, d.kind) for d, r in book.items() if r.scenario is not None}
+    assert all(d.kind == f"{r.scenario}-expert" for d, r in book.items() if r.scenario is not None)
+    assert shifted == {(t, k) for t in envs.TASKS for k in {k for _, k in shifted}}
+    assert kinds - learned - shifted == {(t, k) for t in envs.TASKS for k in own}
     # "medium" names a learned policy's data alone: the noisy expert has a kind of its own
     for did, recipe in book.items():
         if did.kind in ("medium", "medium-expert") and recipe.renamed is None:
