@@ -74,11 +74,12 @@ bench: install
 # new runs land; it opens with the coverage of the reference table that benchmarks/table.toml
 # plans, after a section for the long preset (benchmarks/long, planned by
 # benchmarks/table-long.toml, its runs left estimated from the budget study's). It also gathers BC, 10%-BC and the gap reports (benchmarks/gap) into the
-# measured section of every dataset card (datasets/measured.json), and draws the transfer
-# figure from benchmarks/transfer (kept `droneoffline transfer` runs) once it exists.
+# measured section of every dataset card (datasets/measured.json), and draws a transfer
+# figure from each of benchmarks/transfer and benchmarks/transfer-* (kept `droneoffline
+# transfer` runs: HoverDownfall, and the scenario studies) that exists.
 results-page: install
 	$(BIN)/droneoffline report benchmarks/cpu --out docs/results.md --evaluation 20 --summary-into README.md --cards-into datasets --gaps benchmarks/gap --notes-into docs/notes --budget benchmarks/budget \
-		--table benchmarks/table.toml --preset-section benchmarks/long:benchmarks/table-long.toml $(if $(wildcard benchmarks/transfer),--transfer benchmarks/transfer)
+		--table benchmarks/table.toml --preset-section benchmarks/long:benchmarks/table-long.toml $(foreach d,$(wildcard benchmarks/transfer benchmarks/transfer-*),--transfer $(d))
 
 DOCS_STAMP := $(VENV)/.installed-docs
 # MkDocs 1.6 plugins print a notice about a future MkDocs 2 on every build; it says nothing about this site.

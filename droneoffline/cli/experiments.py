@@ -237,8 +237,11 @@ def report(
         ),
     ] = None,
     transfer: Annotated[
-        Path | None,
-        typer.Option(help="A `droneoffline transfer` folder: its runs make the transfer figure and table."),
+        list[Path] | None,
+        typer.Option(
+            help="A `droneoffline transfer` folder: its runs make a transfer figure and table "
+            "(repeatable: a section each)."
+        ),
     ] = None,
     table: Annotated[
         Path | None,
@@ -274,7 +277,9 @@ def report(
         if summary_into is not None:
             check_summary_target(summary_into)  # before the page is written
         sections = tuple(_runs_and_plan(text) for text in preset_section or ())
-        path = write_report(runs_dir, out, evaluation, transfer, table, sections=sections, timing=budget)
+        path = write_report(
+            runs_dir, out, evaluation, tuple(transfer or ()), table, sections=sections, timing=budget
+        )
         if summary_into is not None:
             write_summary(summary_into, runs_dir, evaluation, table)
         changed = (

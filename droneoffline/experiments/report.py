@@ -68,7 +68,7 @@ def write_report(
     runs_dir: Path,
     out: Path,
     evaluation: int | None = None,
-    transfer: Path | None = None,
+    transfer: Path | tuple[Path, ...] | None = None,
     table: Path | None = None,
     *,
     sections: tuple[tuple[Path, Path], ...] = (),
@@ -115,7 +115,7 @@ def _write_report(
     staged: Path,
     *,
     evaluation: int | None,
-    transfer: Path | None,
+    transfer: Path | tuple[Path, ...] | None,
     table: Path | None,
     sections: tuple[tuple[Path, Path], ...] = (),
     timing: Path | None = None,
@@ -124,7 +124,8 @@ def _write_report(
     if not runs_dir.is_dir():
         raise ResultsError(f"no folder {runs_dir}")
     check_page_target(out)
-    finetuned = transfer_runs(transfer) if transfer is not None else None  # checked before anything is drawn
+    studies = (transfer,) if isinstance(transfer, Path) else transfer or ()
+    finetuned = [(folder, transfer_runs(folder)) for folder in studies]  # checked before anything is drawn
     plan = load_plan(table) if table is not None else None
     runs, unfinished = split_finished(find_runs(runs_dir))
     if not runs:
@@ -195,9 +196,9 @@ def _write_report(
         ]
     for fig in exp_cql:
         lines += [f"![{fig.stem}](figures/{fig.name})", ""]
-    if transfer is not None and finetuned is not None:
-        lines += transfer_section(transfer, finetuned, staged)
-    elif table is not None:
+    for folder, runs_there in finetuned:
+        lines += transfer_section(folder, runs_there, staged)
+    if not finetuned and table is not None:
         lines += TRANSFER_TO_RUN
     lines += [
         "## Commands",

@@ -22,7 +22,7 @@ import numpy as np
 
 from droneoffline.algos.registry import FINAL_EPISODES
 from droneoffline.errors import DroneOfflineError
-from droneoffline.evaluate import evaluate_run, save_evaluation
+from droneoffline.evaluate import evaluate_run, save_evaluation, scenario_evaluations
 from droneoffline.experiments.sweep import finished
 from droneoffline.runs import RunConfig, checkpoint_dir, saved_step
 from droneoffline.train import train_or_resume
@@ -45,7 +45,9 @@ def run_transfer(
 ) -> list[Path]:
     """Pre-train on ``source``, fine-tune on ``target``, and train on ``target`` from scratch
     (``arms``: ``all``, ``transfer`` for the first two alone, ``scratch`` for the last alone);
-    the fine-tuning and from-scratch run directories."""
+    the fine-tuning and from-scratch run directories. Where ``target`` was flown in a
+    dynamics-shift scenario, the pre-trained model is flown in it too (zero-shot, its final
+    evaluation's episodes), before the fine-tuning."""
 
     def tell(line: str) -> None:
         if say:
@@ -89,12 +91,32 @@ def run_transfer(
         raise DroneOfflineError(f"unknown --arms {arms!r}; valid: {', '.join(ARMS)}")
     for algo in algos:  # every name and setting checked before the first run starts
         RunConfig.resolve(algo, source, seed=seeds[0], steps=pretrain_steps, eval_every=eval_every)
+    shift = RunConfig.resolve(
+        algos[0], target, seed=seeds[0], steps=finetune_steps, eval_every=eval_every
+    ).scenario
+
+    def zero_shot(pre: Path) -> None:
+        """The pre-trained model flown in the target's scenario, once."""
+        if (
+            shift is None
+            or not final_episodes
+            or shift in scenario_evaluations(pre, pretrain_steps, final_episodes)
+        ):
+            return
+        evaluation = evaluate_run(pre, final_episodes, scenario=shift)
+        save_evaluation(pre, evaluation)
+        tell(
+            f"  pretrain/{pre.parent.name}/{pre.name}: zero-shot in {shift}, "
+            f"normalised score {evaluation['normalized_score']:.1f}"
+        )
+
     made = []
     for algo in algos:
         for seed in seeds:
             if arms != "scratch":
                 pre = out / "pretrain" / algo / f"seed-{seed}"
                 run(algo, source, seed, pretrain_steps, pre)
+                zero_shot(pre)
                 fine = out / "finetune" / algo / f"seed-{seed}"
                 run(algo, target, seed, finetune_steps, fine, init_from=str(pre))
                 made.append(fine)
@@ -118,7 +140,7 @@ def metric_series(run: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def plot_transfer(runs: list[Path], path: Path) -> Path:
-    """Fine-tuning on HoverDownfall, mean +- std over seeds per algorithm: the policy (actor)
+    """Fine-tuning on the target data, mean +- std over seeds per algorithm: the policy (actor)
     loss against updates (the paper's figure 5) and, beside it, the normalised score; runs from
     scratch (``scratch/<algo>/seed-N``) dashed beside them."""
     import matplotlib  # noqa: PLC0415  (matplotlib: slow to import)
@@ -127,9 +149,12 @@ def plot_transfer(runs: list[Path], path: Path) -> Path:
     import matplotlib.pyplot as plt  # noqa: PLC0415  (matplotlib: slow to import)
 
     groups: dict[tuple[str, bool], list[Path]] = {}
+    targets = set()
     for run in runs:
-        algo = json.loads((run / "config.json").read_text())["algo"]
-        groups.setdefault((algo, run.parent.parent.name == "scratch"), []).append(run)
+        cfg = json.loads((run / "config.json").read_text())
+        targets.add(cfg["dataset"])
+        groups.setdefault((cfg["algo"], run.parent.parent.name == "scratch"), []).append(run)
+    target = ", ".join(sorted(targets))
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     panels = (("actor_loss", "policy loss"), ("normalized_score", "normalised score"))
     for ax, (column, label) in zip(axes, panels, strict=True):
@@ -146,12 +171,12 @@ def plot_transfer(runs: list[Path], path: Path) -> Path:
             style = {"linestyle": "--", "marker": "s"} if scratch else {"marker": "o"}
             ax.plot(steps, mean, color=colour, markersize=3, label=f"{name} ({seeds})", **style)
             ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.1 if scratch else 0.2)
-        ax.set(xlabel="updates on HoverDownfall", ylabel=label)
+        ax.set(xlabel=f"updates on {target}", ylabel=label)
         ax.grid(alpha=0.3)
         ax.legend()
     fig.suptitle(
-        "Offline transfer: hover-trained agents fine-tuned on HoverDownfall, and trained there "
-        "from scratch (dashed); mean +- std"
+        f"Offline transfer: pre-trained agents fine-tuned on {target},\nand trained there from scratch "
+        "(dashed); mean +- std"
     )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

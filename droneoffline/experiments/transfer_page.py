@@ -49,16 +49,21 @@ TRANSFER_TO_RUN = [
 ]
 
 
+def _datasets_of(runs: list[Path]) -> list[str]:
+    return sorted({read_json(r / "config.json", "the run's config")["dataset"] for r in runs})
+
+
 def transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> list[str]:
-    """The paper's figure 5 from the finished transfer runs under ``folder``."""
+    """The paper's figure 5 from the finished transfer runs under ``folder``: a section named
+    by the study's target data, its figure named by the folder."""
     from droneoffline.experiments.transfer import plot_transfer  # noqa: PLC0415  (matplotlib: slow to import)
 
     def datasets(runs: list[Path]) -> str:
-        names = sorted({read_json(r / "config.json", "the run's config")["dataset"] for r in runs})
-        return ", ".join(f"`{n}`" for n in names) or "(none kept)"
+        return ", ".join(f"`{n}`" for n in _datasets_of(runs)) or "(none kept)"
 
+    targets = _datasets_of(finetuned)
     lines = [
-        "## Transfer",
+        "## Transfer" + (f" to {', '.join(targets)}" if targets and targets != [DEFAULT_TARGET] else ""),
         "",
         "The paper's figure 5: agents trained on one task's data, then trained on from that model with "
         f"another's (`droneoffline transfer`; the runs under `{folder}`: trained on "
@@ -71,23 +76,37 @@ def transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> list
     if not finetuned:
         return [*lines, f"No figure yet: `{folder}` holds no finished fine-tuning runs.", ""]
     scratch = transfer_runs(folder, "scratch")
-    fig = plot_transfer(finetuned + scratch, figures / "transfer_policy_loss.png")
+    other = [d.replace("/", "-") for d in targets if d != DEFAULT_TARGET]
+    name = "_".join(["transfer_policy_loss", *other])  # HoverDownfall's keeps its name
+    fig = plot_transfer(finetuned + scratch, figures / f"{name}.png")
     return [*lines, f"![{fig.stem}](figures/{fig.name})", "", *_transfer_table(folder, finetuned)]
 
 
+#: The target of ``droneoffline transfer`` when none is given (HoverDownfall's expert data).
+DEFAULT_TARGET = "hover_downfall-expert-v0"
 #: The study the page reports: these algorithms, these seeds (``droneoffline transfer``'s defaults
 #: but for the seeds).
 TRANSFER_ALGOS = ("cql", "adv-cql")
 TRANSFER_SEEDS = (0, 1, 2)
 
 
-def _final_evaluation(run: Path) -> dict[str, Any] | None:
-    """The largest saved evaluation of a run's final model (``evaluations.json``), if any."""
+def _final_evaluation(run: Path, scenario: str | None = None) -> dict[str, Any] | None:
+    """The largest saved evaluation of a run's final model (``evaluations.json``) on its own
+    task, or (``scenario``) in that named scenario; None if there is none."""
     try:
         saved = read_json(run / "evaluations.json", "the run's evaluations")
     except DroneOfflineError:
         return None
-    return max(saved, key=lambda e: e.get("episodes", 0), default=None) if isinstance(saved, list) else None
+    if not isinstance(saved, list):
+        return None
+    mine = [e for e in saved if isinstance(e, dict) and e.get("scenario") == scenario]
+    return max(mine, key=lambda e: e.get("episodes", 0), default=None)
+
+
+def _scenario_of(runs: list[Path]) -> str | None:
+    """The scenario the fine-tuning data were flown in (their runs' config.json), if any."""
+    found = {read_json(r / "config.json", "the run's config").get("scenario") for r in runs}
+    return next(iter(found)) if len(found) == 1 else None
 
 
 def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
@@ -107,6 +126,7 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
         _, scores = metric_series(run, "normalized_score")
         return float(scores[0]) if len(scores) else None
 
+    target = next(iter(_datasets_of(finetuned)), DEFAULT_TARGET)
     by_algo: dict[str, list[Path]] = {}
     for run in finetuned:
         by_algo.setdefault(read_json(run / "config.json", "the run's config")["algo"], []).append(run)
@@ -114,14 +134,19 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
     for run in transfer_runs(folder, "scratch"):
         cfg = read_json(run / "config.json", "the run's config")
         scratch[(cfg["algo"], int(cfg["seed"]))] = run
+    shift = _scenario_of(finetuned)
     lines = [
-        "Normalised scores, mean +- std over seeds: the pre-trained model on its own data, the "
-        "fine-tuned one on the new task and the one trained there from scratch, each from its saved "
-        "final evaluation; the first periodic evaluations show where the two on the new task start.",
+        "Normalised scores, mean +- std over seeds: the pre-trained model on its own data"
+        + (f" and flown zero-shot in the target's scenario, `{shift}`" if shift else "")
+        + ", the fine-tuned one on the new task and the one trained there from scratch, each from "
+        "its saved final evaluation; the first periodic evaluations show where the two on the new "
+        "task start.",
         "",
-        "| algorithm | seeds | pre-trained, on its data | fine-tuning, first evaluation | fine-tuned "
-        "| success | crash | from scratch, first evaluation | from scratch, at the end |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| algorithm | seeds | pre-trained, on its data | "
+        + ("pre-trained, zero-shot | " if shift else "")
+        + "fine-tuning, first evaluation | fine-tuned | success | crash | from scratch, first "
+        "evaluation | from scratch, at the end |",
+        "|---|---|---|" + ("---|" if shift else "") + "---|---|---|---|---|---|",
     ]
     missing: dict[str, list[int]] = {}
     missing_scratch: dict[str, list[int]] = {}
@@ -133,7 +158,9 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
             missing[algo] = missing_here
         if not runs:
             continue
-        pre = [_final_evaluation(folder / "pretrain" / algo / f"seed-{s}") for s in seeds]
+        pre_runs = [folder / "pretrain" / algo / f"seed-{s}" for s in seeds]
+        pre = [_final_evaluation(r) for r in pre_runs]
+        zero = [e["normalized_score"] for e in (_final_evaluation(r, shift) for r in pre_runs) if e]
         fine = [_final_evaluation(r) for r in runs]
         first = [v for v in (first_score(r) for r in runs) if v is not None]
         got = [e for e in fine if e]
@@ -144,31 +171,46 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
         base_end = [e["normalized_score"] for e in (_final_evaluation(r) for r in base) if e]
         lines.append(
             f"| {algo} | {', '.join(map(str, seeds))} "
-            f"| {cell([e['normalized_score'] for e in pre if e])} | {cell(first)} "
+            f"| {cell([e['normalized_score'] for e in pre if e])} | "
+            + (f"{cell(zero)} | " if shift else "")
+            + f"{cell(first)} "
             f"| {cell([e['normalized_score'] for e in got])} "
             f"| {rate(got, 'success_rate')} | {rate(got, 'crash_rate')} "
             f"| {cell(base_first)} | {cell(base_end)} |"
         )
     lines.append("")
     if missing_scratch:
-        lines += _to_run("From scratch still to run", missing_scratch, folder, "--arms scratch ")
+        lines += _to_run(
+            "From scratch still to run", missing_scratch, folder, "--arms scratch ", target=target
+        )
     if missing:
-        lines += _to_run("Still to run", missing, folder, note=" (finished runs in the folder are reused)")
+        lines += _to_run(
+            "Still to run", missing, folder, note=" (finished runs in the folder are reused)", target=target
+        )
     return lines
 
 
 def _to_run(
-    title: str, missing: dict[str, list[int]], folder: Path, arms: str = "", note: str = ""
+    title: str,
+    missing: dict[str, list[int]],
+    folder: Path,
+    arms: str = "",
+    *,
+    note: str = "",
+    target: str = DEFAULT_TARGET,
 ) -> list[str]:
-    """The page's lines that name the seeds a side of the study still needs, and the commands."""
+    """The page's lines that name the seeds a side of the study still needs, and the commands
+    (training into ``runs/<the folder's name>``)."""
     todo = ", ".join(f"{algo} seeds {', '.join(map(str, s))}" for algo, s in missing.items())
     needed = ",".join(map(str, sorted({s for v in missing.values() for s in v})))
+    aim = "" if target == DEFAULT_TARGET else f"--target {target} "
+    out = f"runs/{folder.name}"
     return [
         f"{title}: {todo}{note}:",
         "",
         "```",
-        f"droneoffline transfer {arms}--algos {','.join(missing)} --seeds {needed} --out runs/transfer",
-        f"droneoffline keep runs/transfer --into {folder}",
+        f"droneoffline transfer {arms}{aim}--algos {','.join(missing)} --seeds {needed} --out {out}",
+        f"droneoffline keep {out} --into {folder}",
         "```",
         "",
     ]

@@ -34,12 +34,13 @@ def test_the_results_page_is_the_report_of_the_committed_runs(
     monkeypatch.chdir(REPO)  # the page names the runs by their paths in the repository
     # every committed run that records its data trained on the content the suite records now
     monkeypatch.setattr(plots, "suite_checksums", the_suites_checksums)
-    transfer = Path("benchmarks/transfer")  # as `make results-page` passes it, once it exists
+    # as `make results-page` passes them: each transfer study that exists
+    transfer = tuple(sorted(p for p in Path("benchmarks").glob("transfer*") if p.is_dir()))
     made = write_report(
         Path("benchmarks/cpu"),
         tmp_path / "results.md",
         evaluation=20,
-        transfer=transfer if transfer.is_dir() else None,
+        transfer=transfer,
         table=Path("benchmarks/table.toml"),
         sections=((Path("benchmarks/long"), Path("benchmarks/table-long.toml")),),
         timing=Path("benchmarks/budget"),

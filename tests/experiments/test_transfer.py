@@ -124,7 +124,8 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
     ends = np.array([e["normalized_score"] for e in base])
     assert row.rstrip(" |").split(" | ")[-1] == f"{ends.mean():.1f} +- {ends.std():.1f}"
     assert "Still to run: cql seeds 2, adv-cql seeds 2" in text
-    assert "droneoffline transfer --algos cql,adv-cql --seeds 2 --out runs/transfer" in text
+    # the commands train into runs/<the kept folder's name>, and keep into it
+    assert "droneoffline transfer --algos cql,adv-cql --seeds 2 --out runs/kept" in text
     assert (page.parent / "figures" / "transfer_policy_loss.png").stat().st_size > 5000
     missing = runner.invoke(
         app, ["report", str(runs), "--out", str(page), "--transfer", str(tmp_path / "no")]
@@ -159,3 +160,57 @@ def test_the_from_scratch_arm_runs_alone_and_a_folder_without_it_says_what_to_ru
     assert "pretrain/cql/seed-0" not in alone.output  # the transfer runs are not even looked at
     made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(out)])
     assert made.exit_code == 0 and "From scratch still to run" not in page.read_text()
+
+
+def test_transfer_to_data_of_a_scenario_flies_the_pretrained_model_there_zero_shot(tmp_path: Path) -> None:
+    from droneoffline.data import resolve  # noqa: PLC0415
+
+    make_dataset("hover-expert-v0", episodes=2)
+    collect = [
+        "collect",
+        "--task",
+        "hover",
+        "--episodes",
+        "2",
+        "--workers",
+        "1",
+        "--scenario",
+        "offset-payload",
+    ]
+    made = runner.invoke(app, [*collect, "--dataset-id", "hover-offset-payload-expert-v0"])
+    assert made.exit_code == 0, made.output
+    target = resolve("local/hover-offset-payload-expert-v0").alias
+    out = tmp_path / "transfer-offset-payload"
+    args = ["transfer", "--target", target, "--algos", "cql", "--seeds", "0", "--out", str(out)]
+    args += ["--pretrain-steps", "4", "--steps", "4", "--eval-every", "2", "--final-episodes", "2"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "pretrain/cql/seed-0: zero-shot in offset-payload, normalised score" in result.output
+    saved = json.loads((out / "pretrain" / "cql" / "seed-0" / "evaluations.json").read_text())
+    zero = [e for e in saved if e.get("scenario") == "offset-payload"]
+    own = [e for e in saved if "scenario" not in e]
+    assert len(zero) == 1 and len(own) == 1 and zero[0]["mean_return"] != own[0]["mean_return"]
+    fine = json.loads((out / "finetune" / "cql" / "seed-0" / "config.json").read_text())
+    assert fine["scenario"] == "offset-payload"  # its evaluations fly in the target's scenario
+    again = runner.invoke(app, args)  # the zero-shot evaluation is not made twice
+    assert again.exit_code == 0 and "zero-shot" not in again.output
+    assert len(json.loads((out / "pretrain" / "cql" / "seed-0" / "evaluations.json").read_text())) == 2
+
+    runs = tmp_path / "runs"
+    (runs / "x").mkdir(parents=True)
+    for stage in ("pretrain", "finetune"):
+        src = out / stage / "cql" / "seed-0"
+        dst = runs / "x" / stage
+        dst.mkdir()
+        for f in src.iterdir():
+            if f.is_file():
+                (dst / f.name).write_bytes(f.read_bytes())
+    page = tmp_path / "page" / "results.md"
+    report = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(out)])
+    assert report.exit_code == 0, report.output
+    text = page.read_text()
+    assert f"## Transfer to {target}" in text and "| pre-trained, zero-shot |" in text
+    figure = f"transfer_policy_loss_{target.replace('/', '-')}"
+    assert f"![{figure}](figures/{figure}.png)" in text
+    command = f"droneoffline transfer --target {target} --algos cql,adv-cql --seeds 0,1,2"
+    assert f"{command} --out runs/transfer-offset-payload" in text
