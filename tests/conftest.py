@@ -30,6 +30,20 @@ def make_dataset(
     return alias
 
 
+def collect_shifted(dataset_id: str, scenario: str = "offset-payload", episodes: int = 2) -> str:
+    """``droneoffline collect`` of hover PID episodes flown in ``scenario`` into a local
+    dataset; its alias (``local/<dataset_id>``)."""
+    from typer.testing import CliRunner  # noqa: PLC0415
+
+    from droneoffline.cli import app  # noqa: PLC0415
+    from droneoffline.data import resolve  # noqa: PLC0415
+
+    args = ["collect", "--task", "hover", "--episodes", str(episodes), "--workers", "1"]
+    made = CliRunner().invoke(app, [*args, "--scenario", scenario, "--dataset-id", dataset_id])
+    assert made.exit_code == 0, made.output
+    return resolve(f"local/{dataset_id}").alias
+
+
 @pytest.fixture(autouse=True)
 def fixture_data_are_not_the_suites(monkeypatch: pytest.MonkeyPatch) -> None:
     """The tests' small datasets take suite ids (hover-expert-v0) without the suite's content:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from conftest import make_dataset
+from conftest import collect_shifted, make_dataset
 from typer.testing import CliRunner
 
 from droneoffline.algos.registry import FINAL_EPISODES
@@ -99,24 +99,10 @@ def test_a_sweep_records_the_scenarios_before_a_run_counts_as_finished(tmp_path:
 
 
 def test_a_run_on_data_flown_in_a_scenario_is_evaluated_and_aggregates_in_it(tmp_path: Path) -> None:
-    from droneoffline.data import resolve  # noqa: PLC0415
     from droneoffline.evaluate import evaluate_algo, evaluate_run  # noqa: PLC0415
     from droneoffline.runs import load_run  # noqa: PLC0415
 
-    collect = [
-        "collect",
-        "--task",
-        "hover",
-        "--episodes",
-        "3",
-        "--workers",
-        "1",
-        "--scenario",
-        "offset-payload",
-    ]
-    made = runner.invoke(app, [*collect, "--dataset-id", "hover-shifted-v0"])
-    assert made.exit_code == 0, made.output
-    dataset = resolve("local/hover-shifted-v0").alias
+    dataset = collect_shifted("hover-shifted-v0", episodes=3)
     run = tmp_path / "bc"
     train(RunConfig.resolve("bc", dataset, steps=10, eval_every=10, eval_episodes=1, seed=0), run)
     cfg, algo = load_run(run)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import d3rlpy
 import numpy as np
-from conftest import make_dataset
+from conftest import collect_shifted, make_dataset
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
@@ -163,23 +163,9 @@ def test_the_from_scratch_arm_runs_alone_and_a_folder_without_it_says_what_to_ru
 
 
 def test_transfer_to_data_of_a_scenario_flies_the_pretrained_model_there_zero_shot(tmp_path: Path) -> None:
-    from droneoffline.data import resolve  # noqa: PLC0415
 
     make_dataset("hover-expert-v0", episodes=2)
-    collect = [
-        "collect",
-        "--task",
-        "hover",
-        "--episodes",
-        "2",
-        "--workers",
-        "1",
-        "--scenario",
-        "offset-payload",
-    ]
-    made = runner.invoke(app, [*collect, "--dataset-id", "hover-offset-payload-expert-v0"])
-    assert made.exit_code == 0, made.output
-    target = resolve("local/hover-offset-payload-expert-v0").alias
+    target = collect_shifted("hover-offset-payload-expert-v0", episodes=2)
     out = tmp_path / "transfer-offset-payload"
     args = ["transfer", "--target", target, "--algos", "cql", "--seeds", "0", "--out", str(out)]
     args += ["--pretrain-steps", "4", "--steps", "4", "--eval-every", "2", "--final-episodes", "2"]
