@@ -2,8 +2,12 @@
 
 A note quotes committed results between markers that ``make results-page`` fills again: a
 ``<!-- cells: DATASETS ALGOS -->`` block (each cell's seeds, mean, std and range, from the
-default-settings cpu runs) or a ``<!-- card figures: DATASETS -->`` block (each dataset's own
-score beside BC's and 10%-BC's, from its card). Tests hold the committed notes to them.
+default-settings cpu runs), a ``<!-- paired: DATASETS ALGOS minus BASELINE -->`` block (each
+algorithm's final score minus the baseline's on the same seeds: the mean difference, the
+seeds' range or from 5 seeds a 95% interval, the seeds won; ``cql+aggregation`` names CQL
+aggregating as ADV-CQL does, a baseline ``bc,bc-10`` the better of the two on each seed) or a
+``<!-- card figures: DATASETS -->`` block (each dataset's own score beside BC's and 10%-BC's,
+from its card). Tests hold the committed notes to them.
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ from droneoffline.experiments.plots import (
     split_finished,
     use_saved_evaluations,
 )
-from droneoffline.experiments.stats import spread
+from droneoffline.experiments.stats import paired_spread, spread
+from droneoffline.experiments.table import Column, column_of, dataset_alias
 from droneoffline.files import write_text
 
 
@@ -93,6 +98,81 @@ def fill_cells(text: str, runs: list[Run]) -> str:
     )
 
 
+PAIRED_BEGIN = re.compile(
+    r"<!-- paired: (?P<datasets>[a-z0-9_,-]+) (?P<algos>[a-z0-9+,-]+) minus (?P<baseline>[a-z0-9+,-]+) -->"
+)
+PAIRED_END = "<!-- end of paired -->"
+_AGGREGATING = "+aggregation"
+
+
+def _column(token: str) -> Column:
+    """``cql`` or ``cql+aggregation`` as a table column."""
+    if token.endswith(_AGGREGATING):
+        return Column(token.removesuffix(_AGGREGATING), aggregate=True)
+    return Column(token)
+
+
+def cpu_cells(runs_dir: Path, evaluation: int | None = None) -> dict[tuple[str, Column], dict[int, float]]:
+    """Each (dataset, column) of the finished cpu runs of the preset's length: its final score
+    by seed (the saved ``evaluation``-episode evaluations, where given)."""
+    runs, _ = split_finished(find_runs(runs_dir))
+    cpu = run_preset("cpu")
+    runs = [
+        r
+        for r in runs
+        if (r.settings.get("preset"), r.settings.get("steps")) == ("cpu", cpu.steps_for(r.task))
+    ]
+    cells: dict[tuple[str, Column], dict[int, float]] = {}
+    for r in runs:
+        column, alias = column_of(r, "cpu"), dataset_alias(r.dataset)
+        if column is None or alias is None:
+            continue
+        if evaluation is not None:
+            use_saved_evaluations([r], evaluation)
+        cells.setdefault((alias, column), {})[r.seed] = r.final_score
+    return cells
+
+
+def paired_block(
+    cells: dict[tuple[str, Column], dict[int, float]], datasets: list[str], algos: list[str], baseline: str
+) -> str:
+    """Each algorithm minus ``baseline`` (the better of its algorithms on each seed) on the seeds
+    both ran, per dataset: the mean difference, its range or interval, the seeds won."""
+    base_columns = [_column(b) for b in baseline.split(",")]
+    lines = [
+        f"| dataset | algorithm | seeds | minus {baseline.replace(',', ' or ')} | range, or 95% CI | wins |",
+        "|---|---|---|---|---|---|",
+    ]
+    for dataset in datasets:
+        bases = [cells.get((dataset, c), {}) for c in base_columns]
+        best = {s: max(b[s] for b in bases) for s in set.intersection(*(set(b) for b in bases))}
+        for token in algos:
+            mine = cells.get((dataset, _column(token)), {})
+            seeds = sorted(set(mine) & set(best))
+            if not seeds:
+                lines.append(f"| {dataset} | {token} | 0 | no seed of both committed | | |")
+                continue
+            paired = paired_spread(np.array([mine[s] - best[s] for s in seeds]))
+            lines.append(
+                f"| {dataset} | {token} | {paired.n} | {paired.mean:+.1f} | {paired.interval_text()} "
+                f"| {paired.wins}/{paired.n} |"
+            )
+    return "\n".join(lines)
+
+
+def fill_paired(text: str, cells: dict[tuple[str, Column], dict[int, float]]) -> str:
+    """``text`` with every block of paired differences made again from ``cells``."""
+    return _fill(
+        text,
+        "paired",
+        PAIRED_BEGIN,
+        PAIRED_END,
+        lambda m: paired_block(
+            cells, m.group("datasets").split(","), m.group("algos").split(","), m.group("baseline")
+        ),
+    )
+
+
 CARDS_BEGIN = re.compile(r"<!-- card figures: (?P<datasets>[a-z0-9_,-]+) -->")
 CARDS_END = "<!-- end of card figures -->"
 _CARD_SCORE = re.compile(r"^\| Normalised score \| (?P<score>-?[0-9.]+) \|$", re.M)
@@ -134,10 +214,14 @@ def write_note_cells(
     """Make every block of committed cells in the notes under ``notes`` again (and, with
     ``recipes_dir``, every block of card figures); the notes changed."""
     runs = plain_cpu_runs(runs_dir, tuple(registry_names()), evaluation)
+    cells: dict[tuple[str, Column], dict[int, float]] | None = None
     changed = []
     for note in sorted(notes.glob("*.md")):
         text = note.read_text(encoding="utf-8")
         made = fill_cells(text, runs)
+        if PAIRED_BEGIN.search(made):
+            cells = cpu_cells(runs_dir, evaluation) if cells is None else cells
+            made = fill_paired(made, cells)
         if recipes_dir is not None:
             made = fill_card_figures(made, recipes_dir)
         if made != text:

@@ -141,14 +141,17 @@ def _group_cells(k: int, group: Any, bad: Callable[[str], ResultsError]) -> list
     return cells
 
 
-def _alias(dataset: str) -> str | None:
+def dataset_alias(dataset: str) -> str | None:
+    """A run's dataset as its alias, or None for an online run's env."""
     try:
         return parse_dataset_id(dataset).alias
     except DroneOfflineError:
         return None  # an online run's env, not a dataset
 
 
-def _column_of(run: Run, preset: str) -> Column | None:
+def column_of(run: Run, preset: str) -> Column | None:
+    """The table column a run counts in: its algorithm with its defaults, or an aggregating
+    BC or CQL that aggregates as ADV-CQL does; None for any other settings."""
     if is_plain(run):
         return Column(run.algo)
     if run.algo not in AGGREGATING:
@@ -172,7 +175,7 @@ def coverage(plan: TablePlan, runs: list[Run]) -> dict[tuple[str, Column], list[
         steps = plan.steps if plan.steps is not None else preset.steps_for(run.task)
         if run.settings.get("steps") != steps:
             continue
-        column, alias = _column_of(run, plan.preset), _alias(run.dataset)
+        column, alias = column_of(run, plan.preset), dataset_alias(run.dataset)
         if column is not None and alias is not None and (alias, column) in found:
             found[(alias, column)].append(run)
     return found

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -151,6 +152,16 @@ def test_every_committed_offline_run_records_the_content_hash_it_trained_on() ->
     assert not stale, f"{len(stale)} runs trained on content the suite no longer records, e.g. {stale[:3]}"
 
 
+def _blocks_hold(begin: re.Pattern[str], fill: Callable[[str], str]) -> int:
+    """How many blocks of ``begin`` the committed notes hold; each note as ``fill`` makes it again."""
+    blocks = 0
+    for note in sorted((REPO / "docs" / "notes").glob("*.md")):
+        text = note.read_text()
+        blocks += len(begin.findall(text))
+        assert fill(text) == text, f"run `make results-page` and commit {note.name}"
+    return blocks
+
+
 def test_the_cells_the_notes_quote_are_the_committed_runs(monkeypatch: pytest.MonkeyPatch) -> None:
     from droneoffline.algos.registry import names  # noqa: PLC0415
     from droneoffline.experiments.note_blocks import CELLS_BEGIN, fill_cells, plain_cpu_runs  # noqa: PLC0415
@@ -158,23 +169,46 @@ def test_the_cells_the_notes_quote_are_the_committed_runs(monkeypatch: pytest.Mo
     monkeypatch.chdir(REPO)
     monkeypatch.setattr(plots, "suite_checksums", the_suites_checksums)
     runs = plain_cpu_runs(Path("benchmarks/cpu"), tuple(names()), 20)
-    blocks = 0
-    for note in sorted((REPO / "docs" / "notes").glob("*.md")):
-        text = note.read_text()
-        blocks += len(CELLS_BEGIN.findall(text))
-        assert fill_cells(text, runs) == text, f"run `make results-page` and commit {note.name}"
-    assert blocks >= 1
+    assert _blocks_hold(CELLS_BEGIN, lambda text: fill_cells(text, runs)) >= 1
+
+
+def test_the_paired_differences_the_notes_quote_are_the_committed_runs(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from droneoffline.experiments.note_blocks import PAIRED_BEGIN, cpu_cells, fill_paired  # noqa: PLC0415
+
+    monkeypatch.chdir(REPO)
+    monkeypatch.setattr(plots, "suite_checksums", the_suites_checksums)
+    cells = cpu_cells(Path("benchmarks/cpu"), 20)
+    assert _blocks_hold(PAIRED_BEGIN, lambda text: fill_paired(text, cells)) >= 5
+
+
+def test_a_paired_block_pairs_by_seed_with_the_better_baseline_on_each() -> None:
+    from droneoffline.experiments.note_blocks import fill_paired  # noqa: PLC0415
+    from droneoffline.experiments.table import Column  # noqa: PLC0415
+
+    d = "hover-expert-v0"
+    cells = {
+        (d, Column("bc")): {0: 50.0, 1: 60.0, 2: 70.0},
+        (d, Column("bc-10")): {0: 55.0, 1: 40.0},  # seed 2 not run: left out against both
+        (d, Column("cql")): {0: 58.0, 1: 66.0, 2: 80.0},
+        (d, Column("cql", aggregate=True)): {0: 45.0},
+    }
+
+    def block(algos: str, base: str) -> str:
+        return fill_paired(f"<!-- paired: {d} {algos} minus {base} -->\nold\n<!-- end of paired -->", cells)
+
+    assert f"| {d} | cql | 3 | +8.0 | range [+6.0, +10.0] | 3/3 |" in block("cql", "bc")
+    best = block("cql,cql+aggregation", "bc,bc-10")
+    assert f"| {d} | cql | 2 | +4.5 | range [+3.0, +6.0] | 2/2 |" in best  # 58-55, 66-60
+    assert f"| {d} | cql+aggregation | 1 | -10.0 | range [-10.0, -10.0] | 0/1 |" in best
+    assert "old" not in best and f"| {d} | iql | 0 | no seed of both committed | | |" in block("iql", "bc")
 
 
 def test_the_card_figures_the_notes_quote_are_the_committed_cards() -> None:
     from droneoffline.experiments.note_blocks import CARDS_BEGIN, fill_card_figures  # noqa: PLC0415
 
-    blocks = 0
-    for note in sorted((REPO / "docs" / "notes").glob("*.md")):
-        text = note.read_text()
-        blocks += len(CARDS_BEGIN.findall(text))
-        assert fill_card_figures(text, REPO / "datasets") == text, f"run `make results-page`: {note.name}"
-    assert blocks >= 3
+    assert _blocks_hold(CARDS_BEGIN, lambda text: fill_card_figures(text, REPO / "datasets")) >= 3
     made = fill_card_figures(
         "<!-- card figures: hover-noisy-expert-v1,hover-nowhere-v9 -->\nold\n<!-- end of card figures -->",
         REPO / "datasets",
