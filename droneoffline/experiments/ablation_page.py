@@ -26,7 +26,16 @@ from droneoffline.files import replace_between
 
 BEGIN = "<!-- advice ablation: made by `make results-page` from benchmarks/cpu; do not edit -->"
 END = "<!-- end of advice ablation -->"
-DATASETS = ("hover-medium-replay-v0", "flythrugate-medium-replay-v0", "hover-medium-v1")
+DATASETS = ("hover-medium-replay-v0", "flythrugate-medium-replay-v0", "hover-noisy-expert-v1")
+
+
+def _folders(dataset: str) -> list[str]:
+    """Where a dataset's runs are kept: under its id, or an id it had before a rename (the
+    ablation's hover-noisy-expert-v1 runs were swept as hover-medium-v1)."""
+    from droneoffline.data.ids import parse_dataset_id  # noqa: PLC0415  (the recipes, only here)
+    from droneoffline.data.suite.recipes import predecessors  # noqa: PLC0415  (the same)
+
+    return [dataset, *(old.alias for old in predecessors(parse_dataset_id(dataset)))]
 SEEDS = (0, 1, 2)
 EPISODES = 20
 #: differences in the mean over the datasets below this many points are ties
@@ -70,10 +79,11 @@ def cells(cpu: Path) -> dict[tuple[str, str], list[tuple[int, float, float | Non
     for v in VARIANTS:
         for dataset in DATASETS:
             for seed in SEEDS:
-                run = cpu / v.folder / dataset / v.algo / f"seed-{seed}"
-                cfg = run / "config.json"
-                if not cfg.is_file():
+                kept = [cpu / v.folder / f / v.algo / f"seed-{seed}" for f in _folders(dataset)]
+                run = next((r for r in kept if (r / "config.json").is_file()), None)
+                if run is None:
                     continue
+                cfg = run / "config.json"
                 steps = int(json.loads(cfg.read_text())["steps"])
                 final = final_evaluation(run, steps, EPISODES)
                 if final is not None:
