@@ -162,8 +162,7 @@ def _write_report(
         ]
     else:
         lines += ["## Results", "", *compact_section(runs, None, source)]
-    rows = results_table(runs)
-    lines += cell_lines(rows, source)
+    lines += preset_cells(runs, source)
     lines += ["", *robustness_section(runs, evaluation or FINAL_EPISODES)]
     lines += _paired_section(
         paired_table(runs, "bc"),
@@ -269,6 +268,26 @@ def cell_lines(rows: list[dict[str, Any]], source: str, heading: str = "### Ever
         lines += [
             "Runs of one dataset and algorithm that differ in their settings are kept apart: the "
             "settings column names what differs (e.g. BC with aggregation beside plain BC).",
+        ]
+    return lines
+
+
+def preset_cells(runs: list[Run], source: str) -> list[str]:
+    """The every-cell table; runs of more than one preset get one each, said so above them."""
+    by_preset: dict[str, list[Run]] = {}
+    for r in runs:
+        by_preset.setdefault(str(r.settings.get("preset", "cpu")), []).append(r)
+    if len(by_preset) == 1:
+        return cell_lines(results_table(runs), source)
+    lines = [
+        f"The runs are of {len(by_preset)} presets ({', '.join(sorted(by_preset))}): each has a table "
+        "of its own below, since a run's score depends on its preset's networks and length.",
+        "",
+    ]
+    for preset, members in sorted(by_preset.items()):
+        lines += [
+            *cell_lines(results_table(members), source, heading=f"### Every cell: the {preset} preset"),
+            "",
         ]
     return lines
 

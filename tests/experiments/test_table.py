@@ -205,3 +205,20 @@ def test_each_dataset_is_swept_as_its_runs_so_far_were_evaluated(hover_expert: s
         "droneoffline sweep --datasets hover-medium-v0 --algos bc --seeds 0-2 --steps 4 "
         "--out runs/table --keep kept",
     ]
+
+
+def test_a_report_keeps_each_presets_runs_in_a_table_of_its_own(hover_expert: str, tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    short = dict(steps=4, eval_every=2, eval_episodes=1)
+    for preset in ("cpu", "long"):
+        cfg = RunConfig.resolve("bc", hover_expert, seed=0, preset=preset, **short)  # type: ignore[arg-type]
+        train(cfg, runs / preset / "bc" / "seed-0")
+    page = tmp_path / "page" / "results.md"
+    made = runner.invoke(app, ["report", str(runs), "--out", str(page)])
+    assert made.exit_code == 0, made.output
+    text = page.read_text()
+    assert "The runs are of 2 presets (cpu, long): each has a table of its own below" in text
+    cpu, long = text.index("### Every cell: the cpu preset"), text.index("### Every cell: the long preset")
+    assert cpu < long
+    assert text[cpu:long].count(f"| {hover_expert} | bc |") == 1  # one row each, not one row of both
+    assert text[long:].count(f"| {hover_expert} | bc |") >= 1
