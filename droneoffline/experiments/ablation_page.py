@@ -36,6 +36,8 @@ def _folders(dataset: str) -> list[str]:
     from droneoffline.data.suite.recipes import predecessors  # noqa: PLC0415  (the same)
 
     return [dataset, *(old.alias for old in predecessors(parse_dataset_id(dataset)))]
+
+
 SEEDS = (0, 1, 2)
 EPISODES = 20
 #: differences in the mean over the datasets below this many points are ties
