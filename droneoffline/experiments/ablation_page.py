@@ -22,6 +22,7 @@ from droneoffline.algos.registry import FINAL_EPISODES
 from droneoffline.evaluate import final_evaluation
 from droneoffline.experiments.plots import ResultsError, find_runs, split_finished, use_saved_evaluations
 from droneoffline.experiments.report import robustness_section
+from droneoffline.experiments.stats import paired_spread
 from droneoffline.files import replace_between
 
 BEGIN = "<!-- advice ablation: made by `make results-page` from benchmarks/cpu; do not edit -->"
@@ -151,13 +152,51 @@ def ablation_lines(cpu: Path) -> list[str]:
     return lines
 
 
+BASELINE = "CQL with aggregation (no advice)"
+
+
+def paired_lines(cpu: Path) -> list[str]:
+    """Each ADV-CQL variant minus CQL with aggregation on the same seeds: what the advice adds
+    to the aggregated episodes, which both have."""
+    found = cells(cpu)
+    lines = [
+        "### The advice's own effect",
+        "",
+        "Each variant's final score minus CQL with aggregation's on the same seed (the aggregated "
+        "teacher episodes are in both, so the difference is what the advice and the teacher in the "
+        "conservative term add): the mean difference, the seeds' range (below 5 seeds no interval "
+        "is more than that), and the seeds on which the variant scored higher.",
+        "",
+        "| variant | " + " | ".join(DATASETS) + " | mean over the datasets |",
+        "|---|" + "---:|" * (len(DATASETS) + 1),
+    ]
+    for v in VARIANTS:
+        if v.name == BASELINE:
+            continue
+        row, means = [], []
+        for dataset in DATASETS:
+            mine = {seed: score for seed, score, _ in found.get((v.name, dataset), [])}
+            base = {seed: score for seed, score, _ in found.get((BASELINE, dataset), [])}
+            seeds = sorted(set(mine) & set(base))
+            if not seeds:
+                row.append("")
+                continue
+            d = paired_spread(np.array([mine[s] - base[s] for s in seeds]))
+            row.append(f"{d.mean:+.1f} {d.interval_text()} {d.wins}/{d.n}")
+            if d.n == len(SEEDS):
+                means.append(d.mean)
+        mean = f"{np.mean(means):+.1f}" if len(means) == len(DATASETS) else "(incomplete)"
+        lines.append(f"| {v.name} | " + " | ".join(row) + f" | {mean} |")
+    return lines
+
+
 def write_ablation_note(note: Path, cpu: Path) -> bool:
     """Make the table between the note's markers again; whether the note changed."""
     if not note.is_file() or BEGIN not in note.read_text():
         return False
     if END not in note.read_text():
         raise ResultsError(f"{note}: its ablation table has no {END}")
-    body = "\n".join([*ablation_lines(cpu), "", *robustness_lines(cpu)]).rstrip()
+    body = "\n".join([*ablation_lines(cpu), "", *paired_lines(cpu), "", *robustness_lines(cpu)]).rstrip()
     return replace_between(note, BEGIN, END, body)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from droneoffline.experiments.budget import (
     PEAKED,
@@ -131,3 +132,30 @@ def test_the_ablation_criterion_takes_the_best_mean_and_gives_ties_to_the_simple
     assert pick({state: 50.0, marginal: 50.0 + 2 * TIE}) == marginal
     assert pick({state: 50.0, cql: 90.0}) == state  # CQL with aggregation is a reference, not a default
     assert pick({}) is None
+
+
+def test_the_ablation_pairs_each_variant_with_cql_aggregating(monkeypatch: pytest.MonkeyPatch) -> None:
+    from droneoffline.experiments import ablation_page  # noqa: PLC0415
+
+    state, marginal = ablation_page.VARIANTS[0].name, ablation_page.VARIANTS[1].name
+    a, b, c = ablation_page.DATASETS
+    found = {
+        (ablation_page.BASELINE, a): [(0, 10.0, None), (1, 20.0, None), (2, 30.0, None)],
+        (ablation_page.BASELINE, b): [(0, 50.0, None), (1, 50.0, None), (2, 50.0, None)],
+        (ablation_page.BASELINE, c): [(0, 80.0, None), (2, 80.0, None)],
+        # the seeds come in another order: the pairing is by seed, not by position
+        (state, a): [(2, 31.0, -0.5), (0, 14.0, -0.5), (1, 18.0, -0.5)],
+        (state, b): [(0, 40.0, -0.5), (1, 60.0, -0.5), (2, 50.0, -0.5)],
+        (state, c): [(0, 81.0, -0.5), (1, 99.0, -0.5), (2, 82.0, -0.5)],
+        (marginal, a): [(0, 12.0, 0.5)],
+    }
+    monkeypatch.setattr(ablation_page, "cells", lambda cpu: found)
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in ablation_page.paired_lines(Path("unused"))}
+    # a: +4, -2, +1 -> mean +1.0, range [-2, +4], 2 of 3 won; b: -10, +10, 0 -> 0.0, 1 of 3;
+    # c: seed 1 has no baseline, so 2 seeds: +1, +2
+    assert rows[state] == (
+        f"| {state} | +1.0 range [-2.0, +4.0] 2/3 | +0.0 range [-10.0, +10.0] 1/3 "
+        "| +1.5 range [+1.0, +2.0] 2/2 | (incomplete) |"
+    )
+    assert rows[marginal].startswith(f"| {marginal} | +2.0 range [+2.0, +2.0] 1/1 |  |  |")
+    assert ablation_page.BASELINE not in rows
