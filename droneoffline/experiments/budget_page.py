@@ -38,13 +38,15 @@ def budget_lines(runs: list[Run], final_episodes: int) -> list[str]:
     lines = [
         f"Each run: the plateau rule on its whole curve, where it plateaued (the first "
         f"evaluation from which the rule holds at every later one), its score at the cpu "
-        f"preset's {CPU_STEPS:,} updates (gate: {2 * CPU_STEPS:,}), its best evaluation, and "
-        f"its final model's score on {final_episodes} episodes (the protocol's score). "
-        "Evaluations: 10 episodes each.",
+        f"preset's {CPU_STEPS:,} updates (gate: {2 * CPU_STEPS:,}), its best evaluation, "
+        f"its final model's score on {final_episodes} episodes (the protocol's score), and the "
+        "run's wall time (metrics.csv's last `seconds`: the training and its evaluations, on one "
+        "core of the 2-core development machine with the other core training too). Evaluations: "
+        "10 episodes each.",
         "",
         "| dataset | algo | seed | updates | verdict | plateau at | settled at | at cpu budget | best (at) "
-        "| final |",
-        "|---|---|---:|---:|---|---:|---:|---:|---:|---:|",
+        "| final | wall time |",
+        "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in sorted(runs, key=lambda r: (r.dataset, r.algo, r.seed)):
         read = verdict(r.steps, r.scores)
@@ -57,7 +59,7 @@ def budget_lines(runs: list[Run], final_episodes: int) -> list[str]:
             + (f"{at:,}" if at is not None else "never")
             + f" | {'rising' if settled is None else f'{settled:,}'}"
             + f" | {'' if cpu is None else f'{cpu:.1f}'} | {r.scores[best]:.1f} ({int(r.steps[best]):,})"
-            + f" | {r.final_score:.1f} |"
+            + f" | {r.final_score:.1f} | {r.seconds / 60:.0f} min |"
         )
     study = study_of(runs)
     lines += [
