@@ -293,6 +293,11 @@ def report(
 
             if write_ablation_note(notes_into / "advice-ablation.md", runs_dir):
                 notes.append(notes_into / "advice-ablation.md")
+            from droneoffline.experiments.sac_page import write_sac_note  # noqa: PLC0415  (the same)
+            from droneoffline.teachers import SHIPPED_DIR  # noqa: PLC0415  (the same)
+
+            if write_sac_note(notes_into / "sac-teachers.md", SHIPPED_DIR, runs_dir / "sac"):
+                notes.append(notes_into / "sac-teachers.md")
         if budget is not None:
             from droneoffline.experiments.budget_page import write_budget_note  # noqa: PLC0415  (the same)
 

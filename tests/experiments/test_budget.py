@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -159,3 +160,26 @@ def test_the_ablation_pairs_each_variant_with_cql_aggregating(monkeypatch: pytes
     )
     assert rows[marginal].startswith(f"| {marginal} | +2.0 range [+2.0, +2.0] 1/1 |  |  |")
     assert ablation_page.BASELINE not in rows
+
+
+def test_the_sac_teachers_note_is_made_again_from_the_shipped_records(tmp_path: Path) -> None:
+    import shutil  # noqa: PLC0415
+
+    from droneoffline.experiments import sac_page  # noqa: PLC0415
+    from droneoffline.teachers import SHIPPED_DIR  # noqa: PLC0415
+
+    root = Path(__file__).resolve().parents[2]
+    committed = root / "docs" / "notes" / "sac-teachers.md"
+    note = tmp_path / "sac-teachers.md"
+    shutil.copy(committed, note)
+    sac_page.write_sac_note(note, SHIPPED_DIR, root / "benchmarks" / "cpu" / "sac")
+    assert note.read_text() == committed.read_text(), "run `make results-page` and commit the note"
+    # a shipped record's figure that changes reaches the table
+    shipped = tmp_path / "shipped"
+    shutil.copytree(SHIPPED_DIR, shipped, ignore=shutil.ignore_patterns("*.pt"))
+    record = json.loads((shipped / "hover.json").read_text())
+    record["final"]["normalized_score"] = 12.34
+    (shipped / "hover.json").write_text(json.dumps(record))
+    assert sac_page.write_sac_note(note, shipped, root / "benchmarks" / "cpu" / "sac")
+    row = "| `sac:hover` | paper's (temperature fixed at 0.001) | 71.5 min | 12.3, 15% success"
+    assert row in note.read_text()
