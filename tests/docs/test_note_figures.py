@@ -162,3 +162,110 @@ def test_the_sac_note_quotes_the_learned_temperature_and_its_gain() -> None:
         f"(hover {final('hover-learned') - final('hover'):+.1f}, zigzag "
         f"{final('zigzag-learned') - final('zigzag'):+.1f} normalised",
     )
+
+
+def _card(dataset: str) -> dict[str, str]:
+    """The rows of a dataset card's table (``datasets/<dataset>.md``), by their label."""
+    rows = {}
+    for line in (ROOT / "datasets" / f"{dataset}.md").read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 2 and cells[0]:
+            rows[cells[0]] = cells[1]
+    return rows
+
+
+def _checkpoints(run: str) -> dict[int, dict]:
+    path = ROOT / "benchmarks" / "cpu" / "sac" / run / "seed-0" / "checkpoints.json"
+    return {int(c["step"]): c for c in json.loads(path.read_text())}
+
+
+def _last_temps(datasets: tuple[str, ...]) -> list[float]:
+    """The last ``temp`` of every committed CQL run of the datasets."""
+    temps = []
+    for metrics in sorted(
+        m for d in datasets for m in (ROOT / "benchmarks" / "cpu" / d).glob("cql/seed-*/metrics.csv")
+    ):
+        with metrics.open() as f:
+            temps.append(float([r for r in csv.DictReader(f) if r.get("temp")][-1]["temp"]))
+    return temps
+
+
+def _data_row(c: dict[str, str]) -> str:
+    """The note's data-table columns after the cut: transitions, episodes, mean length, crashes, score."""
+    cols = ("Steps (transitions)", "Episodes", "Mean episode length", "Crash rate", "Normalised score")
+    return "| " + " | ".join(c[k] for k in cols) + " |"
+
+
+def test_the_medium_replay_check_quotes_its_buffers_cards() -> None:
+    hover, zigzag = _card("hover-medium-replay-v0"), _card("zigzag-medium-replay-v0")
+    phrases = [
+        f"hover {hover['Crash rate']} of {hover['Episodes']} episodes, zigzag {zigzag['Crash rate']} of "
+        f"{zigzag['Episodes']}; the data score {hover['Normalised score']} and {zigzag['Normalised score']}",
+    ]
+    for dataset in ("hover-medium-replay-v0", "hover-medium-replay-v1", "zigzag-medium-replay-v1"):
+        phrases.append(_data_row(_card(dataset)))
+    learned = {
+        "hover": _checkpoints("hover-learned-temperature"),
+        "zigzag": _checkpoints("zigzag-learned-temperature"),
+    }
+    for task, cut in (("hover", 40_000), ("zigzag", 46_000)):
+        c = _card(f"{task}-medium-replay-v2")
+        assert c["Steps (transitions)"] == f"{cut:,}"
+        phrases.append(
+            f"| {task}-medium-replay-v2 | step {cut:,} ({learned[task][cut]['normalized_score']:.1f}) "
+            + _data_row(c)
+        )
+    crashes = sorted(
+        float(_card(d)["Crash rate"].rstrip("%"))
+        for d in (
+            "hover-medium-replay-v0",
+            "zigzag-medium-replay-v0",
+            "hover-medium-replay-v2",
+            "zigzag-medium-replay-v2",
+        )
+    )
+    phrases.append(f"buffers are {crashes[0]:.1f}-{crashes[-1]:.1f}% crashes")
+    _says("medium-replay-check.md", *phrases)
+
+
+def test_the_medium_replay_check_quotes_the_checkpoints_and_the_runs() -> None:
+    sac = _checkpoints("hover")
+    at = {step: sac[step] for step in (52_000, 53_000, 54_000, 55_000)}
+    assert round(at[53_000]["crash_rate"] * at[53_000]["episodes"]) == 1  # "with one crash in 20 episodes"
+    assert at[52_000]["crash_rate"] == 1.0  # "crashed in all 20"
+    with (
+        ROOT / "benchmarks" / "cpu" / "zigzag-medium-replay-v0" / "iql" / "seed-1" / "metrics.csv"
+    ).open() as f:
+        iql = {int(r["step"]): float(r["normalized_score"]) for r in csv.DictReader(f)}
+    v0 = _last_temps(("hover-medium-replay-v0", "zigzag-medium-replay-v0"))
+    five = tuple(
+        f"{t}-medium-replay-{v}"
+        for t, v in (("hover", "v0"), ("hover", "v1"), ("hover", "v2"), ("zigzag", "v0"), ("zigzag", "v2"))
+    )
+    every = _last_temps(five)
+    assert len(v0) == 6 and len(every) == 15  # 3 seeds of hover v0 and zigzag v0; of the five datasets
+
+    def crash(algos: tuple[str, ...]) -> list[float]:
+        means = []
+        for task in ("hover", "zigzag"):
+            for algo in algos:
+                runs = sorted(
+                    (ROOT / "benchmarks" / "cpu" / f"{task}-medium-replay-v2" / algo).glob("seed-*")
+                )
+                finals = [json.loads((r / "evaluations.json").read_text())[0]["crash_rate"] for r in runs]
+                means.append(100 * sum(finals) / len(finals))
+        return sorted(means)
+
+    learners, baselines = crash(("cql", "iql", "td3+bc")), crash(("bc", "bc-10"))
+    _says(
+        "medium-replay-check.md",
+        f"step 53,000 scored {at[53_000]['normalized_score']:.1f} with one crash in 20 episodes",
+        f"(52,000: {at[52_000]['normalized_score']:.1f})",
+        f"in {at[54_000]['crash_rate']:.0%} and {at[55_000]['crash_rate']:.0%} (54,000: "
+        f"{at[54_000]['normalized_score']:.1f}; 55,000: {at[55_000]['normalized_score']:.1f})",
+        f"is still {min(v0):.2f}-{max(v0):.2f}",
+        f"zigzag seed 1: {iql[7000]:.1f} at 7,000 updates, {iql[8000]:.1f} at 8,000",
+        f"CQL's temperature ends at {min(every):.2f}-{max(every):.2f} in every CQL run of the five datasets",
+        f"crash in {learners[0]:.0f}-{learners[-1]:.0f}% of their 20 evaluation episodes, the baselines in "
+        f"{baselines[0]:.0f}-{baselines[-1]:.0f}%",
+    )
