@@ -269,3 +269,43 @@ def test_the_medium_replay_check_quotes_the_checkpoints_and_the_runs() -> None:
         f"crash in {learners[0]:.0f}-{learners[-1]:.0f}% of their 20 evaluation episodes, the baselines in "
         f"{baselines[0]:.0f}-{baselines[-1]:.0f}%",
     )
+
+
+def _timings(name: str) -> dict[str, str]:
+    """A committed timing script's output: one ``key value`` line a figure."""
+    found = {}
+    for line in (ROOT / "benchmarks" / "timings" / f"{name}.txt").read_text().splitlines():
+        words = line.split()
+        if not words:
+            continue
+        # keys are one word ("build 324 s") or two ("built bytes 1250000000")
+        key_len = 2 if len(words) >= 3 and not words[1][0].isdigit() else 1
+        found[" ".join(words[:key_len])] = " ".join(words[key_len:])
+    return found
+
+
+def test_the_getting_data_page_quotes_its_committed_timings() -> None:
+    t = _timings("getting-data")
+    page = " ".join((ROOT / "docs" / "getting-data.md").read_text().split())
+    built, archives = int(t["built datasets"]), int(t["archives"])
+    assert int(t["build matches"]) == built and int(t["verify matches"]) == archives  # "every one matched"
+    phrases = [
+        f"Measured on {t['date']} on the {t['cores']}-core development machine",
+        f"({built} datasets, {int(t['built bytes']) / 1e9:.2f} GB)",
+        f"({archives} archives, {int(t['release bytes']) / 1e6:.0f} MB)",
+        *(f"| {t[step]} |" for step in ("build", "release", "get", "verify", "get-one")),
+        f"Every one of the {built} built datasets matched its recorded content hash, and so did every one "
+        f"of the {archives} downloaded ones",
+    ]
+    missing = [p for p in phrases if p not in page]
+    assert not missing, (
+        f"docs/getting-data.md should say (from benchmarks/timings/getting-data.txt): {missing}"
+    )
+
+
+def test_the_test_suites_time_is_the_committed_measurement() -> None:
+    t = _timings("make-test")
+    seconds = int(t["wall"].split()[0])
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert f"(about {round(seconds / 60)} minutes on {t['cores']} cores)" in readme
+    _says("speed.md", f"{t['passed']} tests in {seconds} s on {t['date']}")
