@@ -309,3 +309,23 @@ def test_the_test_suites_time_is_the_committed_measurement() -> None:
     readme = " ".join((ROOT / "README.md").read_text().split())
     assert f"(about {round(seconds / 60)} minutes on {t['cores']} cores)" in readme
     _says("speed.md", f"{t['passed']} tests in {seconds} s on {t['date']}")
+
+
+@pytest.mark.slow
+def test_clipping_puts_the_share_the_docs_say_of_hovers_noisy_actions_on_a_bound() -> None:
+    """Built from its recipe (a few seconds): the share of hover-noisy-expert-v0's action
+    coordinates exactly on +-1, the reason its v1 truncates instead."""
+    import minari  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+    from typer.testing import CliRunner  # noqa: PLC0415
+
+    from droneoffline.cli import app  # noqa: PLC0415
+
+    built = CliRunner().invoke(app, ["datasets", "build", "hover-noisy-expert-v0", "--workers", "1"])
+    assert built.exit_code == 0, built.output
+    data = minari.load_dataset("droneoffline/hover/noisy-expert-v0")
+    actions = np.concatenate([ep.actions for ep in data.iterate_episodes()])
+    share = f"{np.mean(np.abs(actions) >= 1.0):.0%}"
+    _says("medium-data.md", f"{share} of hover-noisy-expert-v0's action coordinates")
+    versioning = " ".join((ROOT / "docs" / "versioning.md").read_text().split())
+    assert f"clipping put {share} of hover's action coordinates on a bound" in versioning
