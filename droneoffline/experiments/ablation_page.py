@@ -105,6 +105,41 @@ def pick(means: dict[str, float]) -> str | None:
     return next(n for n in order if means[n] > best - TIE)
 
 
+#: the settings of the first implementation, which runs made before the settings existed had
+FIRST = {"advice": "state", "advice_weight": 0.1, "conservative_teacher": 0.0}
+
+
+def variant_means(cpu: Path) -> dict[str, float]:
+    """Each variant complete on every dataset and seed: its mean over the datasets."""
+    found = cells(cpu)
+    means = {}
+    for v in VARIANTS:
+        per = [found.get((v.name, d), []) for d in DATASETS]
+        if all(len(got) == len(SEEDS) for got in per):
+            means[v.name] = float(np.mean([np.mean([s for _, s, _ in got]) for got in per]))
+    return means
+
+
+def chosen_settings(cpu: Path) -> dict[str, object] | None:
+    """The settings of the variant the criterion picks, read from its runs' configs (None until
+    every variant is complete): what ADV-CQL's preset default must be."""
+    means = variant_means(cpu)
+    if any(v.candidate and v.name not in means for v in VARIANTS):
+        return None
+    chosen = next(v for v in VARIANTS if v.name == pick(means))
+    configs = [
+        json.loads((cpu / chosen.folder / f / chosen.algo / f"seed-{seed}" / "config.json").read_text())
+        for d in DATASETS
+        for f in _folders(d)
+        for seed in SEEDS
+        if (cpu / chosen.folder / f / chosen.algo / f"seed-{seed}" / "config.json").is_file()
+    ]
+    settings = [{k: c.get(k, FIRST[k]) for k in FIRST} for c in configs]
+    if any(s != settings[0] for s in settings):
+        raise ResultsError(f"the runs of {chosen.name!r} differ in their advice settings: {settings}")
+    return settings[0]
+
+
 def ablation_lines(cpu: Path) -> list[str]:
     found = cells(cpu)
     lines = [
@@ -116,9 +151,9 @@ def ablation_lines(cpu: Path) -> list[str]:
         "| variant | " + " | ".join(DATASETS) + " | mean over the datasets | r_int |",
         "|---|" + "---:|" * (len(DATASETS) + 2),
     ]
-    means: dict[str, float] = {}
+    means = variant_means(cpu)
     for v in VARIANTS:
-        row, per_dataset, r_ints = [], [], []
+        row, r_ints = [], []
         for dataset in DATASETS:
             got = found.get((v.name, dataset), [])
             scores = np.array([s for _, s, _ in got])
@@ -128,12 +163,7 @@ def ablation_lines(cpu: Path) -> list[str]:
                 continue
             shown = f"{scores.mean():.1f} +- {scores.std():.1f}"
             row.append(shown + (f" ({len(got)})" if len(got) < len(SEEDS) else ""))
-            if len(got) == len(SEEDS):
-                per_dataset.append(float(scores.mean()))
-        complete = len(per_dataset) == len(DATASETS)
-        if complete:
-            means[v.name] = float(np.mean(per_dataset))
-        mean = f"{means[v.name]:.1f}" if complete else "(incomplete)"
+        mean = f"{means[v.name]:.1f}" if v.name in means else "(incomplete)"
         r_int = f"{np.mean(r_ints):+.2f}" if r_ints and v.algo == "adv-cql" else ""
         lines.append(f"| {v.name} | " + " | ".join(row) + f" | {mean} | {r_int} |")
     chosen = pick(means)

@@ -183,3 +183,54 @@ def test_the_sac_teachers_note_is_made_again_from_the_shipped_records(tmp_path: 
     assert sac_page.write_sac_note(note, shipped, root / "benchmarks" / "cpu" / "sac")
     row = "| `sac:hover` | paper's (temperature fixed at 0.001) | 71.5 min | 12.3, 15% success"
     assert row in note.read_text()
+
+
+def test_adv_cqls_default_is_the_variant_the_ablation_picks() -> None:
+    """Until every variant has all its runs the criterion picks nothing and the default stays the
+    first implementation; once it picks, the preset's default must be that variant's settings."""
+    from droneoffline.algos.registry import PRESETS, get  # noqa: PLC0415
+    from droneoffline.experiments.ablation_page import FIRST, chosen_settings  # noqa: PLC0415
+
+    root = Path(__file__).resolve().parents[2]
+    chosen = chosen_settings(root / "benchmarks" / "cpu") or FIRST
+    for preset in PRESETS:
+        defaults = get("adv-cql").presets[preset]
+        assert {k: defaults[k] for k in FIRST} == chosen, preset
+
+
+def test_the_chosen_variants_settings_come_from_its_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from droneoffline.experiments import ablation_page as ab  # noqa: PLC0415
+
+    def complete(best: str) -> dict:
+        return {
+            (v.name, d): [(s, 60.0 if v.name == best else 50.0, None) for s in ab.SEEDS]
+            for v in ab.VARIANTS
+            for d in ab.DATASETS
+        }
+
+    marginal = ab.VARIANTS[1]
+    for d in ab.DATASETS:
+        for seed in ab.SEEDS:
+            run = tmp_path / marginal.folder / d / "adv-cql" / f"seed-{seed}"
+            run.mkdir(parents=True)
+            settings = {"advice": "marginal", "advice_weight": 0.1, "conservative_teacher": 0.0}
+            (run / "config.json").write_text(json.dumps({"steps": 10000, **settings}))
+            # the state reading's runs were made before the settings existed
+            old = tmp_path / d / "adv-cql" / f"seed-{seed}"
+            old.mkdir(parents=True)
+            (old / "config.json").write_text(json.dumps({"steps": 10000, "advice_weight": 0.1}))
+    monkeypatch.setattr(ab, "cells", lambda cpu: complete(marginal.name))
+    assert ab.chosen_settings(tmp_path) == {
+        "advice": "marginal",
+        "advice_weight": 0.1,
+        "conservative_teacher": 0.0,
+    }
+    monkeypatch.setattr(ab, "cells", lambda cpu: complete(ab.VARIANTS[0].name))
+    assert ab.chosen_settings(tmp_path) == ab.FIRST
+    # one variant short of a seed: no choice yet
+    short = complete(marginal.name)
+    short[(ab.VARIANTS[3].name, ab.DATASETS[0])] = short[(ab.VARIANTS[3].name, ab.DATASETS[0])][:2]
+    monkeypatch.setattr(ab, "cells", lambda cpu: short)
+    assert ab.chosen_settings(tmp_path) is None
