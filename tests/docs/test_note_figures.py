@@ -329,3 +329,68 @@ def test_clipping_puts_the_share_the_docs_say_of_hovers_noisy_actions_on_a_bound
     _says("medium-data.md", f"{share} of hover-noisy-expert-v0's action coordinates")
     versioning = " ".join((ROOT / "docs" / "versioning.md").read_text().split())
     assert f"clipping put {share} of hover's action coordinates on a bound" in versioning
+
+
+def _curve(folder: str, algo: str, seed: int) -> list[dict[str, float]]:
+    path = ROOT / "benchmarks" / "cpu" / folder / algo / f"seed-{seed}" / "metrics.csv"
+    with path.open() as f:
+        return [{k: float(v) for k, v in r.items() if v not in (None, "")} for r in csv.DictReader(f)]
+
+
+def _final(folder: str, algo: str, seed: int) -> dict:
+    path = ROOT / "benchmarks" / "cpu" / folder / algo / f"seed-{seed}" / "evaluations.json"
+    return next(e for e in json.loads(path.read_text()) if e["episodes"] == 20 and not e.get("scenario"))
+
+
+#: the reference table's nine datasets, by the folders their cpu runs are kept in (ids before 1.0)
+TABLE_FOLDERS = (
+    "hover-medium-replay-v0",
+    "zigzag-medium-replay-v0",
+    "takeoff-medium-replay-v0",
+    "hover_downfall-medium-replay-v0",
+    "flythrugate-medium-replay-v0",
+    "hover-medium-v1",
+    "hover-medium-v2",
+    "hover-medium-expert-v1",
+    "hover-expert-v0",
+)
+SEEDS = (0, 1, 2)
+
+
+def test_the_reference_table_notes_findings_are_the_committed_runs() -> None:
+    ahead = [
+        f
+        for f in TABLE_FOLDERS
+        if all(
+            _final(f, "adv-cql", s)["normalized_score"] > _final(f, "cql", s)["normalized_score"]
+            for s in SEEDS
+        )
+    ]
+    # "ADV-CQL is ahead of CQL on every seed on one dataset of the nine, the gate task's replay data"
+    assert ahead == ["flythrugate-medium-replay-v0"], ahead
+    # takeoff: below random, every final episode a crash; ADV-CQL's evaluations crash-free for a while
+    for algo in ("cql", "adv-cql"):
+        for s in SEEDS:
+            final = _final("takeoff-medium-replay-v0", algo, s)
+            assert final["normalized_score"] < 0 and final["crash_rate"] == 1.0
+    held = []
+    for s in SEEDS:
+        curve = _curve("takeoff-medium-replay-v0", "adv-cql", s)
+        first_crash = next(i for i, r in enumerate(curve) if r["crash_rate"] > 0)
+        held.append(int(curve[first_crash - 1]["step"]))
+    iql = [_curve("hover-medium-expert-v1", "iql", s) for s in SEEDS]
+    peaks = [max(c, key=lambda r: r["normalized_score"]) for c in iql]
+    for s, c in zip(SEEDS, iql, strict=True):  # "then falls far below BC by 10,000"
+        assert c[-1]["normalized_score"] < _final("hover-medium-expert-v1", "bc", s)["normalized_score"] - 20
+    cql = [
+        {int(r["step"]): r["normalized_score"] for r in _curve("hover-medium-expert-v1", "cql", s)}
+        for s in SEEDS
+    ]
+    early, late = sorted(c[1000] for c in cql), sorted(c[10_000] for c in cql)
+    scores, steps = sorted(p["normalized_score"] for p in peaks), sorted(int(p["step"]) for p in peaks)
+    _says(
+        "reference-table.md",
+        f"hold with no crash for {min(held):,}-{max(held):,} updates on each seed",
+        f"IQL peaks at {scores[0]:.0f}-{scores[-1]:.0f} after {steps[0]:,}-{steps[-1]:,} updates",
+        f"go from {early[0]:.0f}-{early[-1]:.0f} at 1,000 updates to {late[0]:.0f}-{late[-1]:.0f} at 10,000",
+    )
