@@ -24,11 +24,18 @@ BEGIN = "<!-- budget table: made by `make results-page` from benchmarks/budget; 
 END = "<!-- end of budget table -->"
 #: the cpu preset's budget, where the table's runs stop (the gate task's is twice it)
 CPU_STEPS = 10_000
+#: the folder under the budget runs of CQL's fixed conservative weight, beside the table's setting
+FIXED = "fixed-weight"
 
 
 def _score_at(run: Run, step: int) -> float | None:
     hit = np.flatnonzero(run.steps == step)
     return float(run.scores[hit[0]]) if hit.size else None
+
+
+def _label(run: Run) -> str:
+    """The algorithm, and for the conservative weight's comparison (under fixed-weight/) so."""
+    return f"{run.algo} (fixed weight)" if FIXED in run.path.parts else run.algo
 
 
 def budget_lines(runs: list[Run], final_episodes: int) -> list[str]:
@@ -55,7 +62,7 @@ def budget_lines(runs: list[Run], final_episodes: int) -> list[str]:
         cpu = _score_at(r, 2 * CPU_STEPS if r.task == "flythrugate" else CPU_STEPS)
         best = int(np.argmax(r.scores))
         lines.append(
-            f"| {r.dataset} | {r.algo} | {r.seed} | {r.done:,} | {read.verdict} | "
+            f"| {r.dataset} | {_label(r)} | {r.seed} | {r.done:,} | {read.verdict} | "
             + (f"{at:,}" if at is not None else "never")
             + f" | {'rising' if settled is None else f'{settled:,}'}"
             + f" | {'' if cpu is None else f'{cpu:.1f}'} | {r.scores[best]:.1f} ({int(r.steps[best]):,})"
@@ -92,7 +99,7 @@ STUDY_ALGOS = ("bc", "bc-10", "td3+bc", "iql", "cql", "adv-cql")
 def study_of(runs: list[Run]) -> StudyBudget:
     """The study's budget from the runs of its own setting (those under fixed-weight/ are the
     conservative weight's comparison, not the table's learners)."""
-    return study_budget([(r.algo, r.steps, r.scores) for r in runs if "fixed-weight" not in r.path.parts])
+    return study_budget([(r.algo, r.steps, r.scores) for r in runs if FIXED not in r.path.parts])
 
 
 def shown_lines(figures: list[str]) -> list[str]:

@@ -234,3 +234,37 @@ def test_the_chosen_variants_settings_come_from_its_runs(
     short[(ab.VARIANTS[3].name, ab.DATASETS[0])] = short[(ab.VARIANTS[3].name, ab.DATASETS[0])][:2]
     monkeypatch.setattr(ab, "cells", lambda cpu: short)
     assert ab.chosen_settings(tmp_path) is None
+
+
+def test_the_fixed_weight_runs_are_labelled_and_left_out_of_the_studys_budget() -> None:
+    from droneoffline.experiments import budget_page  # noqa: PLC0415
+    from droneoffline.experiments.plots import Run  # noqa: PLC0415
+
+    steps = np.arange(5_000, 100_001, 5_000)
+    flat = np.full(len(steps), 40.0)
+    rising = np.linspace(0.0, 60.0, len(steps))
+
+    def run(path: str, scores: np.ndarray) -> Run:
+        return Run(
+            path=Path(path),
+            task="hover",
+            algo="cql",
+            dataset="hover-medium-replay-v0",
+            seed=10,
+            steps=steps,
+            scores=scores,
+            success=np.zeros(len(steps)),
+            done=100_000,
+            total=100_000,
+            final=(float(scores[-1]), 0.0),
+            seconds=600.0,
+        )
+
+    table = run("budget/hover-medium-replay-v0/cql/seed-10", flat)
+    fixed = run("budget/fixed-weight/hover-medium-replay-v0/cql/seed-10", rising)
+    lines = budget_page.budget_lines([table, fixed], 20)
+    assert any(line.startswith("| hover-medium-replay-v0 | cql | 10 |") for line in lines)
+    assert any(line.startswith("| hover-medium-replay-v0 | cql (fixed weight) | 10 |") for line in lines)
+    # the fixed weight's run still rises, yet the study's budget is the table's setting's alone
+    assert budget_page.study_of([table, fixed]).per_algo == budget_page.study_of([table]).per_algo
+    assert budget_page.study_of([fixed]).per_algo == {}
