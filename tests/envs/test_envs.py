@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pickle
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -205,3 +206,9 @@ def test_an_episode_replays_alone_exactly_where_the_task_says_it_does(task: str)
         for a, b in zip(in_turn, alone, strict=True)
     )
     assert same == envs.replays_alone(task)
+    if not same:  # where the design note says the third episode leaves the one flown alone
+        a, b = in_turn[2].observations, alone[2].observations
+        n = min(len(a), len(b))
+        step = int(np.argmax(np.any(a[:n] != b[:n], axis=1)))
+        note = Path(__file__).resolve().parents[2] / "docs" / "notes" / "design.md"
+        assert f"the one flown alone at step {step};" in " ".join(note.read_text().split())
