@@ -197,7 +197,8 @@ def _round_robin_updates_per_s(
         for name, a in algos.items()
     }
     for name, algo in algos.items():
-        algo.update(batches[name][0])  # the first update allocates
+        for _ in range(2):  # the first update allocates (and a compiled path compiles)
+            algo.update(batches[name][0])
     elapsed = dict.fromkeys(algos, 0.0)
     done = dict.fromkeys(algos, 0)
     for r in range(rounds):
@@ -251,6 +252,7 @@ def bench_train(
     device: str = "cpu:0",
     buffer: Path | None = None,
     allocator: bool = True,
+    compiled: bool = False,
 ) -> list[dict[str, Any]]:
     """Updates per second of ``algos`` on each preset's networks (one thread), on ``device``.
 
@@ -289,9 +291,10 @@ def bench_train(
         "cpu": {"bc": 300, "cql": 40, "adv-cql": 40, "td3+bc": 100, "iql": 100, "sac": 60, "stock-cql": 40},
         "paper": {"bc": 30, "cql": 4, "adv-cql": 4, "td3+bc": 8, "iql": 8, "sac": 6, "stock-cql": 4},
     }
+    paths = ("d3rlpy", "fused-compiled") if compiled else ("d3rlpy",)
     for preset_counts in counts.values():
-        preset_counts.update({f"{a}@d3rlpy": preset_counts[a] for a in FUSED_ALGOS})
-    timed = (*algos, *(f"{a}@d3rlpy" for a in FUSED_ALGOS if a in algos))
+        preset_counts.update({f"{a}@{p}": preset_counts[a] for a in FUSED_ALGOS for p in paths})
+    timed = (*algos, *(f"{a}@{p}" for p in paths for a in FUSED_ALGOS if a in algos))
     timed = (*timed, "stock-cql") if "cql" in algos else timed
     for name in presets:
         made = {algo_name: _timed_algo(algo_name, name, data, device) for algo_name in timed}
@@ -322,6 +325,8 @@ def bench_train(
             if a in speeds:
                 key = a.replace("-", "_")
                 ratios[f"{key}_fused_over_d3rlpy"] = round(speeds[a] / speeds[f"{a}@d3rlpy"], 3)
+                if f"{a}@fused-compiled" in speeds:
+                    ratios[f"{key}_compiled_over_fused"] = round(speeds[f"{a}@fused-compiled"] / speeds[a], 3)
         if ratios:
             rows.append({"bench": "train", "preset": name, **where, "allocator": allocator, **ratios})
     return rows

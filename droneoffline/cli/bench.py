@@ -77,6 +77,14 @@ def train(
         bool,
         typer.Option("--default-allocator", help="Keep glibc's allocator thresholds (training raises them)."),
     ] = False,
+    compiled: Annotated[
+        bool,
+        typer.Option(
+            "--compiled",
+            help="Time CQL and ADV-CQL with the critics' pass compiled by torch.compile too "
+            "(update=fused-compiled; compiling takes a minute or so before the timing).",
+        ),
+    ] = False,
 ) -> None:
     """Updates per second of BC, CQL, ADV-CQL, TD3+BC, IQL and SAC, one torch thread; CQL and ADV-CQL
     on their fused update and on d3rlpy's, timed in the same rounds, with the ratios; the batch
@@ -110,6 +118,7 @@ def train(
             device=device,
             buffer=buffer,
             allocator=not default_allocator,
+            compiled=compiled,
         )
         rows.append(bench_sample(buffer=buffer))
     for row in rows:

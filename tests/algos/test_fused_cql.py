@@ -130,3 +130,26 @@ def test_a_saved_fused_model_loads_and_resumes_on_its_own_path(hover_expert: str
     assert loaded.config.update == "fused" and loaded._impl.fused
     for a, b in zip(_weights(algo), _weights(loaded), strict=True):
         assert torch.equal(a, b)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["cql", "adv-cql"])
+def test_the_compiled_critic_pass_gives_the_fused_updates_losses(hover_expert: str, name: str) -> None:
+    """``update="fused-compiled"`` (torch.compile of the critics' pass; about a minute to compile
+    here) computes what the fused update computes: the same losses and gradients, float32 apart."""
+    extra = CASES["adv-cql-state"][1] if name == "adv-cql" else {}
+    ours, buffer = _build(name, "fused-compiled", hover_expert, **extra)
+    theirs, _ = _build(name, "fused", hover_expert, **extra)
+    grads = {"compiled": _recording_grads(ours), "fused": _recording_grads(theirs)}
+    for step in range(3):  # the first call compiles; the later ones run the compiled graphs
+        np.random.seed(step)  # noqa: NPY002
+        batch = buffer.sample_transition_batch(64)
+        torch.manual_seed(step)
+        losses_ours = ours.update(batch)
+        torch.manual_seed(step)
+        losses_theirs = theirs.update(batch)
+        for key, value in losses_theirs.items():
+            assert losses_ours[key] == pytest.approx(value, rel=1e-4, abs=1e-4), (step, key)
+        for part in ("critic", "actor"):
+            for g_ours, g_theirs in zip(grads["compiled"][part], grads["fused"][part], strict=True):
+                torch.testing.assert_close(g_ours, g_theirs, rtol=1e-3, atol=1e-5)

@@ -105,6 +105,19 @@ def test_bench_train_times_every_offline_baseline_and_sac() -> None:
     assert rows[-1]["bench"] == "sample" and rows[-1]["ratio"] > 0
 
 
+@pytest.mark.slow
+def test_bench_train_times_the_compiled_critic_pass_beside_the_fused_one() -> None:
+    result = runner.invoke(
+        app, ["bench", "train", "--preset", "cpu", "--scale", "0.1", "--algos", "cql", "--compiled"]
+    )
+    assert result.exit_code == 0, result.output
+    rows = [json.loads(line) for line in result.stdout.splitlines()]
+    timed = {r.get("update") for r in rows if r.get("algo") == "cql"}
+    assert timed == {"fused", "d3rlpy", "fused-compiled"}
+    ratios = next(r for r in rows if "cql_compiled_over_fused" in r)
+    assert ratios["cql_compiled_over_fused"] > 0
+
+
 _WITHOUT_PYBULLET = """
 import sys
 from importlib.abc import MetaPathFinder

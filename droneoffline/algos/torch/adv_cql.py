@@ -28,7 +28,7 @@ from droneoffline.algos.torch.adv_cql_impl import (
     MarginalPosterior,
 )
 from droneoffline.algos.torch.aggregation import AGGREGATE_SEED, Aggregating, AggregationConfig
-from droneoffline.algos.torch.fused_cql import check_update, impl_arguments
+from droneoffline.algos.torch.fused_cql import check_update, compiles, impl_arguments
 from droneoffline.teachers import make_teacher
 
 __all__ = ["ADVCQL", "AGGREGATE_SEED", "ADVCQLConfig"]
@@ -158,6 +158,7 @@ class ADVCQL(Aggregating, CQL):
         self._impl = ADVCQLImpl(
             modules=modules,
             fused=check_update(config.update),
+            compile_critics=compiles(config.update),
             advice=Advice(
                 advice=config.advice,
                 weight=config.advice_weight,

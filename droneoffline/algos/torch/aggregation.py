@@ -20,7 +20,7 @@ from d3rlpy.base import DeviceArg, register_learnable
 from d3rlpy.dataset import Episode, ReplayBufferBase, TransitionMiniBatch
 from d3rlpy.types import Shape
 
-from droneoffline.algos.torch.fused_cql import FusedCQLImpl, check_update, impl_arguments
+from droneoffline.algos.torch.fused_cql import FusedCQLImpl, check_update, compiles, impl_arguments
 from droneoffline.data import collect_episodes
 
 __all__ = [
@@ -216,6 +216,7 @@ class AggregatingCQL(Aggregating, CQL):
         assert base is not None
         self._impl = FusedCQLImpl(
             fused=check_update(self._config.update),
+            compile_critics=compiles(self._config.update),
             **impl_arguments(base, self._config, self._device, self.compiled),
         )
 

@@ -46,12 +46,15 @@ class CriticEnsemble:
     only: the actor's loss needs no gradient of the critics' weights).
     """
 
-    def __init__(self, q_funcs: nn.ModuleList, observation_size: int) -> None:
+    def __init__(self, q_funcs: nn.ModuleList, observation_size: int, *, compiled: bool = False) -> None:
         self._layers = [_linear_layers(q) for q in q_funcs]
         depths = {len(layers) for layers in self._layers}
         if len(depths) != 1:
             raise ValueError("the critics of an ensemble must have the same layers")
         self._obs = observation_size
+        # torch.compile of the pass (``update="fused-compiled"``): one graph a shape of the
+        # batch and actions, compiled on first use; the same products, its element-wise work fused
+        self._forward = torch.compile(_forward, dynamic=False) if compiled else _forward
 
     def __len__(self) -> int:
         return len(self._layers)
@@ -64,17 +67,32 @@ class CriticEnsemble:
         than two plain ones, and MKL's plain products of about a thousand rows are its fastest.
         """
         batch, k, action_size = actions.shape
-        flat_actions = actions.reshape(batch * k, action_size)
-        out = []
-        for layers in self._layers:
-            params: list[tuple[torch.Tensor, torch.Tensor]] = [(layer.weight, layer.bias) for layer in layers]
-            if frozen:
-                params = [(w.detach(), b.detach()) for w, b in params]
-            (w_first, b_first), *middle, (w_last, b_last) = params
-            state_part = functional.linear(obs, w_first[:, : self._obs], b_first)  # [B, H], once a state
-            hidden = functional.linear(flat_actions, w_first[:, self._obs :]).view(batch, k, -1)
-            hidden = torch.add(hidden, state_part[:, None, :]).relu_().view(batch * k, -1)
-            for weight, bias in middle:
-                hidden = functional.linear(hidden, weight, bias).relu_()
-            out.append(functional.linear(hidden, w_last, b_last).view(batch, k))
-        return torch.stack(out)
+        params: list[list[tuple[torch.Tensor, torch.Tensor]]] = [
+            [(layer.weight, layer.bias) for layer in layers] for layers in self._layers
+        ]
+        if frozen:
+            params = [[(w.detach(), b.detach()) for w, b in critic] for critic in params]
+        flat = actions.reshape(batch * k, action_size)
+        return self._forward(obs, flat, batch=batch, k=k, obs_size=self._obs, params=params)
+
+
+def _forward(
+    obs: torch.Tensor,
+    flat_actions: torch.Tensor,
+    *,
+    batch: int,
+    k: int,
+    obs_size: int,
+    params: list[list[tuple[torch.Tensor, torch.Tensor]]],
+) -> torch.Tensor:
+    """Each critic's Q at every (state, action) pair: ``[E, B, K]`` (see :meth:`CriticEnsemble.values`)."""
+    out = []
+    for critic in params:
+        (w_first, b_first), *middle, (w_last, b_last) = critic
+        state_part = functional.linear(obs, w_first[:, :obs_size], b_first)  # [B, H], once a state
+        hidden = functional.linear(flat_actions, w_first[:, obs_size:]).view(batch, k, -1)
+        hidden = torch.add(hidden, state_part[:, None, :]).relu_().view(batch * k, -1)
+        for weight, bias in middle:
+            hidden = functional.linear(hidden, weight, bias).relu_()
+        out.append(functional.linear(hidden, w_last, b_last).view(batch, k))
+    return torch.stack(out)

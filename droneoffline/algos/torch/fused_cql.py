@@ -39,21 +39,22 @@ from d3rlpy.torch_utility import TorchMiniBatch
 
 from droneoffline.algos.torch.critic_ensemble import CriticEnsemble
 
-#: The update paths of the CQL family: d3rlpy's own, and this module's.
-UPDATES = ("d3rlpy", "fused")
+#: The update paths of the CQL family: d3rlpy's own, this module's, and this module's with the
+#: critics' pass compiled by torch.compile.
+UPDATES = ("d3rlpy", "fused", "fused-compiled")
 
 
 class FusedCQLImpl(CQLImpl):
     """CQLImpl whose update is this module's when ``fused``, else d3rlpy's own."""
 
-    def __init__(self, *, fused: bool, **kwargs: Any) -> None:
+    def __init__(self, *, fused: bool, compile_critics: bool = False, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._fused = fused
         if fused and self._max_q_backup:
             raise ValueError("the fused CQL update does not take max_q_backup; use update='d3rlpy'")
         obs_size = int(self._observation_shape[0])
-        self._critics = CriticEnsemble(self._modules.q_funcs, obs_size)
-        self._targets = CriticEnsemble(self._modules.targ_q_funcs, obs_size)
+        self._critics = CriticEnsemble(self._modules.q_funcs, obs_size, compiled=compile_critics)
+        self._targets = CriticEnsemble(self._modules.targ_q_funcs, obs_size, compiled=compile_critics)
 
     @property
     def fused(self) -> bool:
@@ -175,7 +176,12 @@ def check_update(update: str) -> bool:
     """Whether ``update`` names the fused path; a ValueError in one line if it names neither."""
     if update not in UPDATES:
         raise ValueError(f"update {update!r} is not one of: {', '.join(UPDATES)}")
-    return update == "fused"
+    return update.startswith("fused")
+
+
+def compiles(update: str) -> bool:
+    """Whether ``update`` compiles the critics' pass (``fused-compiled``)."""
+    return check_update(update) and update == "fused-compiled"
 
 
 def impl_arguments(base: CQLImpl, config: Any, device: str, compiled: bool) -> dict[str, Any]:
