@@ -222,6 +222,15 @@ TRAIN_ALGOS = ("bc", "cql", "adv-cql", "td3+bc", "iql", "sac")
 FUSED_ALGOS = ("cql", "adv-cql")
 
 
+def _hidden_units(config: Any, preset: str) -> list[int]:
+    """The layers an algorithm's config trains (TD3+BC and IQL keep 2 x 256 on the paper preset)."""
+    for attr in ("critic_encoder_factory", "encoder_factory", "actor_encoder_factory"):
+        units = getattr(getattr(config, attr, None), "hidden_units", None)
+        if units is not None:
+            return list(units)
+    return list(HIDDEN_UNITS[preset])
+
+
 def _timed_algo(algo_name: str, preset: str, data: Any, device: str) -> Any:
     """One algorithm ``bench train`` times, built on ``data``: ``stock-cql`` is d3rlpy's CQLConfig
     with the preset's networks and batch; ``NAME@d3rlpy`` runs d3rlpy's update path."""
@@ -257,7 +266,9 @@ def bench_train(
     """Updates per second of ``algos`` on each preset's networks (one thread), on ``device``.
 
     CQL and ADV-CQL are timed on both update paths in the same rounds: the fused one their
-    presets run, and d3rlpy's own (``cql@d3rlpy``), for the ratio. ``allocator``: set glibc's
+    presets run, and d3rlpy's own (``cql@d3rlpy``), for the ratio; with ``compiled`` also the
+    fused one with the critics' pass compiled (``cql@fused-compiled``, compiled during the two
+    warm-up updates, before the timing). ``allocator``: set glibc's
     thresholds as training does (:mod:`droneoffline.allocator`); False times glibc's defaults.
 
     ADV-CQL's update includes the live PID teacher query and the posterior step. Stock
@@ -310,7 +321,7 @@ def bench_train(
                     "preset": name,
                     **where,
                     "batch_size": made[algo_name].config.batch_size,
-                    "hidden_units": list(HIDDEN_UNITS[name]),
+                    "hidden_units": _hidden_units(made[algo_name].config, name),
                     "updates": n[algo_name],
                     "updates_per_s": round(speeds[algo_name], 2),
                 }

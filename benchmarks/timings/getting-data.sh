@@ -3,7 +3,8 @@
 # nothing else running. Prints one "key value" line a figure; the page's table is checked
 # against the committed output (tests/docs/test_note_figures.py):
 #   bash benchmarks/timings/getting-data.sh | tee benchmarks/timings/getting-data.txt
-# Uses /tmp/gd (removed first) and port 8765 on 127.0.0.1.
+# Run it with the project's environment active (source .venv/bin/activate). Uses /tmp/gd
+# (removed first) and port 8765 on 127.0.0.1.
 set -e
 S=/tmp/gd; rm -rf $S; mkdir -p $S
 echo "date $(date -u +%Y-%m-%d)"
@@ -17,7 +18,7 @@ find $S/built -name metadata.json | wc -l | awk '{print "built datasets", $1}'
 t release droneoffline datasets release --all --out $S/release
 du -sb $S/release | awk '{print "release bytes", $1}'
 ls $S/release/*.tar.gz | wc -l | awk '{print "archives", $1}'
-(cd $S/release && python -m http.server 8765 --bind 127.0.0.1 > $S/http.log 2>&1) & HP=$!
+python -m http.server 8765 --bind 127.0.0.1 --directory $S/release > $S/http.log 2>&1 & HP=$!
 sleep 2
 export MINARI_DATASETS_PATH=$S/got
 t get droneoffline datasets get --all --mirror http://127.0.0.1:8765/

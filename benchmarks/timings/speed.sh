@@ -1,7 +1,7 @@
 #!/bin/bash
 # The speed note's figures, on a machine with nothing else running: each bench's JSON lines,
-# after one line naming the machine. The note's tables are checked against the committed output
-# (tests/docs/test_note_figures.py):
+# after one line naming the machine, for the speed note's tables. Run it with the project's
+# environment active (source .venv/bin/activate):
 #   bash benchmarks/timings/speed.sh > benchmarks/timings/speed.jsonl
 set -e
 python - <<'PY'

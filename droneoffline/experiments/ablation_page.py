@@ -82,8 +82,7 @@ def cells(cpu: Path) -> dict[tuple[str, str], list[tuple[int, float, float | Non
     for v in VARIANTS:
         for dataset in DATASETS:
             for seed in SEEDS:
-                kept = [cpu / v.folder / f / v.algo / f"seed-{seed}" for f in _folders(dataset)]
-                run = next((r for r in kept if (r / "config.json").is_file()), None)
+                run = _kept(cpu, v, dataset, seed)
                 if run is None:
                     continue
                 cfg = run / "config.json"
@@ -105,8 +104,8 @@ def pick(means: dict[str, float]) -> str | None:
     return next(n for n in order if means[n] > best - TIE)
 
 
-#: the settings of the first implementation, which runs made before the settings existed had
-FIRST = {"advice": "state", "advice_weight": 0.1, "conservative_teacher": 0.0}
+#: the config fields of the first implementation, which runs made before the settings existed had
+FIRST = {"advice": "state", "advice_weight": 0.1, "advice_temperature": False, "conservative_teacher": 0.0}
 
 
 def variant_means(cpu: Path) -> dict[str, float]:
@@ -120,21 +119,32 @@ def variant_means(cpu: Path) -> dict[str, float]:
     return means
 
 
+def _kept(cpu: Path, v: Variant, dataset: str, seed: int) -> Path | None:
+    """The run of a variant, dataset and seed: the first of the dataset's folders that holds one."""
+    kept = [cpu / v.folder / f / v.algo / f"seed-{seed}" for f in _folders(dataset)]
+    return next((r for r in kept if (r / "config.json").is_file()), None)
+
+
+def _advice_fields(config: dict) -> dict[str, object]:
+    """A run's advice settings as ADV-CQL's config fields (a weight ``temperature`` is the flag)."""
+    from droneoffline.algos.adv_cql import advice_weight_fields  # noqa: PLC0415  (the algorithm, only here)
+
+    return {
+        "advice": config.get("advice", FIRST["advice"]),
+        **advice_weight_fields(config.get("advice_weight", FIRST["advice_weight"])),
+        "conservative_teacher": float(config.get("conservative_teacher", FIRST["conservative_teacher"])),
+    }
+
+
 def chosen_settings(cpu: Path) -> dict[str, object] | None:
-    """The settings of the variant the criterion picks, read from its runs' configs (None until
-    every variant is complete): what ADV-CQL's preset default must be."""
+    """The config fields of the variant the criterion picks, read from the runs it scored (None
+    until every variant is complete): what ADV-CQL's preset defaults must be."""
     means = variant_means(cpu)
     if any(v.candidate and v.name not in means for v in VARIANTS):
         return None
     chosen = next(v for v in VARIANTS if v.name == pick(means))
-    configs = [
-        json.loads((cpu / chosen.folder / f / chosen.algo / f"seed-{seed}" / "config.json").read_text())
-        for d in DATASETS
-        for f in _folders(d)
-        for seed in SEEDS
-        if (cpu / chosen.folder / f / chosen.algo / f"seed-{seed}" / "config.json").is_file()
-    ]
-    settings = [{k: c.get(k, FIRST[k]) for k in FIRST} for c in configs]
+    runs = [_kept(cpu, chosen, d, seed) for d in DATASETS for seed in SEEDS]
+    settings = [_advice_fields(json.loads((r / "config.json").read_text())) for r in runs if r is not None]
     if any(s != settings[0] for s in settings):
         raise ResultsError(f"the runs of {chosen.name!r} differ in their advice settings: {settings}")
     return settings[0]

@@ -35,7 +35,12 @@ def _score_at(run: Run, step: int) -> float | None:
 
 def _label(run: Run) -> str:
     """The algorithm, and for the conservative weight's comparison (under fixed-weight/) so."""
-    return f"{run.algo} (fixed weight)" if FIXED in run.path.parts else run.algo
+    return f"{run.algo} (fixed weight)" if _fixed(run) else run.algo
+
+
+def _fixed(run: Run) -> bool:
+    """Whether a run is kept as ``<budget runs>/fixed-weight/<dataset>/<algo>/seed-N``."""
+    return len(run.path.parts) >= 4 and run.path.parts[-4] == FIXED
 
 
 def budget_lines(runs: list[Run], final_episodes: int) -> list[str]:
@@ -47,15 +52,15 @@ def budget_lines(runs: list[Run], final_episodes: int) -> list[str]:
         f"evaluation from which the rule holds at every later one), its score at the cpu "
         f"preset's {CPU_STEPS:,} updates (gate: {2 * CPU_STEPS:,}), its best evaluation, "
         f"its final model's score on {final_episodes} episodes (the protocol's score), and the "
-        "run's wall time (metrics.csv's last `seconds`: the training and its evaluations, on one "
-        "core of the 2-core development machine with the other core training too). Evaluations: "
+        "run's wall time (metrics.csv's last `seconds`: the updates and the periodic evaluations, "
+        "on one core; the machine each run ran on is in its versions.json). Evaluations: "
         "10 episodes each.",
         "",
         "| dataset | algo | seed | updates | verdict | plateau at | settled at | at cpu budget | best (at) "
         "| final | wall time |",
         "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for r in sorted(runs, key=lambda r: (r.dataset, r.algo, r.seed)):
+    for r in sorted(runs, key=lambda r: (r.dataset, r.algo, _label(r), r.seed)):
         read = verdict(r.steps, r.scores)
         at = plateau_step(r.steps, r.scores)
         settled = settled_at(r.steps, r.scores)
@@ -99,7 +104,7 @@ STUDY_ALGOS = ("bc", "bc-10", "td3+bc", "iql", "cql", "adv-cql")
 def study_of(runs: list[Run]) -> StudyBudget:
     """The study's budget from the runs of its own setting (those under fixed-weight/ are the
     conservative weight's comparison, not the table's learners)."""
-    return study_budget([(r.algo, r.steps, r.scores) for r in runs if FIXED not in r.path.parts])
+    return study_budget([(r.algo, r.steps, r.scores) for r in runs if not _fixed(r)])
 
 
 def shown_lines(figures: list[str]) -> list[str]:

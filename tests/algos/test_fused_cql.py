@@ -141,6 +141,9 @@ def test_the_compiled_critic_pass_gives_the_fused_updates_losses(hover_expert: s
     ours, buffer = _build(name, "fused-compiled", hover_expert, **extra)
     theirs, _ = _build(name, "fused", hover_expert, **extra)
     grads = {"compiled": _recording_grads(ours), "fused": _recording_grads(theirs)}
+    from torch._dynamo.utils import counters  # noqa: PLC0415  (torch.compile's own count)
+
+    graphs = []
     for step in range(3):  # the first call compiles; the later ones run the compiled graphs
         np.random.seed(step)  # noqa: NPY002
         batch = buffer.sample_transition_batch(64)
@@ -153,3 +156,6 @@ def test_the_compiled_critic_pass_gives_the_fused_updates_losses(hover_expert: s
         for part in ("critic", "actor"):
             for g_ours, g_theirs in zip(grads["compiled"][part], grads["fused"][part], strict=True):
                 torch.testing.assert_close(g_ours, g_theirs, rtol=1e-3, atol=1e-5)
+        graphs.append(counters["stats"]["unique_graphs"])
+    # the pass is compiled (graphs were made) once: the later updates made no new ones
+    assert graphs[0] > 0 and graphs[1] == graphs[2] == graphs[0]

@@ -293,7 +293,11 @@ def test_the_getting_data_page_quotes_its_committed_timings() -> None:
         f"Measured on {t['date']} on the {t['cores']}-core development machine",
         f"({built} datasets, {int(t['built bytes']) / 1e9:.2f} GB)",
         f"({archives} archives, {int(t['release bytes']) / 1e6:.0f} MB)",
-        *(f"| {t[step]} |" for step in ("build", "release", "get", "verify", "get-one")),
+        f"`droneoffline datasets build --all --workers 2` | {t['build']} |",
+        f"`droneoffline datasets release --all --out release` | {t['release']} |",
+        f"`droneoffline datasets get --all --mirror http://127.0.0.1:8765/` | {t['get']} |",
+        f"`droneoffline datasets verify` | {t['verify']} |",
+        f"`droneoffline datasets get hover-noisy-expert-v1` | {t['get-one']} |",
         f"Every one of the {built} built datasets matched its recorded content hash, and so did every one "
         f"of the {archives} downloaded ones",
     ]
@@ -376,7 +380,8 @@ def test_the_reference_table_notes_findings_are_the_committed_runs() -> None:
     held = []
     for s in SEEDS:
         curve = _curve("takeoff-medium-replay-v0", "adv-cql", s)
-        first_crash = next(i for i, r in enumerate(curve) if r["crash_rate"] > 0)
+        first_crash = next((i for i, r in enumerate(curve) if r["crash_rate"] > 0), None)
+        assert first_crash is not None and first_crash > 0, f"seed {s}: 'then crash' needs a crash-free start"
         held.append(int(curve[first_crash - 1]["step"]))
     iql = [_curve("hover-medium-expert-v1", "iql", s) for s in SEEDS]
     peaks = [max(c, key=lambda r: r["normalized_score"]) for c in iql]

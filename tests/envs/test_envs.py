@@ -209,6 +209,8 @@ def test_an_episode_replays_alone_exactly_where_the_task_says_it_does(task: str)
     if not same:  # where the design note says the third episode leaves the one flown alone
         a, b = in_turn[2].observations, alone[2].observations
         n = min(len(a), len(b))
-        step = int(np.argmax(np.any(a[:n] != b[:n], axis=1)))
+        differs = np.any(a[:n] != b[:n], axis=1)
+        assert differs.any(), "the third episode should leave the one flown alone within their common steps"
+        step = int(np.argmax(differs))
         note = Path(__file__).resolve().parents[2] / "docs" / "notes" / "design.md"
         assert f"the one flown alone at step {step};" in " ".join(note.read_text().split())

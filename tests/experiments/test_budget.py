@@ -194,8 +194,8 @@ def test_adv_cqls_default_is_the_variant_the_ablation_picks() -> None:
     root = Path(__file__).resolve().parents[2]
     chosen = chosen_settings(root / "benchmarks" / "cpu") or FIRST
     for preset in PRESETS:
-        defaults = get("adv-cql").presets[preset]
-        assert {k: defaults[k] for k in FIRST} == chosen, preset
+        config = get("adv-cql").make_config(preset, {}, {})
+        assert {k: getattr(config, k) for k in FIRST} == chosen, preset
 
 
 def test_the_chosen_variants_settings_come_from_its_runs(
@@ -221,10 +221,25 @@ def test_the_chosen_variants_settings_come_from_its_runs(
             old = tmp_path / d / "adv-cql" / f"seed-{seed}"
             old.mkdir(parents=True)
             (old / "config.json").write_text(json.dumps({"steps": 10000, "advice_weight": 0.1}))
+    temperature = ab.VARIANTS[3]
+    for d in ab.DATASETS:
+        for seed in ab.SEEDS:
+            run = tmp_path / temperature.folder / d / "adv-cql" / f"seed-{seed}"
+            run.mkdir(parents=True)
+            settings = {"advice": "marginal", "advice_weight": "temperature", "conservative_teacher": 0.0}
+            (run / "config.json").write_text(json.dumps({"steps": 10000, **settings}))
     monkeypatch.setattr(ab, "cells", lambda cpu: complete(marginal.name))
     assert ab.chosen_settings(tmp_path) == {
         "advice": "marginal",
         "advice_weight": 0.1,
+        "advice_temperature": False,
+        "conservative_teacher": 0.0,
+    }
+    monkeypatch.setattr(ab, "cells", lambda cpu: complete(temperature.name))
+    assert ab.chosen_settings(tmp_path) == {
+        "advice": "marginal",
+        "advice_weight": 1.0,
+        "advice_temperature": True,
         "conservative_teacher": 0.0,
     }
     monkeypatch.setattr(ab, "cells", lambda cpu: complete(ab.VARIANTS[0].name))

@@ -80,7 +80,8 @@ class ADVCQLConfig(CQLConfig, AggregationConfig):
         advice_seed: seed of the advice's own random generators and of the aggregated
             episodes (``aggregate_seed`` is not used).
         teacher: the teacher's spec (``pid:std=0.1``); made when the networks are built.
-        update: ``fused`` (:mod:`droneoffline.algos.torch.fused_cql`) or ``d3rlpy``.
+        update: ``fused`` (:mod:`droneoffline.algos.torch.fused_cql`), ``fused-compiled`` (the
+            same, the critics' pass compiled by torch.compile) or ``d3rlpy``.
         aggregate_every (default 2000), aggregate_episodes, task, aggregate_noise,
         aggregate_noise_mode, aggregate_scenario: the aggregation, as in
         :class:`droneoffline.algos.torch.aggregation.AggregationConfig`.
@@ -108,7 +109,7 @@ class ADVCQLConfig(CQLConfig, AggregationConfig):
         if not check_update(self.update) and variant:
             raise ValueError(
                 "the marginal advice, the temperature weight and the conservative teacher run on "
-                "the fused update only (update=fused)"
+                "the fused update only (update=fused or fused-compiled)"
             )
 
     def create(self, device: DeviceArg = False, enable_ddp: bool = False) -> ADVCQL:

@@ -206,7 +206,8 @@ class ADVCQLImpl(FusedCQLImpl):
             raise ValueError(f"advice {advice.advice!r} is not one of: {', '.join(ADVICE)}")
         if not self.fused and (advice.advice != "state" or advice.temperature or advice.conservative_teacher):
             raise ValueError(
-                "ADV-CQL's marginal advice, temperature weight and conservative teacher need update='fused'"
+                "ADV-CQL's marginal advice, temperature weight and conservative teacher need "
+                "update='fused' (or 'fused-compiled')"
             )
         self._advice = advice
         self._teacher: BatchTeacher | None = None

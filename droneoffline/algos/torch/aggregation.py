@@ -186,7 +186,8 @@ class AggregatingCQLConfig(CQLConfig, AggregationConfig):
 
     Args (beyond :class:`d3rlpy.algos.CQLConfig` and :class:`AggregationConfig`):
         update: ``fused`` computes d3rlpy's losses in fewer passes
-            (:mod:`droneoffline.algos.torch.fused_cql`; the presets' choice); ``d3rlpy`` runs
+            (:mod:`droneoffline.algos.torch.fused_cql`; the presets' choice), ``fused-compiled``
+            the same with the critics' pass compiled by torch.compile; ``d3rlpy`` runs
             d3rlpy's own update (the default here, so that models saved before the fused
             update existed resume on the path they were trained on).
     """

@@ -54,7 +54,7 @@ class CriticEnsemble:
         self._obs = observation_size
         # torch.compile of the pass (``update="fused-compiled"``): one graph a shape of the
         # batch and actions, compiled on first use; the same products, its element-wise work fused
-        self._forward = torch.compile(_forward, dynamic=False) if compiled else _forward
+        self._forward = torch.compile(_forward, dynamic=False, fullgraph=True) if compiled else _forward
 
     def __len__(self) -> int:
         return len(self._layers)
