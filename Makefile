@@ -79,7 +79,8 @@ bench: install
 # transfer` runs: HoverDownfall, and the scenario studies) that exists.
 results-page: install
 	$(BIN)/droneoffline report benchmarks/cpu --out docs/results.md --evaluation 20 --summary-into README.md --cards-into datasets --gaps benchmarks/gap --notes-into docs/notes --budget benchmarks/budget \
-		--table benchmarks/table.toml --preset-section benchmarks/long:benchmarks/table-long.toml $(foreach d,$(wildcard benchmarks/transfer benchmarks/transfer-*),--transfer $(d))
+		--table benchmarks/table.toml --preset-section benchmarks/long:benchmarks/table-long.toml $(foreach d,$(wildcard benchmarks/transfer benchmarks/transfer-*),--transfer $(d)) \
+		$(foreach d,$(wildcard benchmarks/scenarios),--robustness $(d))
 
 DOCS_STAMP := $(VENV)/.installed-docs
 # MkDocs 1.6 plugins print a notice about a future MkDocs 2 on every build; it says nothing about this site.

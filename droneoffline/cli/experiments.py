@@ -243,6 +243,13 @@ def report(
             "(repeatable: a section each)."
         ),
     ] = None,
+    robustness: Annotated[
+        list[Path] | None,
+        typer.Option(
+            help="A folder of runs flown in the scenarios (benchmarks/scenarios): their rows join "
+            "the robustness table, and their cells stay out of the score tables (repeatable)."
+        ),
+    ] = None,
     table: Annotated[
         Path | None,
         typer.Option(
@@ -278,7 +285,14 @@ def report(
             check_summary_target(summary_into)  # before the page is written
         sections = tuple(_runs_and_plan(text) for text in preset_section or ())
         path = write_report(
-            runs_dir, out, evaluation, tuple(transfer or ()), table, sections=sections, timing=budget
+            runs_dir,
+            out,
+            evaluation,
+            tuple(transfer or ()),
+            table,
+            sections=sections,
+            timing=budget,
+            robustness=tuple(robustness or ()),
         )
         if summary_into is not None:
             write_summary(summary_into, runs_dir, evaluation, table)

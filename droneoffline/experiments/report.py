@@ -73,6 +73,7 @@ def write_report(
     *,
     sections: tuple[tuple[Path, Path], ...] = (),
     timing: Path | None = None,
+    robustness: tuple[Path, ...] = (),
 ) -> Path:
     """Results table, learning curves (drawn into ``<out dir>/figures``) and reproduction details.
 
@@ -82,6 +83,8 @@ def write_report(
     finished runs. ``sections``: another preset's ``(runs folder, plan)`` each, a section of its
     own before the main one's; the runs left in it are estimated, where a column has no
     finished run yet, from the time per update of ``timing``'s runs (the budget study's).
+    ``robustness``: folders of runs flown in the scenarios whose rows join the robustness table
+    (kept apart from ``runs_dir`` because their cells would count twice in the score tables).
     Raises :class:`~droneoffline.experiments.plots.ResultsError` where there are no finished
     runs, or a run has no such evaluation.
     """
@@ -98,6 +101,7 @@ def write_report(
             table=table,
             sections=sections,
             timing=timing,
+            robustness=robustness,
         )
     except BaseException:
         shutil.rmtree(staged, ignore_errors=True)
@@ -119,6 +123,7 @@ def _write_report(
     table: Path | None,
     sections: tuple[tuple[Path, Path], ...] = (),
     timing: Path | None = None,
+    robustness: tuple[Path, ...] = (),
 ) -> Path:
     """:func:`write_report`, its figures drawn into ``staged`` first."""
     if not runs_dir.is_dir():
@@ -142,6 +147,7 @@ def _write_report(
     if timing is not None and timing.is_dir():
         clock.update(seconds_per_update(split_finished(find_runs(timing))[0]))
     others = [_preset_part(d, p, evaluation, source, clock) for d, p in sections]  # checked first
+    flown = _flown_runs(robustness, evaluation)  # checked first too
     figures = plot_learning_curves(runs, staged)
     lines = [
         f"{PAGE_HEAD}{', '.join(str(d) for d in (runs_dir, *(d for d, _ in sections)))}",
@@ -163,7 +169,7 @@ def _write_report(
     else:
         lines += ["## Results", "", *compact_section(runs, None, source)]
     lines += preset_cells(runs, source)
-    lines += ["", *robustness_section(runs, evaluation or FINAL_EPISODES)]
+    lines += ["", *robustness_section(_flown_over(runs, flown), evaluation or FINAL_EPISODES)]
     lines += _paired_section(
         paired_table(runs, "bc"),
         "Paired with BC",
@@ -535,6 +541,30 @@ def compact_section(runs: list[Run], datasets: list[str] | None, source: str) ->
         lines.append(f"| {dataset} | " + " | ".join(row) + " |")
     lines += ["", *aggregate_lines(cells, order, algos), ""]
     return lines
+
+
+def _flown_runs(folders: tuple[Path, ...], evaluation: int | None) -> list[Run]:
+    """The finished runs of the ``--robustness`` folders (each must exist)."""
+    flown: list[Run] = []
+    for folder in folders:
+        if not folder.is_dir():
+            raise ResultsError(f"no folder {folder} (runs flown in the scenarios, e.g. benchmarks/scenarios)")
+        found = split_finished(find_runs(folder))[0]
+        if evaluation is not None:
+            use_saved_evaluations(found, evaluation)
+        flown += found
+    return flown
+
+
+def _flown_over(runs: list[Run], flown: list[Run]) -> list[Run]:
+    """``runs`` with the runs ``flown`` in the scenarios in place of the same seed and settings
+    (trained again with the scenario evaluation on, they stand for those runs in the table)."""
+
+    def key(r: Run) -> tuple[str, str, str, int, str]:
+        return (r.task, r.dataset, r.algo, r.seed, repr(sorted(r.settings.items())))
+
+    again = {key(r) for r in flown}
+    return [*(r for r in runs if key(r) not in again), *flown]
 
 
 def robustness_section(

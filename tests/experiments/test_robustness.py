@@ -172,3 +172,32 @@ def test_the_ranking_of_the_shifts_follows_the_models_losses() -> None:
     worse = [*models[:2], (60.0, {"wind-gusts": 20.0, "offset-payload": 59.0, "sensor-delay": 58.0})]
     assert "largest first: wind-gusts +13.3, offset-payload +7.7" in scenario_cost_lines(worse, names)[0]
     assert scenario_cost_lines(models[:1], names) == []  # one model ranks nothing
+
+
+def test_the_page_takes_the_robustness_rows_of_runs_kept_apart(tmp_path: Path) -> None:
+    """Runs flown in the scenarios, kept outside the page's runs (their cells would count twice):
+    ``report --robustness FOLDER`` puts their rows into the robustness table alone."""
+    make_dataset("hover-medium-v0", episodes=2)
+    args = ["sweep", "--datasets", "hover-medium-v0", "--algos", "bc", "--seeds", "0", "--steps", "4"]
+    args += ["--eval-every", "4", "--eval-episodes", "1", "--final-episodes", "2", "--num-cpus", "1"]
+    main, flown = tmp_path / "main", tmp_path / "flown"
+    assert runner.invoke(app, [*args, "--out", str(main)]).exit_code == 0
+    made = runner.invoke(app, [*args, "--out", str(flown), "--scenario", "sensor-delay,payload"])
+    assert made.exit_code == 0, made.output
+
+    def robustness(*extra: str) -> str:
+        page = tmp_path / "page" / "results.md"
+        shown = runner.invoke(app, ["report", str(main), "--out", str(page), "--evaluation", "2", *extra])
+        assert shown.exit_code == 0, shown.output
+        text = page.read_text()
+        return text[text.index("## Robustness") :].split("\n## ")[0]
+
+    assert "No committed run was flown" in robustness()
+    table = robustness("--robustness", str(flown))
+    assert "| dataset | algo | seeds | nominal | payload | sensor-delay |" in table
+    assert "| hover-noisy-expert-v0 | bc | 1 |" in table  # the id hover-medium-v0 is an alias of
+    missing = runner.invoke(
+        app, ["report", str(main), "--out", str(tmp_path / "x.md"), "--robustness", "nowhere"]
+    )
+    assert missing.exit_code == 2 and "no folder nowhere" in missing.stderr
+    assert len(missing.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.md").exists()
