@@ -399,3 +399,30 @@ def test_the_reference_table_notes_findings_are_the_committed_runs() -> None:
         f"IQL peaks at {scores[0]:.0f}-{scores[-1]:.0f} after {steps[0]:,}-{steps[-1]:,} updates",
         f"go from {early[0]:.0f}-{early[-1]:.0f} at 1,000 updates to {late[0]:.0f}-{late[-1]:.0f} at 10,000",
     )
+
+
+def test_the_speed_note_quotes_the_compiled_paths_committed_timing() -> None:
+    lines = (ROOT / "benchmarks" / "timings" / "speed.jsonl").read_text().splitlines()
+    rows = [json.loads(line) for line in lines if line.startswith("{")]
+    machine = next(r for r in rows if r["bench"] == "machine")
+    # the first `bench train` call is the one with the compiled path (it ends at its sampler row)
+    first = rows[: next(i for i, r in enumerate(rows) if r["bench"] == "sample")]
+    rate = {(r["algo"], r["update"]): r["updates_per_s"] for r in first if r.get("update")}
+    ratios = next(r for r in first if "cql_compiled_over_fused" in r)
+    phrases = [f"On {machine['date']}, both cores idle, `benchmarks/timings/speed.sh`"]
+    for algo, key, name in (("cql", "cql", "CQL"), ("adv-cql", "adv_cql", "ADV-CQL")):
+        phrases.append(
+            f"{name} {rate[(algo, 'fused')]:.2f} updates/s fused, "
+            if algo == "cql"
+            else f"{name} {rate[(algo, 'fused')]:.2f} fused, "
+        )
+        phrases.append(
+            f"{rate[(algo, 'd3rlpy')]:.2f} on d3rlpy's update ({ratios[f'{key}_fused_over_d3rlpy']:.2f}x)"
+            if algo == "cql"
+            else f"{rate[(algo, 'd3rlpy')]:.2f} on d3rlpy's ({ratios[f'{key}_fused_over_d3rlpy']:.2f}x)"
+        )
+        phrases.append(
+            f"{rate[(algo, 'fused-compiled')]:.2f} compiled ({ratios[f'{key}_compiled_over_fused']:.2f} of"
+        )
+    assert ratios["cql_compiled_over_fused"] < 1  # "Compiled, the pass is slower on this CPU"
+    _says("speed.md", *phrases)
