@@ -426,3 +426,20 @@ def test_the_speed_note_quotes_the_compiled_paths_committed_timing() -> None:
         )
     assert ratios["cql_compiled_over_fused"] < 1  # "Compiled, the pass is slower on this CPU"
     _says("speed.md", *phrases)
+
+
+def test_the_speed_notes_first_table_is_the_committed_benches() -> None:
+    lines = (ROOT / "benchmarks" / "timings" / "speed.jsonl").read_text().splitlines()
+    rows = [json.loads(line) for line in lines if line.startswith("{")]
+    env = next(r for r in rows if r["bench"] == "env")
+    collect = {r["workers"]: r for r in rows if r["bench"] == "collect"}
+    sweep = next(r for r in rows if r["bench"] == "sweep")
+    _says(
+        "speed.md",
+        f"`droneoffline bench env --task hover` | {env['control_steps_per_s']:,.0f} "
+        f"({env['env_over_bare']:.2f} of",
+        f"`droneoffline bench collect --task hover` | {collect[2]['transitions_per_s']:,.0f} transitions/s "
+        f"({collect[1]['transitions_per_s']:,.0f} with `--workers 1`)",
+        f"`droneoffline bench sweep` | {sweep['sweep_s']:.1f} s against {sweep['sequential_s']:.1f} s "
+        f"(ratio {sweep['sweep_over_sequential']:.3f})",
+    )
