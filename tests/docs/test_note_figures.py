@@ -401,9 +401,14 @@ def test_the_reference_table_notes_findings_are_the_committed_runs() -> None:
     )
 
 
-def test_the_speed_note_quotes_the_compiled_paths_committed_timing() -> None:
+def _speed_rows() -> list[dict]:
+    """The committed output of ``benchmarks/timings/speed.sh``: one JSON object a line."""
     lines = (ROOT / "benchmarks" / "timings" / "speed.jsonl").read_text().splitlines()
-    rows = [json.loads(line) for line in lines if line.startswith("{")]
+    return [json.loads(line) for line in lines if line.startswith("{")]
+
+
+def test_the_speed_note_quotes_the_compiled_paths_committed_timing() -> None:
+    rows = _speed_rows()
     machine = next(r for r in rows if r["bench"] == "machine")
     # the first `bench train` call is the one with the compiled path (it ends at its sampler row)
     first = rows[: next(i for i, r in enumerate(rows) if r["bench"] == "sample")]
@@ -429,8 +434,7 @@ def test_the_speed_note_quotes_the_compiled_paths_committed_timing() -> None:
 
 
 def test_the_speed_notes_first_table_is_the_committed_benches() -> None:
-    lines = (ROOT / "benchmarks" / "timings" / "speed.jsonl").read_text().splitlines()
-    rows = [json.loads(line) for line in lines if line.startswith("{")]
+    rows = _speed_rows()
     env = next(r for r in rows if r["bench"] == "env")
     collect = {r["workers"]: r for r in rows if r["bench"] == "collect"}
     sweep = next(r for r in rows if r["bench"] == "sweep")

@@ -210,24 +210,20 @@ def test_the_chosen_variants_settings_come_from_its_runs(
             for d in ab.DATASETS
         }
 
-    marginal = ab.VARIANTS[1]
-    for d in ab.DATASETS:
-        for seed in ab.SEEDS:
-            run = tmp_path / marginal.folder / d / "adv-cql" / f"seed-{seed}"
-            run.mkdir(parents=True)
-            settings = {"advice": "marginal", "advice_weight": 0.1, "conservative_teacher": 0.0}
-            (run / "config.json").write_text(json.dumps({"steps": 10000, **settings}))
-            # the state reading's runs were made before the settings existed
-            old = tmp_path / d / "adv-cql" / f"seed-{seed}"
-            old.mkdir(parents=True)
-            (old / "config.json").write_text(json.dumps({"steps": 10000, "advice_weight": 0.1}))
-    temperature = ab.VARIANTS[3]
-    for d in ab.DATASETS:
-        for seed in ab.SEEDS:
-            run = tmp_path / temperature.folder / d / "adv-cql" / f"seed-{seed}"
-            run.mkdir(parents=True)
-            settings = {"advice": "marginal", "advice_weight": "temperature", "conservative_teacher": 0.0}
-            (run / "config.json").write_text(json.dumps({"steps": 10000, **settings}))
+    def kept(folder: str, settings: dict) -> None:
+        for d in ab.DATASETS:
+            for seed in ab.SEEDS:
+                run = tmp_path / folder / d / "adv-cql" / f"seed-{seed}"
+                run.mkdir(parents=True)
+                (run / "config.json").write_text(json.dumps({"steps": 10000, **settings}))
+
+    marginal, temperature = ab.VARIANTS[1], ab.VARIANTS[3]
+    kept(marginal.folder, {"advice": "marginal", "advice_weight": 0.1, "conservative_teacher": 0.0})
+    kept(
+        temperature.folder,
+        {"advice": "marginal", "advice_weight": "temperature", "conservative_teacher": 0.0},
+    )
+    kept("", {"advice_weight": 0.1})  # the state reading's runs were made before the settings existed
     monkeypatch.setattr(ab, "cells", lambda cpu: complete(marginal.name))
     assert ab.chosen_settings(tmp_path) == {
         "advice": "marginal",
