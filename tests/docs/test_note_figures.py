@@ -447,3 +447,40 @@ def test_the_speed_notes_first_table_is_the_committed_benches() -> None:
         f"`droneoffline bench sweep` | {sweep['sweep_s']:.1f} s against {sweep['sequential_s']:.1f} s "
         f"(ratio {sweep['sweep_over_sequential']:.3f})",
     )
+
+
+def test_the_speed_notes_training_table_is_the_committed_bench() -> None:
+    rows = _speed_rows()
+    # the second `bench train` call times every algorithm; it follows the first one's sampler row
+    second = rows[next(i for i, r in enumerate(rows) if r["bench"] == "sample") + 1 :]
+    second = second[: next(i for i, r in enumerate(second) if r["bench"] == "sample") + 1]
+    phrases = []
+    ratios = {}
+    for preset in ("cpu", "paper"):
+        rate = {
+            (r["algo"], r.get("update")): r["updates_per_s"]
+            for r in second
+            if r["bench"] == "train" and r.get("preset") == preset and "algo" in r
+        }
+        ratios[preset] = next(r for r in second if r.get("preset") == preset and "adv_cql_over_cql" in r)
+        cells = [
+            f"{rate[('bc', None)]:.1f}" if preset == "cpu" else f"{rate[('bc', None)]:.2f}",
+            *(f"{rate[(a, None)]:.2f}" for a in ("td3+bc", "iql", "sac")),
+            *(f"{rate[(a, 'fused')]:.2f} ({rate[(a, 'd3rlpy')]:.2f})" for a in ("cql", "adv-cql")),
+            f"{ratios[preset]['adv_cql_over_cql']:.3f}",
+        ]
+        phrases.append(" | ".join(cells) + " |")
+    cpu, paper = ratios["cpu"], ratios["paper"]
+    low, high = sorted(round(100 * (r["adv_cql_over_cql"] - 1)) for r in (cpu, paper))
+    cql_rounds = next(r["updates"] for r in second if r.get("algo") == "cql" and r.get("preset") == "cpu")
+    sampler = second[-1]
+    _says(
+        "speed.md",
+        *phrases,
+        f"takes {cpu['cql_over_stock_d3rlpy']:.3f} of stock d3rlpy CQL's update time "
+        f"({cpu['stock_d3rlpy_cql_updates_per_s']:.2f} updates/s)",
+        f"on the paper preset {paper['cql_over_stock_d3rlpy']:.3f}",
+        f"cost ADV-CQL {low}-{high}% over CQL",
+        f"drew {sampler['ratio']:.1f} times as many batches of {sampler['batch_size']}",
+        f"({cql_rounds} CQL updates on the cpu preset",
+    )
