@@ -315,6 +315,16 @@ def test_the_test_suites_time_is_the_committed_measurement() -> None:
     _says("speed.md", f"{t['passed']} tests in {seconds} s on {t['date']}")
 
 
+def test_the_demos_time_is_the_committed_measurement() -> None:
+    t = _timings("make-demo")
+    first, again = (int(t[key].split()[0]) for key in ("install", "pipeline"))
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert (
+        f"about {round(first / 60)} minutes on {t['cores']} cores in a fresh clone, with the "
+        f"install, and {again} s once the environment is in place"
+    ) in readme
+
+
 @pytest.mark.slow
 def test_clipping_puts_the_share_the_docs_say_of_hovers_noisy_actions_on_a_bound() -> None:
     """Built from its recipe (a few seconds): the share of hover-noisy-expert-v0's action
