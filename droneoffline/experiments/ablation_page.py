@@ -21,7 +21,7 @@ import numpy as np
 from droneoffline.algos.registry import FINAL_EPISODES
 from droneoffline.evaluate import final_evaluation
 from droneoffline.experiments.plots import ResultsError, find_runs, split_finished, use_saved_evaluations
-from droneoffline.experiments.report import robustness_section
+from droneoffline.experiments.robustness import robustness_section
 from droneoffline.experiments.stats import paired_spread
 from droneoffline.files import replace_between
 

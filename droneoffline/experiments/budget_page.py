@@ -17,7 +17,7 @@ from droneoffline.algos.registry import run_preset
 from droneoffline.experiments.budget import StudyBudget, plateau_step, settled_at, study_budget, verdict
 from droneoffline.experiments.figures import plot_learning_curves
 from droneoffline.experiments.plots import ResultsError, Run, find_runs, split_finished, use_saved_evaluations
-from droneoffline.experiments.report import robustness_section
+from droneoffline.experiments.robustness import robustness_section
 from droneoffline.files import replace_between
 
 BEGIN = "<!-- budget table: made by `make results-page` from benchmarks/budget; do not edit -->"

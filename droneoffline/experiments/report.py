@@ -6,7 +6,6 @@ import dataclasses
 import os
 import shutil
 import uuid
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +13,6 @@ import numpy as np
 
 from droneoffline.algos.registry import FINAL_EPISODES, command_line, preset_summary, run_preset
 from droneoffline.errors import read_json
-from droneoffline.evaluate import final_evaluation, scenario_evaluations
 from droneoffline.experiments.figures import plot_exp_cql, plot_learning_curves
 from droneoffline.experiments.note_blocks import (
     plain_cpu_runs,
@@ -24,7 +22,6 @@ from droneoffline.experiments.plots import (
     Run,
     describe_unfinished,
     find_runs,
-    group_runs,
     is_plain,
     paired_table,
     results_table,
@@ -32,6 +29,7 @@ from droneoffline.experiments.plots import (
     trains_online,
     use_saved_evaluations,
 )
+from droneoffline.experiments.robustness import flown_over, flown_runs, robustness_section
 from droneoffline.experiments.stats import MIN_SEEDS, aggregate_iqm
 from droneoffline.experiments.table import TablePlan, coverage_section, load_plan
 from droneoffline.experiments.transfer_page import TRANSFER_TO_RUN, transfer_runs, transfer_section
@@ -147,7 +145,7 @@ def _write_report(
     if timing is not None and timing.is_dir():
         clock.update(seconds_per_update(split_finished(find_runs(timing))[0]))
     others = [_preset_part(d, p, evaluation, source, clock) for d, p in sections]  # checked first
-    flown = _flown_runs(robustness, evaluation)  # checked first too
+    flown = flown_runs(robustness, evaluation)  # checked first too
     figures = plot_learning_curves(runs, staged)
     lines = [
         f"{PAGE_HEAD}{', '.join(str(d) for d in (runs_dir, *(d for d, _ in sections)))}",
@@ -169,7 +167,7 @@ def _write_report(
     else:
         lines += ["## Results", "", *compact_section(runs, None, source)]
     lines += preset_cells(runs, source)
-    lines += ["", *robustness_section(_flown_over(runs, flown), evaluation or FINAL_EPISODES)]
+    lines += ["", *robustness_section(flown_over(runs, flown), evaluation or FINAL_EPISODES)]
     lines += _paired_section(
         paired_table(runs, "bc"),
         "Paired with BC",
@@ -541,119 +539,6 @@ def compact_section(runs: list[Run], datasets: list[str] | None, source: str) ->
         lines.append(f"| {dataset} | " + " | ".join(row) + " |")
     lines += ["", *aggregate_lines(cells, order, algos), ""]
     return lines
-
-
-def _flown_runs(folders: tuple[Path, ...], evaluation: int | None) -> list[Run]:
-    """The finished runs of the ``--robustness`` folders (each must exist)."""
-    flown: list[Run] = []
-    for folder in folders:
-        if not folder.is_dir():
-            raise ResultsError(f"no folder {folder} (runs flown in the scenarios, e.g. benchmarks/scenarios)")
-        found = split_finished(find_runs(folder))[0]
-        if evaluation is not None:
-            use_saved_evaluations(found, evaluation)
-        flown += found
-    return flown
-
-
-def _flown_over(runs: list[Run], flown: list[Run]) -> list[Run]:
-    """``runs`` with the runs ``flown`` in the scenarios in place of the same seed and settings
-    (trained again with the scenario evaluation on, they stand for those runs in the table)."""
-
-    def key(r: Run) -> tuple[str, str, str, int, str]:
-        return (r.task, r.dataset, r.algo, r.seed, repr(sorted(r.settings.items())))
-
-    again = {key(r) for r in flown}
-    return [*(r for r in runs if key(r) not in again), *flown]
-
-
-def robustness_section(
-    runs: list[Run],
-    episodes: int,
-    *,
-    heading: str = "## Robustness",
-    plain_only: bool = True,
-    docs: str = "",
-    variant: Callable[[Run], str] | None = None,
-) -> list[str]:
-    """Per dataset and algorithm (default settings): the final model's nominal normalised score
-    and its score in each named scenario it was flown in (``evaluate --scenario``, ``sweep
-    --scenario``; each against the reference scores measured in that scenario), mean over the
-    seeds that have it, on ``episodes`` episodes. Runs of one dataset and algorithm that differ in
-    their settings are rows of their own, named by what differs (or by ``variant(run)``); under
-    the table, which scenarios cost the models most (:func:`scenario_cost_lines`)."""
-    from droneoffline.envs.scenarios import SCENARIOS  # noqa: PLC0415  (the physics of the shifts)
-
-    plain = [r for r in runs if (is_plain(r) or not plain_only) and not trains_online(r.algo)]
-    found: dict[tuple[str, str, str], list[tuple[float, dict[str, float]]]] = {}
-    for (_, dataset, algo, label), group in group_runs(plain).items():
-        for r in group:
-            shifted = scenario_evaluations(r.path, r.done, episodes)
-            if not shifted:
-                continue
-            nominal = final_evaluation(r.path, r.done, episodes)  # the same episodes as the scenarios'
-            try:
-                scores = {name: float(e["normalized_score"]) for name, e in shifted.items()}
-                base = float(nominal["normalized_score"]) if nominal is not None else r.final_score
-            except (KeyError, TypeError, ValueError):
-                raise ResultsError(
-                    f"{r.path / 'evaluations.json'}: an evaluation in a scenario has no numeric "
-                    "normalized_score; evaluate the run again"
-                ) from None
-            found.setdefault((dataset, algo, variant(r) if variant else label), []).append((base, scores))
-    lines = [heading, ""]
-    if not found:
-        return [
-            *lines,
-            "No committed run was flown in the dynamics-shift scenarios yet: `droneoffline sweep ... "
-            "--scenario standard` records them as each run finishes, `droneoffline evaluate RUN "
-            f"--scenario standard` for one run with its model ([scenarios]({docs}scenarios.md)).",
-            "",
-        ]
-    names = [n for n in SCENARIOS if any(n in sc for cell in found.values() for _, sc in cell)]
-    lines += [
-        f"Each final model flown in every named scenario ({episodes} episodes, the evaluation "
-        "seeds), normalised with the random policy's and the PID expert's returns measured in "
-        "that scenario; mean over the seeds (in brackets where a scenario has fewer seeds than "
-        f"the cell), beside its nominal score. The [scenarios page]({docs}scenarios.md) says what each "
-        "one shifts and by how much.",
-        "",
-        "| dataset | algo | seeds | nominal | " + " | ".join(names) + " |",
-        "|---|---|---:|---:|" + "---:|" * len(names),
-    ]
-    for (dataset, algo, label), cell in sorted(found.items()):
-        row = [f"{np.mean([n for n, _ in cell]):.1f}"]
-        for name in names:
-            got = [sc[name] for _, sc in cell if name in sc]
-            text = f"{np.mean(got):.1f}" if got else ""
-            row.append(text + (f" ({len(got)})" if got and len(got) < len(cell) else ""))
-        shown = f"{algo} ({label})" if label else algo
-        lines.append(f"| {dataset} | {shown} | {len(cell)} | " + " | ".join(row) + " |")
-    return [*lines, "", *scenario_cost_lines([m for cell in found.values() for m in cell], names), ""]
-
-
-def scenario_cost_lines(models: list[tuple[float, dict[str, float]]], names: list[str]) -> list[str]:
-    """Which shifts cost the models most: over the models flown in every one of ``names``, each
-    scenario's mean loss (nominal score minus the scenario's), largest first, and how many
-    models scored lowest in it."""
-    full = [(base, sc) for base, sc in models if all(n in sc for n in names)]
-    if len(full) < 2 or not names:
-        return []
-    loss = {n: float(np.mean([base - sc[n] for base, sc in full])) for n in names}
-    lowest: dict[str, int] = {}
-    for _, sc in full:
-        worst = min(names, key=lambda n: sc[n])
-        lowest[worst] = lowest.get(worst, 0) + 1
-    ranked = sorted(names, key=lambda n: -loss[n])
-    counts = sorted(lowest.items(), key=lambda kv: (-kv[1], names.index(kv[0])))
-    return [
-        f"Over the {len(full)} models flown in every scenario, each scenario's mean loss (the "
-        "nominal score minus the scenario's, normalised points), largest first: "
-        + ", ".join(f"{n} {loss[n]:+.1f}" for n in ranked)
-        + ". The scenario of each model's lowest score: "
-        + ", ".join(f"{n} {k}" for n, k in counts)
-        + "."
-    ]
 
 
 def aggregate_lines(

@@ -156,7 +156,7 @@ def test_aggregating_a_dataset_flown_in_a_scenario_flies_the_new_episodes_in_it(
 
 
 def test_the_ranking_of_the_shifts_follows_the_models_losses() -> None:
-    from droneoffline.experiments.report import scenario_cost_lines  # noqa: PLC0415
+    from droneoffline.experiments.robustness import scenario_cost_lines  # noqa: PLC0415
 
     names = ["wind-gusts", "offset-payload", "sensor-delay"]
     models = [
