@@ -557,7 +557,9 @@ def aggregate_lines(
     return [
         f"Across the {len(complete)} datasets where every algorithm has {seeds} seeds: the IQM of the "
         f"{seeds * len(complete)} (dataset, seed) final scores, with a 95% stratified-bootstrap "
-        "interval (seeds resampled within each dataset, as rliable's StratifiedBootstrap does).",
+        "interval (seeds resampled within each dataset, as rliable's StratifiedBootstrap does; "
+        "computed with numpy and scipy by `droneoffline.experiments.stats`, since rliable does not "
+        "repeat its draws from a seed here).",
         "",
         "| | " + " | ".join(algos) + " |",
         "|---|" + "---:|" * len(algos),

@@ -232,6 +232,9 @@ def test_citation_file_names_the_package_version() -> None:
     assert re.search(r"^cff-version: 1\.2\.0$", cff, re.M)
     assert re.search(rf"^version: \"?{re.escape(version)}\"?$", cff, re.M)
     assert f"## [{version}]" in (ROOT / "CHANGELOG.md").read_text()
+    for page in (README, DOCS / "citing.md", DOCS / "_snippets" / "cite.md"):
+        # every BibTeX entry names the release the package is
+        assert re.findall(r"version = \{([^}]*)\}", page.read_text()) == [version], page
     cffconvert = shutil.which("cffconvert", path=str(Path(sys.executable).parent))
     if cffconvert:
         subprocess.run([cffconvert, "--validate", "-i", str(ROOT / "CITATION.cff")], check=True)
