@@ -114,6 +114,7 @@ def show(
 ) -> None:
     """Episodes, steps, returns, success rate, normalised score and teacher of one dataset."""
     with user_errors():
+        note_deprecated([dataset_id])
         summary = suite.summary(resolve(dataset_id))
     if as_json:
         typer.echo(json.dumps(summary))
@@ -248,6 +249,7 @@ def verify(
 ) -> None:
     """Check local datasets against the content hashes in <recipes>/checksums."""
     with user_errors():
+        note_deprecated(dataset_ids or [])
         folder = recipes or default_recipes_dir()
         if recipes is not None and not (recipes / suite.CHECKSUMS_FILE).is_file():
             raise DroneOfflineError(
@@ -329,6 +331,7 @@ def card(
 ) -> None:
     """A markdown card generated from the dataset: episodes, steps, returns, reference scores."""
     with user_errors():
+        note_deprecated([dataset_id])
         if out is not None:
             refuse_existing(out)
         text = dataset_card(resolve(dataset_id))
@@ -367,6 +370,7 @@ def gap(
     from droneoffline.data.suite.gap import GAMMA, action_gap  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
+        note_deprecated([dataset_id])
         did = resolve(dataset_id)
         if out is not None:
             refuse_existing(out)

@@ -196,6 +196,7 @@ def delete(
 ) -> None:
     """Remove a local dataset (the suite's can be got again; a local/ one is gone for good)."""
     with user_errors():
+        note_deprecated([dataset_id])
         did = parse_dataset_id(dataset_id)
         if not yes:
             if not sys.stdin.isatty():

@@ -202,3 +202,24 @@ def test_bench_buffer_of_pickled_objects_is_refused_without_numpys_hint(tmp_path
     result = runner.invoke(app, ["bench", "train", "--preset", "cpu", "--buffer", str(pickled)])
     assert result.exit_code == 2 and "it holds pickled objects" in result.stderr
     assert "allow_pickle" not in result.stderr
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["show", "hover-medium-v1"],
+        ["verify", "hover-medium-v1"],
+        ["card", "hover-medium-v1"],
+        ["gap", "hover-medium-v1", "--states", "2", "--draws", "1"],
+        ["pack", "hover-medium-v1"],
+        ["combine", "hover-medium-v1", "hover-expert-v0", "--dataset-id", "hover-both-v0"],
+        ["aggregate", "hover-medium-v1", "--episodes", "1"],
+        ["publish", "hover-medium-v1", "--remote", "hf://nobody"],
+        ["delete", "hover-medium-v1", "--yes"],
+    ],
+)
+def test_every_datasets_command_names_a_renamed_ids_new_id(args: list[str]) -> None:
+    # nothing is built here, so each then stops at its own check; the note comes first
+    result = runner.invoke(app, ["datasets", *args])
+    assert "hover-medium-v1 is deprecated; the same episodes are hover-noisy-expert-v1" in result.stderr
+    assert result.exit_code != 0
