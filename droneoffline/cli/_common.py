@@ -228,15 +228,19 @@ Overrides = Annotated[
         show_default=False,
     ),
 ]
+#: their defaults are typed out here (the registry loads only when a command runs); a test holds
+#: them to ``registry.RUN_PRESETS``
 EvalEvery = Annotated[
     int | None,
     typer.Option(
-        min=0, help="Updates between evaluations (default: the preset's, 1000).", show_default=False
+        min=0,
+        help="Updates between evaluations (default: the preset's, cpu 1000, long 5000, paper 1000).",
+        show_default=False,
     ),
 ]
 EvalEpisodes = Annotated[
     int | None,
-    typer.Option(min=1, help="Episodes per evaluation (default: the preset's, 5)."),
+    typer.Option(min=1, help="Episodes per evaluation (default: the preset's, cpu 5, long 10, paper 5)."),
 ]
 FinalEpisodes = Annotated[
     int,

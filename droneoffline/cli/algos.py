@@ -96,7 +96,8 @@ def show(
     typer.echo(
         f"{info['algo']}: {info['summary']}\nconfig {info['config']}; trained by `{info['trained_by']}`"
     )
-    typer.echo(f"\n  {'setting':<22}" + "".join(f"{p:>14}" for p in presets))
+    if info["settings"]:
+        typer.echo(f"\n  {'setting':<22}" + "".join(f"{p:>14}" for p in presets))
     for s in info["settings"]:
         values = "".join(f"{s['defaults'][p]!s:>14}" for p in presets)
         typer.echo(f"  {s['option']:<22}{values}  {s['help']}")

@@ -223,3 +223,20 @@ def test_every_datasets_command_names_a_renamed_ids_new_id(args: list[str]) -> N
     result = runner.invoke(app, ["datasets", *args])
     assert "hover-medium-v1 is deprecated; the same episodes are hover-noisy-expert-v1" in result.stderr
     assert result.exit_code != 0
+
+
+def test_the_evaluation_options_help_gives_each_presets_default() -> None:
+    from droneoffline.algos.registry import PRESETS, run_preset  # noqa: PLC0415
+    from droneoffline.cli._common import EvalEpisodes, EvalEvery  # noqa: PLC0415
+
+    for option, field in ((EvalEvery, "eval_every"), (EvalEpisodes, "eval_episodes")):
+        words = ", ".join(f"{p} {getattr(run_preset(p), field)}" for p in PRESETS)
+        assert f"(default: the preset's, {words})." in option.__metadata__[0].help
+
+
+def test_algos_show_prints_the_setting_header_only_over_settings() -> None:
+    plain = runner.invoke(app, ["algos", "show", "td3+bc"])
+    assert plain.exit_code == 0 and "  setting " not in plain.stdout
+    assert plain.stdout.count("preset value") == 1
+    advice = runner.invoke(app, ["algos", "show", "adv-cql"])
+    assert advice.exit_code == 0 and "  setting " in advice.stdout
