@@ -278,6 +278,35 @@ def test_the_protocols_datasets_are_the_reference_tables() -> None:
     ]
 
 
+def test_the_scenarios_pages_prose_figures_are_the_shipped_measurement() -> None:
+    shipped = json.loads((ROOT / "droneoffline" / "envs" / "scenario_references.json").read_text())
+    page = " ".join((DOCS / "scenarios.md").read_text().split())
+    holding = {float(s): v for s, v in shipped["payload_holding"]["scales"].items()}
+    heavy = sorted(s for s in holding if s > 1)
+    held = max(s for s in heavy if all(holding[h]["crashes"] == 0 for h in heavy if h <= s))
+    first_crash = min(s for s in heavy if holding[s]["crashes"] > 0)
+    light_crash = max(s for s in holding if s < 1 and holding[s]["crashes"] > 0)
+    outside = min(s for s in heavy if holding[s]["success"] < shipped["keep_success"])
+    hd = shipped["nominal"]["hover_downfall"]
+    phrases = [
+        f"FILE.json` ({shipped['seconds']} s on one core for the shipped file, its `seconds`",
+        f"hold a payload up to about {held:.2f} times its mass",
+        f"no crash up to a scale of {held:.2f}, crashes from {first_crash:.2f}; lighter, crashes from "
+        f"{light_crash:.2f} down",
+        f"at a scale of {outside:.2f} it ends outside hover's success radius (success "
+        f"{holding[outside]['success']:.0%}, final distance {holding[outside]['final_distance']:.2f} m)",
+        f"nominal success is {hd['success']:.0%} ({hd['teacher_success']:.0%} for the teacher's",
+    ]
+    missing = [p for p in phrases if p not in page]
+    assert not missing, f"docs/scenarios.md should say (from scenario_references.json): {missing}"
+    # "the ablation's ADV-CQL models lose more in it than in any other scenario": the first of the
+    # generated ranking under the ablation note's robustness table
+    ablation = " ".join((DOCS / "notes" / "advice-ablation.md").read_text().split())
+    ranking = re.search(r"normalised points\), largest first: ([a-z-]+) ", ablation)
+    assert ranking is not None and ranking.group(1) == "offset-payload"
+    assert "the ablation's ADV-CQL models lose more in it than in any other scenario" in page
+
+
 def test_the_scenarios_page_shows_the_measured_table() -> None:
     page = (DOCS / "scenarios.md").read_text()
     block = re.search(r"<!-- scenarios table:.*?-->\n(.*?)\n<!-- end of scenarios table -->", page, re.S)
