@@ -494,3 +494,42 @@ def test_the_speed_notes_training_table_is_the_committed_bench() -> None:
         f"drew {sampler['ratio']:.1f} times as many batches of {sampler['batch_size']}",
         f"({cql_rounds} CQL updates on the cpu preset",
     )
+
+
+def test_the_medium_replay_check_counts_the_medium_checkpoints_that_crash() -> None:
+    shipped = ROOT / "droneoffline" / "teachers" / "shipped"
+    runs = {
+        "hover": "hover",
+        "zigzag": "zigzag",
+        "hover-learned": "hover-learned-temperature",
+        "zigzag-learned": "zigzag-learned-temperature",
+    }
+    medium = {}
+    for name, run in runs.items():
+        step = json.loads((shipped / f"{name}.json").read_text())["medium"]["step"]
+        medium[name] = _checkpoints(run)[step]
+    mostly = [n for n, c in medium.items() if c["crash_rate"] > 0.5]
+    always = medium["hover-learned"]
+    assert always["crash_rate"] == 1.0
+    words = {3: "three", 4: "four"}
+    _says(
+        "medium-replay-check.md",
+        f"{words[len(mostly)]} of the {words[len(medium)]} medium checkpoints crash in most of their "
+        f"{always['episodes']} episodes (hover-learned's at step {always['step']:,} in all "
+        f"{always['episodes']};",
+    )
+
+
+def test_the_speed_notes_other_figures_are_the_committed_outputs() -> None:
+    rows = _speed_rows()
+    paper_rounds = next(r["updates"] for r in rows if r.get("algo") == "cql" and r.get("preset") == "paper")
+    gains = [
+        r[k] for r in rows if "cql_compiled_over_fused" in r for k in r if k.endswith("_fused_over_d3rlpy")
+    ]
+    build = _timings("getting-data")["build"].split()[0]
+    _says(
+        "speed.md",
+        "4 on the paper one)" if paper_rounds == 4 else f"{paper_rounds} on the paper one)",
+        f"the gain is the {min(gains):.1f}-{max(gains):.1f}x below",
+        f"rebuild alone is the {build} s of [getting data]",
+    )
