@@ -14,6 +14,7 @@ import json
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -587,4 +588,241 @@ def test_the_adv_cql_page_gives_the_temperature_the_ablation_learned() -> None:
         "../algorithms/adv-cql.md",
         f"which reads as the second ({min(temps):.2f}-{max(temps):.2f} at 10,000 updates in the "
         "ablation's seed-0 runs, from its start at 1.0)",
+    )
+
+
+SHIPPED = ROOT / "droneoffline" / "teachers" / "shipped"
+SAC_RUNS = ROOT / "benchmarks" / "cpu" / "sac"
+
+#: the counts the pages spell out
+WORDS = {3: "three", 7: "seven"}
+
+
+def _mb(size: float) -> str:
+    return f"{size / 1e6:.1f} MB"
+
+
+def _kb_range(sizes: list[int]) -> str:
+    return f"{min(sizes) / 1e3:.0f}-{max(sizes) / 1e3:.0f} kB"
+
+
+def _files(folder: str, pattern: str) -> dict[str, int]:
+    return {p.name: p.stat().st_size for p in sorted((ROOT / folder).glob(pattern))}
+
+
+def _records() -> dict[str, dict]:
+    return {p.stem: json.loads(p.read_text()) for p in sorted(SHIPPED.glob("*.json"))}
+
+
+def _metrics(run: Path) -> list[dict[str, str]]:
+    with (run / "metrics.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+# --- docs/notes/design.md and docs/versioning.md ------------------------------------------------
+
+
+def test_the_design_note_sizes_are_the_shipped_binaries() -> None:
+    replay = _files("datasets/replay", "*.npz")
+    actions = _files("datasets/actions", "*.npz")
+    weights = _files("droneoffline/teachers/shipped", "*.pt")
+    steps = {name: np.load(ROOT / "datasets" / "replay" / name)["actions"].shape[0] for name in replay}
+    assert len(replay) == len(actions) == len(_records()) == 7  # "seven buffers, one a SAC run"
+    full = [replay[n] for n, s in steps.items() if s == 200_000]
+    short = {n: s for n, s in steps.items() if s != 200_000}
+    assert list(short) == ["flythrugate-sac.npz"], short  # the one run that stopped early
+    assert len(weights) == 2 * len(replay)  # each run's final policy and its medium checkpoint
+    rollout_steps, raw = [], []
+    for name in actions:
+        corrections = np.load(ROOT / "datasets" / "actions" / name)["steps"]
+        rollout_steps.append(corrections.shape[0])
+        raw.append(corrections.shape[0] * corrections.shape[1] * np.dtype(np.float32).itemsize)
+    assert all(abs(s - 100_000) < 1_000 for s in rollout_steps)  # "of about 100,000 steps"
+    assert len({_mb(r) for r in raw}) == 1, raw  # one figure holds for every rollout
+    words = WORDS[len(replay)]
+    _says(
+        "design.md",
+        f"`datasets/replay/<task>-sac.npz`, {min(full) / 1e6:.1f}-{max(full) / 1e6:.1f} MB for 200,000 steps",
+        f"{_kb_range(list(actions.values()))} a rollout of about 100,000 steps, whose float32 actions "
+        f"take {_mb(raw[0])} as raw values",
+        f"{words} buffers, one a SAC run, {_mb(sum(replay.values()))} (flythrugate's, of "
+        f"{short['flythrugate-sac.npz']:,} steps, {_mb(replay['flythrugate-sac.npz'])}), and {words} medium "
+        f"rollouts, {_mb(sum(actions.values()))}: {_mb(sum(replay.values()) + sum(actions.values()))} in "
+        f"all, beside {_mb(sum(weights.values()))} of shipped policy weights",
+    )
+    _says(
+        "../versioning.md",
+        f"The {words} files under `datasets/actions/` take {_mb(sum(actions.values()))} in all "
+        f"({_kb_range(list(actions.values()))} each)",
+    )
+
+
+def test_the_design_notes_sac_run_times_are_the_runs_clocks() -> None:
+    # a run's wall time, as the SAC teachers' table gives it: the last `seconds` of its metrics.csv
+    minutes = sorted(float(_metrics(run)[-1]["seconds"]) / 60 for run in SAC_RUNS.glob("*/seed-0"))
+    assert len(minutes) == len(_records())
+    _says("design.md", f"SAC runs of {minutes[0]:.0f}-{minutes[-1]:.0f} minutes each on the cpu preset")
+
+
+def test_the_design_notes_whole_suite_build_is_the_committed_timing() -> None:
+    found = _timings("getting-data")
+    built, matched = int(found["built datasets"]), int(found["build matches"])
+    assert matched == built  # "matches the recorded hashes"
+    _says("design.md", f"counts {built} datasets built and {matched} hashes matched")
+
+
+def test_the_design_notes_teacher_figures_are_the_measured_and_shipped_records() -> None:
+    refs = json.loads((ROOT / "droneoffline" / "envs" / "scenario_references.json").read_text())
+    nominal = refs["nominal"]
+    others = [t for t in nominal if t != "hover_downfall"]
+    # "succeeds on every one of 20 seeded episodes of every task but hover_downfall"
+    assert refs["range_episodes"] == refs["reference_episodes"] == 20
+    assert all(nominal[t]["success"] == nominal[t]["teacher_success"] == 1.0 for t in others)
+    assert "seeds 0-19" in refs["about"] and "seeds 1000000-1000019" in refs["about"]
+    downfall = nominal["hover_downfall"]
+    records = _records()
+    finals = [r["final"] for r in records.values()]
+    assert all(f["crash_rate"] == 0.0 for f in finals)  # "fly without crashing"
+    assert sum(f["success_rate"] < 0.5 for f in finals) > len(finals) / 2  # "most miss ... on many"
+    scores = sorted(f["normalized_score"] for f in finals)
+    _says(
+        "design.md",
+        f"succeeds on every one of {refs['range_episodes']} seeded episodes of every task but hover_downfall",
+        f"it succeeds on {downfall['success']:.0%} of seeds 0-19 (`success`",
+        f"and {downfall['teacher_success']:.0%} of seeds 1000000-1000019 (`teacher_success`, the "
+        f"{refs['reference_episodes']} episodes",
+        f"The {WORDS[len(records)]} shipped SAC policies",
+        f"score {scores[0]:.0f}-{scores[-1]:.0f} normalised",
+        f"(hover's first run {records['hover']['final']['success_rate']:.0%}, zigzag's "
+        f"{records['zigzag']['final']['success_rate']:.0%})",
+    )
+
+
+# --- docs/notes/medium-data.md -----------------------------------------------------------------
+
+
+def _recipe(dataset: str) -> dict:
+    return tomllib.loads((ROOT / "datasets" / f"{dataset}.toml").read_text())
+
+
+def test_the_medium_data_note_quotes_its_recipes_and_cards() -> None:
+    tasks = sorted(p.name.split("-")[0] for p in (ROOT / "datasets").glob("*-noisy-expert-v0.toml"))
+    assert len(tasks) == 5, tasks
+    v0 = [_recipe(f"{t}-noisy-expert-v0") for t in tasks]
+    v1 = [_recipe(f"{t}-noisy-expert-v1") for t in tasks]
+    assert all(r.get("noise_mode", "clip") == "clip" for r in v0)  # *clipped* to the action box
+    assert all(r["noise_mode"] == "truncate" for r in v1)
+    noise = sorted(r["noise"] for r in v0)
+    scores = sorted(float(_card(f"{t}-noisy-expert-v1")["Normalised score"]) for t in tasks)
+    _says(
+        "medium-data.md",
+        f"(std {noise[0]:g}-{noise[-1]:g}, the `noise` field of each `datasets/<task>-noisy-expert-v0.toml`",
+        f"keep the normalised score at {scores[0]:.1f}-{scores[-1]:.1f} (the cards "
+        "`datasets/<task>-noisy-expert-v1.md`)",
+    )
+
+
+def test_the_medium_data_note_quotes_the_committed_action_gaps() -> None:
+    gaps = ROOT / "benchmarks" / "gap"
+    gap = {v: json.loads((gaps / f"hover-medium-{v}.json").read_text()) for v in ("v0", "v1")}
+    measured = json.loads((ROOT / "datasets" / "measured.json").read_text())
+    # the cards' record holds the same measurement under the dataset's new id
+    assert measured["hover-noisy-expert-v1"]["gap"] == gap["v1"]
+    g0, g1 = gap["v0"], gap["v1"]
+    _says(
+        "medium-data.md",
+        f"the discounted return is only {g0['gap_teacher_data']:.2f} +- {g0['gap_teacher_data_se']:.2f} "
+        f"(standard error over {g0['states']} states) above that after the data's own action "
+        f"({g0['gap_teacher_uniform']:.2f} +- {g0['gap_teacher_uniform_se']:.2f} above a uniform one), "
+        f"against a level of {g0['q_teacher']:.1f} and a spread of {g0['return_noise']:.1f} over the noise",
+        f"measures the teacher's action {g1['gap_teacher_data']:+.2f} +- {g1['gap_teacher_data_se']:.2f} "
+        "above the data's (`benchmarks/gap/hover-medium-v1.json`)",
+        f"datasets gap hover-noisy-expert-v0 --states {g0['states']} --draws {g0['draws']}",
+        f"datasets gap hover-noisy-expert-v1 --states {g1['states']} --draws {g1['draws']}",
+    )
+
+
+# --- docs/notes/sac-teachers.md ----------------------------------------------------------------
+
+
+def test_the_sac_note_quotes_flythrugates_early_stop_and_its_replay_data() -> None:
+    from droneoffline.data.suite.recipes import MEDIUM_REPLAY_STEPS  # noqa: PLC0415
+    from droneoffline.teach import STOP_STREAK, STOP_WITHIN  # noqa: PLC0415
+
+    records = _records()
+    assert [n for n, r in records.items() if r["early_stop"]] == ["flythrugate"]  # "Only flythrugate's"
+    run = SAC_RUNS / "flythrugate" / "seed-0"
+    assert json.loads((run / "finished.json").read_text())["early_stop"] is True
+    config = json.loads((run / "config.json").read_text())
+    last = _metrics(run)[-STOP_STREAK:]
+    scores = [float(r["normalized_score"]) for r in last]
+    assert all(s >= 100.0 - STOP_WITHIN for s in scores)
+    assert int(last[-1]["step"]) == records["flythrugate"]["steps"]
+    card = _card("flythrugate-medium-replay-v0")
+    transitions = int(card["Steps (transitions)"].replace(",", ""))
+    assert 2 * transitions == MEDIUM_REPLAY_STEPS  # "half of what the kind aims at"
+    _says(
+        "sac-teachers.md",
+        f"({WORDS[STOP_STREAK]} evaluations in a row within {STOP_WITHIN:g} points of the PID expert: "
+        f"{scores[0]:.1f}, {scores[1]:.1f} and {scores[2]:.1f} normalised at steps "
+        f"{int(last[0]['step']):,}-{int(last[-1]['step']):,}, {config['eval_episodes']} episodes each)",
+        f"its medium-replay-v0 holds {transitions:,} transitions, half of what the kind aims at",
+    )
+
+
+def test_the_sac_note_quotes_the_medium_checkpoints_of_both_runs() -> None:
+    from droneoffline.data.suite.medium import MEDIUM_RANGE  # noqa: PLC0415
+
+    records = _records()
+    low, high = MEDIUM_RANGE
+    medium = {}
+    for name, folder in (
+        ("hover", "hover"),
+        ("hover-learned", "hover-learned-temperature"),
+        ("zigzag", "zigzag"),
+        ("zigzag-learned", "zigzag-learned-temperature"),
+    ):
+        checkpoints = json.loads((SAC_RUNS / folder / "seed-0" / "checkpoints.json").read_text())
+        first = next(c for c in checkpoints if low <= c["normalized_score"] <= high)
+        assert first["step"] == records[name]["medium"]["step"], name  # "its first checkpoint at 30-50"
+        medium[name] = first["step"]
+    assert medium["hover-learned"] < medium["hover"] and medium["zigzag-learned"] > medium["zigzag"]
+    _says(
+        "sac-teachers.md",
+        f"(its first checkpoint at {low:.0f}-{high:.0f}: step {medium['hover-learned']:,} against "
+        f"{medium['hover']:,}), zigzag's a little later ({medium['zigzag-learned']:,} against "
+        f"{medium['zigzag']:,})",
+    )
+
+
+def test_the_sac_note_quotes_the_takeoff_runs() -> None:
+    diagnostic = ROOT / "benchmarks" / "diagnostics" / "takeoff-sac-learned-temperature"
+    settings = json.loads((diagnostic / "config.json").read_text())
+    assert (settings["initial_temperature"], settings["temp_learning_rate"]) == (1.0, 3e-4)
+    rows = _metrics(diagnostic)
+    temp = {int(r["step"]): float(r["temp"]) for r in rows if r["temp"]}
+    stopped = rows[-1]
+
+    run = SAC_RUNS / "takeoff" / "seed-0"
+    config = json.loads((run / "config.json").read_text())
+    assert config["updates_per_step"] == 2  # "With 2 updates a step"
+    curve = [(int(r["step"]), float(r["normalized_score"]), float(r["crash_rate"])) for r in _metrics(run)]
+    grounded, flying = 123_000, 126_000  # the steps the note names; the scores are the curve's
+    before = max(score for step, score, _ in curve if step <= grounded)
+    after = [(score, crash) for step, score, crash in curve if step >= flying]
+    low = min(score for score, _ in after)
+    assert low > before  # it left the ground between the two
+    crashed = sum(crash > 0 for _, crash in after)
+    final = _records()["takeoff"]["final"]
+    assert final["crash_rate"] == 0.0  # "without a crash"
+    _says(
+        "sac-teachers.md",
+        f"the temperature fell to {temp[45_000]:.3f} by step 45,000 and the policy sat at "
+        f"{float(stopped['normalized_score']):.1f} normalised when it was stopped at step "
+        f"{int(stopped['step']):,}",
+        f"none of its {config['eval_episodes']}-episode evaluations scored above {before:.1f} normalised "
+        f"up to step {grounded:,}, none below {low:.1f} from step {flying:,} to the end, yet at least one "
+        f"episode crashed in {crashed} of those last {len(after)} evaluations",
+        f"its final policy scored {final['normalized_score']:.1f} without a crash in "
+        f"{final['episodes']} episodes",
     )
