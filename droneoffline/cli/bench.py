@@ -12,6 +12,7 @@ from droneoffline.bench import (
     TRAIN_ALGOS,
     bench_collect,
     bench_env,
+    bench_profile,
     bench_sample,
     bench_sweep,
     bench_train,
@@ -121,6 +122,28 @@ def train(
             compiled=compiled,
         )
         rows.append(bench_sample(buffer=buffer))
+    for row in rows:
+        typer.echo(json.dumps(row))
+
+
+@app.command("profile")
+def profile(
+    algo: Annotated[str, typer.Option(help="cql or adv-cql.")] = "cql",
+    preset: Annotated[str, typer.Option(help="The preset's networks and batch.")] = "cpu",
+    updates: Annotated[int, typer.Option(min=1, help="Updates profiled on each path.")] = 200,
+    top: Annotated[int, typer.Option(min=1, help="Operators listed, by self CPU time.")] = 10,
+    buffer: Annotated[
+        Path | None, typer.Option(help="Sample batches from this file (made by `bench train --save-buffer`).")
+    ] = None,
+) -> None:
+    """torch.profiler over the CQL family's update on d3rlpy's path and on the fused one, one torch
+    thread: each path's top operators by self CPU time, one JSON line a path."""
+    from droneoffline.algos import run_preset  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+
+    quiet_d3rlpy()
+    with user_errors():
+        run_preset(preset)
+        rows = bench_profile(algo, preset, updates, top, buffer)
     for row in rows:
         typer.echo(json.dumps(row))
 

@@ -105,6 +105,29 @@ def test_bench_train_times_every_offline_baseline_and_sac() -> None:
     assert rows[-1]["bench"] == "sample" and rows[-1]["ratio"] > 0
 
 
+def test_bench_profile_shows_the_fused_update_makes_fewer_larger_products() -> None:
+    result = runner.invoke(app, ["bench", "profile", "--algo", "adv-cql", "--updates", "3", "--top", "4"])
+    assert result.exit_code == 0, result.output
+    rows = {r["update"]: r for r in map(json.loads, result.stdout.splitlines())}
+    assert set(rows) == {"d3rlpy", "fused"}
+    for row in rows.values():
+        assert row["algo"] == "adv-cql" and row["updates"] == 3 and len(row["top"]) == 4
+        shares = [op["share"] for op in row["top"]]
+        assert shares == sorted(shares, reverse=True) and 0 < sum(shares) <= 1
+    # the point of the fused path: both critics and every action group in fewer matrix products
+    products = {
+        path: sum(op["calls_per_update"] for op in row["top"] if op["op"] in ("aten::mm", "aten::addmm"))
+        for path, row in rows.items()
+    }
+    assert 0 < products["fused"] < products["d3rlpy"]
+    assert rows["fused"]["calls_per_update"] < rows["d3rlpy"]["calls_per_update"]
+
+
+def test_bench_profile_refuses_an_algorithm_it_does_not_profile() -> None:
+    result = runner.invoke(app, ["bench", "profile", "--algo", "bc"])
+    assert result.exit_code == 2 and "bench profile profiles cql, adv-cql; not bc" in result.stderr
+
+
 @pytest.mark.slow
 def test_bench_train_times_the_compiled_critic_pass_beside_the_fused_one() -> None:
     result = runner.invoke(

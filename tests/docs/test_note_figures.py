@@ -826,3 +826,43 @@ def test_the_sac_note_quotes_the_takeoff_runs() -> None:
         f"its final policy scored {final['normalized_score']:.1f} without a crash in "
         f"{final['episodes']} episodes",
     )
+
+
+def test_the_speed_notes_profile_is_the_committed_one() -> None:
+    lines = (ROOT / "benchmarks" / "timings" / "profile.jsonl").read_text().splitlines()
+    rows = [json.loads(line) for line in lines if line.startswith("{")]
+    machine = next(r for r in rows if r["bench"] == "machine")
+    prof = {(r["algo"], r["update"]): r for r in rows if r["bench"] == "profile"}
+    products = ("aten::mm", "aten::addmm")
+
+    def calls(r: dict) -> float:
+        return sum(o["calls_per_update"] for o in r["top"] if o["op"] in products)
+
+    def share(r: dict) -> float:
+        return sum(o["share"] for o in r["top"] if o["op"] in products)
+
+    phrases = [f"on {machine['date']} with both cores idle, ran `droneoffline bench profile`"]
+    for algo in ("cql", "adv-cql"):
+        before, after = prof[(algo, "d3rlpy")], prof[(algo, "fused")]
+        assert before["updates"] == after["updates"] == 200
+        b, a = ({o["op"]: o for o in r["top"]} for r in (before, after))
+        phrases.append(f"| {algo.upper()} operator | d3rlpy's update: share, calls | fused: share, calls |")
+        for op in dict.fromkeys([*b, *a]):
+            cells = [
+                f"{d[op]['share']:.1%}, {d[op]['calls_per_update']:g}" if op in d else "-" for d in (b, a)
+            ]
+            phrases.append(f"| `{op}` | {cells[0]} | {cells[1]} |")
+    c0, c1, a0, a1 = (
+        prof[k] for k in [("cql", "d3rlpy"), ("cql", "fused"), ("adv-cql", "d3rlpy"), ("adv-cql", "fused")]
+    )
+    phrases += [
+        f"take {share(c0):.0%} of CQL's profiled time before and {share(c1):.0%} after, but in "
+        f"{calls(c1):g} calls an update instead of {calls(c0):g} (ADV-CQL: {calls(a1):g} instead of "
+        f"{calls(a0):g})",
+        f"makes {c1['calls_per_update']:,.0f} operator calls instead of {c0['calls_per_update']:,.0f} "
+        f"(ADV-CQL: {a1['calls_per_update']:,.0f} instead of {a0['calls_per_update']:,.0f})",
+        f"at most {1 / share(c1):.2f}x faster, short of the 1.5x goal",
+        f"the fused CQL update took {c1['ms_per_update']:.1f} ms against d3rlpy's {c0['ms_per_update']:.1f})",
+    ]
+    assert 1 / share(c1) < 1.5  # "short of the 1.5x goal"
+    _says("speed.md", *phrases)
