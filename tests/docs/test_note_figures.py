@@ -866,3 +866,18 @@ def test_the_speed_notes_profile_is_the_committed_one() -> None:
     ]
     assert 1 / share(c1) < 1.5  # "short of the 1.5x goal"
     _says("speed.md", *phrases)
+
+
+def test_the_ablation_notes_state_reading_never_rewards_above_zero() -> None:
+    runs = sorted((ROOT / "benchmarks" / "cpu").glob("*/adv-cql/seed-*/metrics.csv"))
+    highest = []
+    for metrics in runs:
+        config = json.loads((metrics.parent / "config.json").read_text())
+        assert config.get("advice", "state") == "state"  # the table's runs: the state reading
+        with metrics.open() as f:
+            highest.append(max(float(r["r_int"]) for r in csv.DictReader(f) if r.get("r_int")))
+    assert max(highest) < 0
+    _says(
+        "advice-ablation.md",
+        f"its batch mean is below 0 at every logged update of the {len(runs)} committed runs of that reading",
+    )
