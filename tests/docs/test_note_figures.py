@@ -881,3 +881,17 @@ def test_the_ablation_notes_state_reading_never_rewards_above_zero() -> None:
         "advice-ablation.md",
         f"its batch mean is below 0 at every logged update of the {len(runs)} committed runs of that reading",
     )
+
+
+def test_the_protocol_gives_the_long_presets_budget() -> None:
+    from droneoffline.algos.registry import run_preset  # noqa: PLC0415
+
+    long = run_preset("long")
+    gate = (
+        "(the gate task too)" if long.gate_steps == long.steps else f"({long.gate_steps:,} on the gate task)"
+    )
+    _says(
+        "../protocol.md",
+        f"`long`: the same networks and batch, {long.steps:,} updates {gate}, {long.eval_episodes} "
+        f"evaluation episodes every {long.eval_every:,}.",
+    )
