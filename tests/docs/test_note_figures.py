@@ -895,3 +895,14 @@ def test_the_protocol_gives_the_long_presets_budget() -> None:
         f"`long`: the same networks and batch, {long.steps:,} updates {gate}, {long.eval_episodes} "
         f"evaluation episodes every {long.eval_every:,}.",
     )
+
+
+def test_the_adv_cql_page_quotes_the_state_readings_mean_advice() -> None:
+    row = next(
+        line
+        for line in (NOTES / "advice-ablation.md").read_text().splitlines()
+        if line.startswith("| state, 0.1")
+    )
+    r_int = row.strip().strip("|").split("|")[-1].strip()
+    assert float(r_int) < 0
+    _says("../algorithms/adv-cql.md", f"`state` reading's negative mean ({r_int} in its committed runs")
