@@ -323,7 +323,8 @@ def paired_table(runs: list[Run], baseline: str) -> list[dict[str, Any]]:
     mean), and the seeds won.
 
     ``baseline`` is an algorithm, or several separated by commas (``bc,bc-10``): then the better
-    of them on each seed, as CORL compares with the better of BC and 10%-BC. A group is paired
+    of them on each seed (stricter than any one of them: the seed's maximum sits above each one's
+    mean; CORL reports BC and 10%-BC apart). A group is paired
     with the baseline's plain runs (default settings) of the same dataset, preset and number of
     updates; seeds that not all of them ran are left out, as are the baselines' own rows.
     """

@@ -177,7 +177,8 @@ def _write_report(
     lines += _paired_section(
         paired_table(runs, "bc,bc-10"),
         "Paired with the better of BC and 10%-BC",
-        "the better of plain BC's and 10%-BC's (CORL's filtered BC)",
+        "the better of plain BC's and 10%-BC's on that seed (10%-BC is CORL's filtered BC; the "
+        "seed's higher of the two is stricter than either baseline alone)",
         "minus best",
     )
     lines += ["", "## Learning curves", ""]
@@ -235,8 +236,9 @@ def cell_lines(rows: list[dict[str, Any]], source: str, heading: str = "### Ever
         heading,
         "",
         "Final normalised score (100 = the expert teacher, 0 = random actions; from "
-        f"{source}) over seeds: mean +- std, and the seeds' range (lowest, highest) below "
-        f"{MIN_SEEDS} seeds; from {MIN_SEEDS} seeds the IQM (mean of the middle half) with a 95% "
+        f"{source}) over seeds: mean +- std (the seeds' population std, ddof 0), and the seeds' "
+        f"range (lowest, highest) below {MIN_SEEDS} seeds; from {MIN_SEEDS} seeds the IQM (the mean "
+        "after cutting a quarter of the seeds at each end, scipy's trim_mean) with a 95% "
         "percentile-bootstrap interval instead.",
         "",
         "| dataset | algo | settings | seeds | mean +- std | range, or IQM [95% CI] | success | crash "
@@ -485,7 +487,7 @@ def _paired_section(paired: list[dict[str, Any]], title: str, against: str, colu
         "",
         f"Each algorithm's final normalised score minus {against} on the same seed (same dataset, "
         f"preset and updates): the mean difference, the seeds' range (from {MIN_SEEDS} seeds a 95% "
-        "percentile-bootstrap interval of the mean), and the seeds won.",
+        "percentile-bootstrap interval of the mean), and the seeds won (a tie is not a win).",
         "",
         f"| dataset | algo | settings | seeds | {column} | range, or 95% CI | wins | differences |",
         "|---|---|---|---|---|---|---|---|",
@@ -517,7 +519,8 @@ def compact_section(runs: list[Run], datasets: list[str] | None, source: str) ->
         if r.dataset in order:
             cells.setdefault((r.dataset, r.algo), []).append(r.final_score)
     lines = [
-        f"Final normalised score, mean +- std over seeds ({source}; the algorithms' default "
+        f"Final normalised score, mean +- std over seeds (population std, ddof 0; {source}; the "
+        "algorithms' default "
         "settings), the best of a row in bold; a cell with fewer seeds than its row's most says "
         "how many it has.",
         "",
