@@ -64,8 +64,9 @@ class Verdict:
         return self.verdict == PLATEAU
 
 
-def verdict(steps: np.ndarray, scores: np.ndarray) -> Verdict:
-    """The plateau rule on evaluations ``scores`` at updates ``steps`` (ascending)."""
+def verdict(steps: np.ndarray, scores: np.ndarray, near_best: float = NEAR_BEST) -> Verdict:
+    """The plateau rule on evaluations ``scores`` at updates ``steps`` (ascending); ``near_best``
+    other than :data:`NEAR_BEST` only to show how much a verdict leans on it."""
     steps = np.asarray(steps, dtype=float)
     scores = np.asarray(scores, dtype=float)
     n = len(scores)
@@ -78,7 +79,7 @@ def verdict(steps: np.ndarray, scores: np.ndarray) -> Verdict:
         return Verdict(TOO_SHORT, math.nan, math.nan, math.nan, last_three, best_three, best_step, n)
     x, y = steps[-tail:] / 10_000, scores[-tail:]
     slope, _, low, high = stats.theilslopes(y, x, alpha=CONFIDENCE)
-    near = last_three >= best_three - NEAR_BEST
+    near = last_three >= best_three - near_best
     if low > 0:
         kind = RISING
     elif not near:
@@ -90,12 +91,12 @@ def verdict(steps: np.ndarray, scores: np.ndarray) -> Verdict:
     return Verdict(kind, float(slope), float(low), float(high), last_three, best_three, best_step, n)
 
 
-def plateau_step(steps: np.ndarray, scores: np.ndarray) -> int | None:
+def plateau_step(steps: np.ndarray, scores: np.ndarray, near_best: float = NEAR_BEST) -> int | None:
     """The first evaluation from which the rule says plateaued at every later one, or None."""
     steps = np.asarray(steps)
     first: int | None = None
     for i in range(1, len(steps) + 1):
-        if verdict(steps[:i], np.asarray(scores)[:i]).plateaued:
+        if verdict(steps[:i], np.asarray(scores)[:i], near_best).plateaued:
             if first is None:
                 first = int(steps[i - 1])
         else:
@@ -103,13 +104,13 @@ def plateau_step(steps: np.ndarray, scores: np.ndarray) -> int | None:
     return first
 
 
-def settled_at(steps: np.ndarray, scores: np.ndarray) -> int | None:
+def settled_at(steps: np.ndarray, scores: np.ndarray, near_best: float = NEAR_BEST) -> int | None:
     """Where a run settled: its plateau; the step of its best evaluation where it peaked and
     fell or is falling near its best; None while it rises (or is too short to say)."""
-    at = plateau_step(steps, scores)
+    at = plateau_step(steps, scores, near_best)
     if at is not None:
         return at
-    read = verdict(steps, scores)
+    read = verdict(steps, scores, near_best)
     return read.best_step if read.verdict in (PEAKED, FALLING) else None
 
 
@@ -126,11 +127,13 @@ class StudyBudget:
         return budget(list(self.per_algo.values()))
 
 
-def study_budget(curves: list[tuple[str, np.ndarray, np.ndarray]]) -> StudyBudget:
+def study_budget(
+    curves: list[tuple[str, np.ndarray, np.ndarray]], near_best: float = NEAR_BEST
+) -> StudyBudget:
     """:func:`settled_at` of every ``(algo, steps, scores)`` curve, gathered per algorithm."""
     settled: dict[str, list[int | None]] = {}
     for algo, steps, scores in curves:
-        settled.setdefault(algo, []).append(settled_at(steps, scores))
+        settled.setdefault(algo, []).append(settled_at(steps, scores, near_best))
     return StudyBudget(
         per_algo={algo: budget(found) for algo, found in sorted(settled.items())},
         runs={algo: len(found) for algo, found in sorted(settled.items())},

@@ -14,7 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from droneoffline.algos.registry import run_preset
-from droneoffline.experiments.budget import StudyBudget, plateau_step, settled_at, study_budget, verdict
+from droneoffline.experiments.budget import (
+    NEAR_BEST,
+    StudyBudget,
+    plateau_step,
+    settled_at,
+    study_budget,
+    verdict,
+)
 from droneoffline.experiments.figures import plot_learning_curves
 from droneoffline.experiments.plots import ResultsError, Run, find_runs, split_finished, use_saved_evaluations
 from droneoffline.experiments.robustness import robustness_section
@@ -93,8 +100,53 @@ def budget_lines(runs: list[Run], final_episodes: int) -> list[str]:
         + (f"; {', '.join(missing)} still to run" if missing else "")
         + f". The long preset trains {long.steps:,} updates ({long.gate_steps:,} on the gate task), "
         f"evaluating {long.eval_episodes} episodes every {long.eval_every:,}.",
+        "",
+        *sensitivity_lines(runs),
     ]
     return lines
+
+
+#: the closeness tolerances (normalised points) the verdicts are read again with, beside the rule's
+OTHER_NEAR_BEST = (2.0, 4.0)
+
+
+def sensitivity_lines(runs: list[Run]) -> list[str]:
+    """How much the verdicts lean on the rule's closeness tolerance, and which runs settled at
+    their last evaluation (where the study cannot say they would not settle later)."""
+    own = [r for r in runs if not _fixed(r)]
+    if not own:
+        return []
+    gaps = [verdict(r.steps, r.scores).last_three - verdict(r.steps, r.scores).best_three for r in own]
+    parts = []
+    for near in OTHER_NEAR_BEST:
+        flipped = [
+            f"{r.dataset} {r.algo}"
+            for r in own
+            if verdict(r.steps, r.scores, near).verdict != verdict(r.steps, r.scores).verdict
+        ]
+        b = study_budget([(r.algo, r.steps, r.scores) for r in own], near).budget
+        parts.append(
+            f"at {near:g} points {len(flipped)} of the {len(own)} verdicts read otherwise"
+            + (f" ({', '.join(flipped)})" if flipped else "")
+            + f" and the study's budget is {'none yet' if b is None else f'{b:,}'}"
+        )
+    last = [f"{r.dataset} {r.algo}" for r in own if settled_at(r.steps, r.scores) == int(r.steps[-1])]
+    return [
+        "How much the reading leans on the rule's choices, shown, not applied: the last three "
+        "evaluations' mean minus the best three's is "
+        f"{min(gaps):+.1f} to {max(gaps):+.1f} points over the runs, against the rule's "
+        f"{NEAR_BEST:g}; with another tolerance, "
+        + "; ".join(parts)
+        + ". "
+        + (
+            f"{len(last)} run{'s' if len(last) != 1 else ''} settled at "
+            f"{'their' if len(last) != 1 else 'its'} last evaluation ({', '.join(last)}): the study "
+            f"cannot say {'they' if len(last) != 1 else 'it'} would not settle later, so a budget set by "
+            "such a run is where the runs stop, not where the learner stops climbing."
+            if last
+            else "No run settled at its last evaluation."
+        )
+    ]
 
 
 #: The learners the study reads, in the order of the note.

@@ -279,3 +279,38 @@ def test_the_fixed_weight_runs_are_labelled_and_left_out_of_the_studys_budget() 
     # the fixed weight's run still rises, yet the study's budget is the table's setting's alone
     assert budget_page.study_of([table, fixed]).per_algo == budget_page.study_of([table]).per_algo
     assert budget_page.study_of([fixed]).per_algo == {}
+
+
+def test_the_note_shows_how_the_verdicts_lean_on_the_tolerance_and_which_runs_settled_last() -> None:
+    from droneoffline.experiments import budget_page  # noqa: PLC0415
+    from droneoffline.experiments.plots import Run  # noqa: PLC0415
+
+    # best three at 32, last three at 29.5: 2.5 below, so "plateaued" at the rule's 3 points,
+    # "peaked and fell" at 2
+    close = np.array([20.0] * 14 + [32.0, 32.0, 32.0, 29.5, 29.5, 29.5])
+    # its best evaluation is its last, after a dip: it settles there, where the run stops
+    last_best = np.array([20.0] * 9 + [30.0, 20.0, 30.0] + [20.0] * 6 + [17.0, 31.0])
+    assert verdict(STEPS, close).verdict == PLATEAU and verdict(STEPS, close, 2.0).verdict == PEAKED
+    assert settled_at(STEPS, close, 2.0) == 75_000 and settled_at(STEPS, last_best) == 100_000
+
+    def run(dataset: str, scores: np.ndarray) -> Run:
+        return Run(
+            path=Path(f"budget/{dataset}/bc/seed-10"),
+            task="hover",
+            algo="bc",
+            dataset=dataset,
+            seed=10,
+            steps=STEPS,
+            scores=scores,
+            success=np.zeros(len(STEPS)),
+            done=100_000,
+            total=100_000,
+            final=(float(scores[-1]), 0.0),
+            seconds=60.0,
+        )
+
+    text = " ".join(budget_page.sensitivity_lines([run("a-v0", close), run("b-v0", last_best)]))
+    assert "at 2 points 1 of the 2 verdicts read otherwise (a-v0 bc)" in text
+    assert "at 4 points 0 of the 2 verdicts read otherwise" in text
+    assert "1 run settled at its last evaluation (b-v0 bc)" in text
+    assert "-7.7 to -2.5 points" in text  # the last three against the best three: 22.7 - 30.3, 29.5 - 32
