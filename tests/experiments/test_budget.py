@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -247,6 +248,26 @@ def test_the_chosen_variants_settings_come_from_its_runs(
     assert ab.chosen_settings(tmp_path) is None
 
 
+def _budget_run(path: str, dataset: str, algo: str, steps: np.ndarray, scores: np.ndarray) -> Any:
+    """A finished seed-10 budget run of hover with the curve ``scores`` at ``steps``."""
+    from droneoffline.experiments.plots import Run  # noqa: PLC0415
+
+    return Run(
+        path=Path(path),
+        task="hover",
+        algo=algo,
+        dataset=dataset,
+        seed=10,
+        steps=steps,
+        scores=scores,
+        success=np.zeros(len(steps)),
+        done=100_000,
+        total=100_000,
+        final=(float(scores[-1]), 0.0),
+        seconds=600.0,
+    )
+
+
 def test_the_fixed_weight_runs_are_labelled_and_left_out_of_the_studys_budget() -> None:
     from droneoffline.experiments import budget_page  # noqa: PLC0415
     from droneoffline.experiments.plots import Run  # noqa: PLC0415
@@ -256,20 +277,7 @@ def test_the_fixed_weight_runs_are_labelled_and_left_out_of_the_studys_budget() 
     rising = np.linspace(0.0, 60.0, len(steps))
 
     def run(path: str, scores: np.ndarray) -> Run:
-        return Run(
-            path=Path(path),
-            task="hover",
-            algo="cql",
-            dataset="hover-medium-replay-v0",
-            seed=10,
-            steps=steps,
-            scores=scores,
-            success=np.zeros(len(steps)),
-            done=100_000,
-            total=100_000,
-            final=(float(scores[-1]), 0.0),
-            seconds=600.0,
-        )
+        return _budget_run(path, "hover-medium-replay-v0", "cql", steps, scores)
 
     table = run("budget/hover-medium-replay-v0/cql/seed-10", flat)
     fixed = run("budget/fixed-weight/hover-medium-replay-v0/cql/seed-10", rising)
@@ -294,20 +302,7 @@ def test_the_note_shows_how_the_verdicts_lean_on_the_tolerance_and_which_runs_se
     assert settled_at(STEPS, close, 2.0) == 75_000 and settled_at(STEPS, last_best) == 100_000
 
     def run(dataset: str, scores: np.ndarray) -> Run:
-        return Run(
-            path=Path(f"budget/{dataset}/bc/seed-10"),
-            task="hover",
-            algo="bc",
-            dataset=dataset,
-            seed=10,
-            steps=STEPS,
-            scores=scores,
-            success=np.zeros(len(STEPS)),
-            done=100_000,
-            total=100_000,
-            final=(float(scores[-1]), 0.0),
-            seconds=60.0,
-        )
+        return _budget_run(f"budget/{dataset}/bc/seed-10", dataset, "bc", STEPS, scores)
 
     text = " ".join(budget_page.sensitivity_lines([run("a-v0", close), run("b-v0", last_best)]))
     assert "at 2 points 1 of the 2 verdicts read otherwise (a-v0 bc)" in text
