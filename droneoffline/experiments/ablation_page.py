@@ -154,9 +154,10 @@ def ablation_lines(cpu: Path) -> list[str]:
     found = cells(cpu)
     lines = [
         f"Final normalised score of each variant (cpu preset, each final model flown {EPISODES} "
-        "episodes), mean +- std over the seeds finished (their number in brackets where fewer "
-        f"than {len(SEEDS)}); r_int: the batch mean of the advice reward at the last update, "
-        "averaged over the seeds (ADV-CQL variants).",
+        "episodes), mean +- std over the seeds finished (population std; their number in brackets "
+        f"where fewer than {len(SEEDS)}); r_int: the batch mean of the advice reward at the last "
+        "update, averaged over the seeds (ADV-CQL variants; with the teacher in the conservative "
+        "term alone it is computed but weighted 0, so it does not reach the critic).",
         "",
         "| variant | " + " | ".join(DATASETS) + " | mean over the datasets | r_int |",
         "|---|" + "---:|" * (len(DATASETS) + 2),
