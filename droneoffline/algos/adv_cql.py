@@ -61,6 +61,17 @@ ADVICE_WEIGHT = Setting(
     parse=parse_advice_weight,
     fields=advice_weight_fields,
 )
+#: What the advice is measured from (droneoffline.algos.torch.adv_cql_impl.ADVICE_BASELINES).
+ADVICE_BASELINES = ("none", "batch-mean")
+ADVICE_BASELINE = Setting(
+    "advice_baseline",
+    str,
+    "ADV-CQL: none, or batch-mean: the intrinsic reward minus its batch mean, so that it carries "
+    "no per-step constant (a bonus or cost of staying airborne), only how the states differ.",
+    field="advice_baseline",
+    choices=ADVICE_BASELINES,
+    absent="none",
+)
 CONSERVATIVE_TEACHER = Setting(
     "conservative_teacher",
     float,
@@ -82,6 +93,7 @@ def _preset(name: str) -> dict[str, Any]:
         cql_preset(name),
         advice="state",
         advice_weight=0.1,
+        advice_baseline="none",
         conservative_teacher=0.0,
         posterior_hidden_units=list(HIDDEN_UNITS[name]),
         **aggregation_preset(name, 2000 if name == "cpu" else 10_000),
@@ -108,7 +120,14 @@ ADV_CQL = register(
         config="droneoffline.algos.torch.adv_cql:ADVCQLConfig",
         presets={p: _preset(p) for p in PRESETS},
         encoders=ACTOR_CRITIC,
-        settings=(*CQL_SETTINGS, ADVICE, ADVICE_WEIGHT, CONSERVATIVE_TEACHER, *AGGREGATION_SETTINGS),
+        settings=(
+            *CQL_SETTINGS,
+            ADVICE,
+            ADVICE_WEIGHT,
+            ADVICE_BASELINE,
+            CONSERVATIVE_TEACHER,
+            *AGGREGATION_SETTINGS,
+        ),
         configure=_configure,
         prepare=_prepare,
     )

@@ -105,7 +105,13 @@ def pick(means: dict[str, float]) -> str | None:
 
 
 #: the config fields of the first implementation, which runs made before the settings existed had
-FIRST = {"advice": "state", "advice_weight": 0.1, "advice_temperature": False, "conservative_teacher": 0.0}
+FIRST = {
+    "advice": "state",
+    "advice_weight": 0.1,
+    "advice_temperature": False,
+    "advice_baseline": "none",
+    "conservative_teacher": 0.0,
+}
 
 
 def variant_means(cpu: Path) -> dict[str, float]:
@@ -132,6 +138,7 @@ def _advice_fields(config: dict) -> dict[str, object]:
     return {
         "advice": config.get("advice", FIRST["advice"]),
         **advice_weight_fields(config.get("advice_weight", FIRST["advice_weight"])),
+        "advice_baseline": config.get("advice_baseline", FIRST["advice_baseline"]),
         "conservative_teacher": float(config.get("conservative_teacher", FIRST["conservative_teacher"])),
     }
 

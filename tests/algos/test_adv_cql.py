@@ -222,3 +222,13 @@ def test_save_and_load_keep_every_weight_and_make_the_teacher_from_its_spec(
     assert reloaded._impl.teacher is None
     with pytest.raises(RuntimeError, match="needs a teacher"):
         reloaded.update(buffer.sample_transition_batch(32))  # type: ignore[attr-defined]
+
+
+def test_the_registry_and_the_algorithm_agree_on_the_advice_baselines() -> None:
+    from droneoffline.algos import adv_cql as declared  # noqa: PLC0415
+    from droneoffline.algos.torch import adv_cql_impl  # noqa: PLC0415
+
+    assert declared.ADVICE_BASELINES == adv_cql_impl.ADVICE_BASELINES
+    assert declared.ADVICE_VARIANTS == adv_cql_impl.ADVICE
+    with pytest.raises(ValueError, match="advice_baseline 'median' is not one of: none, batch-mean"):
+        ADVCQLConfig(advice_baseline="median")

@@ -10,6 +10,7 @@ given s it is zero, which is all the ``state`` advice can bound.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import d3rlpy
 import numpy as np
@@ -129,18 +130,23 @@ def _adv(dataset: str, teacher: str, **settings: object) -> tuple[object, object
     return algo, buffer
 
 
-def _critic_terms(dataset: str, teacher: str, **settings: object) -> tuple[torch.Tensor, torch.Tensor]:
-    """The advised rewards of the critic's target and the conservative term's data part, on one batch."""
+def _one_batch(buffer: object) -> object:
+    """The same batch of 64 from ``buffer`` each time (numpy's global seed 0), on the CPU."""
     from d3rlpy.torch_utility import TorchMiniBatch  # noqa: PLC0415
 
-    algo, buffer = _adv(dataset, teacher, **settings)
     np.random.seed(0)  # noqa: NPY002
-    batch = TorchMiniBatch.from_batch(
+    return TorchMiniBatch.from_batch(
         buffer.sample_transition_batch(64),  # type: ignore[attr-defined]
         gamma=0.99,
         compute_returns_to_go=False,
         device="cpu:0",
     )
+
+
+def _critic_terms(dataset: str, teacher: str, **settings: object) -> tuple[torch.Tensor, torch.Tensor]:
+    """The advised rewards of the critic's target and the conservative term's data part, on one batch."""
+    algo, buffer = _adv(dataset, teacher, **settings)
+    batch = _one_batch(buffer)
     impl = algo._impl  # type: ignore[attr-defined]
     with torch.no_grad():
         next_policy = impl._modules.policy(batch.next_observations)
@@ -157,8 +163,9 @@ def _critic_terms(dataset: str, teacher: str, **settings: object) -> tuple[torch
         {"advice": "marginal"},
         {"advice": "marginal", "advice_weight": "temperature"},
         {"conservative_teacher": 1.0, "advice_weight": 0.0},
+        {"advice": "marginal", "advice_baseline": "batch-mean"},
     ],
-    ids=["marginal", "marginal-temperature", "conservative-teacher"],
+    ids=["marginal", "marginal-temperature", "conservative-teacher", "marginal-centred"],
 )
 def test_another_teacher_changes_what_the_critic_learns_from_under_each_new_variant(
     hover_expert: str, settings: dict[str, object]
@@ -197,3 +204,22 @@ def test_a_teacher_in_the_conservative_term_pulls_the_policy_towards_the_teacher
             algo.update(buffer.sample_transition_batch(64))  # type: ignore[attr-defined]
         far[w] = float(np.abs(algo.predict(obs) - teacher).mean())  # type: ignore[attr-defined]
     assert far[1.0] < 0.8 * far[0.0]
+
+
+def test_the_batch_mean_baseline_takes_out_the_advices_constant_and_keeps_its_differences(
+    hover_expert: str,
+) -> None:
+    rewards = {}
+    for baseline in ("none", "batch-mean"):
+        algo, buffer = _adv(hover_expert, "pid:std=0.1", advice="marginal", advice_baseline=baseline)
+        batch: Any = _one_batch(buffer)
+        impl = algo._impl  # type: ignore[attr-defined]
+        rewards[baseline] = impl.compute_advice(batch, train=False)
+        logged = impl.last_advice["r_int"]
+    live = 1.0 - batch.terminals
+    plain, centred = rewards["none"], rewards["batch-mean"]
+    mean = float(plain.sum() / live.sum())
+    assert abs(mean) > 1e-3  # the advice has a constant part to take out
+    assert logged == pytest.approx(float(plain.mean()), rel=1e-6)  # the log keeps the bound's estimate
+    assert float(centred.sum()) == pytest.approx(0.0, abs=1e-4)
+    torch.testing.assert_close(centred, (plain - mean) * live)  # the differences stay, the constant goes

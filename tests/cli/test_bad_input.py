@@ -124,6 +124,8 @@ def test_bad_settings_and_names_stop_before_any_run(
     _one_line(runner.invoke(app, [*train, "--set", "batch_size=0"]), "--set batch_size=0: must be at least 1")
     adv = ["train", "--algo", "adv-cql", *train[3:], "--advice-weight", "nan"]
     _one_line(runner.invoke(app, adv), "--advice-weight must be a finite number, got nan")
+    baseline = ["train", "--algo", "adv-cql", *train[3:], "--advice-baseline", "median"]
+    _one_line(runner.invoke(app, baseline), "--advice-baseline 'median' is not one of: none, batch-mean")
     assert not out.exists()
     assert runner.invoke(app, [*train[:-1], str(out / "seeded"), "--set", "aggregate_seed=0"]).exit_code == 0
     transfer = [

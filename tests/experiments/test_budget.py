@@ -230,6 +230,7 @@ def test_the_chosen_variants_settings_come_from_its_runs(
         "advice": "marginal",
         "advice_weight": 0.1,
         "advice_temperature": False,
+        "advice_baseline": "none",
         "conservative_teacher": 0.0,
     }
     monkeypatch.setattr(ab, "cells", lambda cpu: complete(temperature.name))
@@ -237,6 +238,7 @@ def test_the_chosen_variants_settings_come_from_its_runs(
         "advice": "marginal",
         "advice_weight": 1.0,
         "advice_temperature": True,
+        "advice_baseline": "none",
         "conservative_teacher": 0.0,
     }
     monkeypatch.setattr(ab, "cells", lambda cpu: complete(ab.VARIANTS[0].name))

@@ -20,6 +20,7 @@ from d3rlpy.types import Shape
 
 from droneoffline.algos.torch.adv_cql_impl import (
     ADVICE,
+    ADVICE_BASELINES,
     ADVCQLImpl,
     ADVCQLModules,
     Advice,
@@ -74,6 +75,9 @@ class ADVCQLConfig(CQLConfig, AggregationConfig):
         advice_weight: :math:`\alpha`, the weight of the intrinsic reward.
         advice_temperature: :math:`\alpha` follows the actor's learned temperature instead.
         advice_clip: :math:`c`, the clip of the intrinsic reward.
+        advice_baseline: ``none``, or ``batch-mean``: :math:`r_{int}` minus its mean over the
+            batch's live rows, so that the advice has no per-step constant part (what is left
+            is how much more one state's student action says of the teacher than another's).
         conservative_teacher: :math:`w`, the teacher's share of the conservative term's data part.
         posterior_learning_rate: Adam learning rate of :math:`q_\psi`.
         posterior_hidden_units: hidden layers of :math:`q_\psi`.
@@ -92,6 +96,7 @@ class ADVCQLConfig(CQLConfig, AggregationConfig):
     advice_weight: float = 0.1
     advice_temperature: bool = False
     advice_clip: float = 10.0
+    advice_baseline: str = "none"
     conservative_teacher: float = 0.0
     posterior_learning_rate: float = 3e-4
     posterior_hidden_units: list[int] = dataclasses.field(default_factory=lambda: [256, 256])
@@ -103,13 +108,22 @@ class ADVCQLConfig(CQLConfig, AggregationConfig):
         """Refuse, in one line, a config no ADV-CQL can train with."""
         if self.advice not in ADVICE:
             raise ValueError(f"advice {self.advice!r} is not one of: {', '.join(ADVICE)}")
+        if self.advice_baseline not in ADVICE_BASELINES:
+            raise ValueError(
+                f"advice_baseline {self.advice_baseline!r} is not one of: {', '.join(ADVICE_BASELINES)}"
+            )
         if not 0.0 <= self.conservative_teacher <= 1.0:
             raise ValueError(f"conservative_teacher must lie in [0, 1], got {self.conservative_teacher}")
-        variant = self.advice != "state" or self.advice_temperature or self.conservative_teacher > 0
+        variant = (
+            self.advice != "state"
+            or self.advice_temperature
+            or self.conservative_teacher > 0
+            or self.advice_baseline != "none"
+        )
         if not check_update(self.update) and variant:
             raise ValueError(
-                "the marginal advice, the temperature weight and the conservative teacher run on "
-                "the fused update only (update=fused or fused-compiled)"
+                "the marginal advice, the temperature weight, the advice's baseline and the "
+                "conservative teacher run on the fused update only (update=fused or fused-compiled)"
             )
 
     def create(self, device: DeviceArg = False, enable_ddp: bool = False) -> ADVCQL:
@@ -165,6 +179,7 @@ class ADVCQL(Aggregating, CQL):
                 weight=config.advice_weight,
                 temperature=config.advice_temperature,
                 clip=config.advice_clip,
+                baseline=config.advice_baseline,
                 seed=config.advice_seed,
                 conservative_teacher=config.conservative_teacher,
             ),

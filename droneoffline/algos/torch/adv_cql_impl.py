@@ -58,6 +58,8 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 _LOG_2PI = math.log(2 * math.pi)
 #: The advice's readings of eq. 7.
 ADVICE = ("state", "marginal")
+#: what r_int is measured from: nothing, or its mean over the batch's live rows
+ADVICE_BASELINES = ("none", "batch-mean")
 #: Added to the variance of the batch's student actions before their Gaussian is fitted.
 MARGINAL_JITTER = 1e-4
 
@@ -184,6 +186,7 @@ class Advice:
     weight: float = 0.1
     temperature: bool = False
     clip: float = 10.0
+    baseline: str = "none"
     seed: int = 0
     conservative_teacher: float = 0.0
 
@@ -284,7 +287,10 @@ class ADVCQLImpl(FusedCQLImpl):
 
         clip = self._advice.clip
         r_int = reward.detach().clamp(-clip, clip) * live
+        # logged before any baseline: the batch mean estimates the bound itself
         self.last_advice = {"posterior_loss": float(posterior_loss.detach()), "r_int": float(r_int.mean())}
+        if self._advice.baseline == "batch-mean":
+            r_int = (r_int - r_int.sum() / live.sum().clamp(min=1.0)) * live
         return r_int
 
     # -- the fused path's hooks --
