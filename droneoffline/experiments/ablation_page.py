@@ -63,6 +63,14 @@ VARIANTS = (
     Variant("marginal, temperature", "ablation/marginal-temperature", "adv-cql", True),
     Variant("both (marginal and the teacher in the conservative term)", "ablation/both", "adv-cql", True),
     Variant("CQL with aggregation (no advice)", "aggregation", "cql", False),
+    # written after the criterion: a diagnostic of how much of the marginal advice's effect is its
+    # per-step constant, not a candidate
+    Variant(
+        "marginal, 0.1, centred on the batch mean (diagnostic)",
+        "ablation/marginal-0.1-centred",
+        "adv-cql",
+        False,
+    ),
 )
 
 
