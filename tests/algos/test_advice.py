@@ -119,10 +119,13 @@ def test_another_teacher_moves_the_marginal_advice_by_the_information_and_the_st
     assert abs(state[True] - state[False]) < 0.05
 
 
-def _adv(dataset: str, teacher: str, **settings: object) -> tuple[object, object]:
+def _adv(
+    dataset: str, teacher: str, overrides: dict[str, object] | None = None, **settings: object
+) -> tuple[object, object]:
     algorithm = registry.get("adv-cql")
     values = {k: algorithm.setting(k).check(v) for k, v in settings.items()}  # type: ignore[union-attr]
-    config = algorithm.make_config("cpu", values, {"teacher": teacher, "task": "hover", "batch_size": 64})
+    fields = {"teacher": teacher, "task": "hover", "batch_size": 64, **(overrides or {})}
+    config = algorithm.make_config("cpu", values, fields)
     buffer = to_replay_buffer(load(dataset))
     d3rlpy.seed(4)
     algo = config.create()
@@ -223,3 +226,38 @@ def test_the_batch_mean_baseline_takes_out_the_advices_constant_and_keeps_its_di
     assert logged == pytest.approx(float(plain.mean()), rel=1e-6)  # the log keeps the bound's estimate
     assert float(centred.sum()) == pytest.approx(0.0, abs=1e-4)
     torch.testing.assert_close(centred, (plain - mean) * live)  # the differences stay, the constant goes
+
+
+def test_the_conservative_teacher_moves_the_data_term_by_its_formula(hover_expert: str) -> None:
+    """w = 1 puts Q at the teacher's sample in place of Q at the data's action: on one update from
+    the same weights and draws, the conservative loss moves by exactly
+    alpha * conservative_weight * sum over critics of mean(Q(s, a) - Q(s, a_t))."""
+    losses, expected = {}, 0.0
+    for w in (0.0, 1.0):
+        algo, buffer = _adv(
+            hover_expert,
+            "pid:std=0.1",
+            {"alpha_learning_rate": 0.0},  # alpha fixed: its step would see the two terms differ
+            advice="marginal",
+            advice_weight=0.0,
+            conservative_teacher=w,
+        )
+        impl: Any = algo._impl  # type: ignore[attr-defined]
+        batch: Any = _one_batch(buffer)
+        if w == 1.0:
+            # the teacher's samples the update draws: after the advice's own draws at s'
+            state = impl.random_state()
+            impl.compute_advice(batch, train=False)
+            anchors = impl.anchor_actions(batch)[0]
+            impl.set_random_state(state)
+            with torch.no_grad():
+                q_data = impl._critics.values(batch.observations, batch.actions[:, None])
+                q_teacher = impl._critics.values(batch.observations, anchors)
+            expected = float((q_data - q_teacher).mean(dim=(1, 2)).sum())
+        torch.manual_seed(7)  # the update's own samples (the log-sum-exp's) alike on both
+        metrics = impl.inner_update(batch, 0)
+        losses[w] = metrics["conservative_loss"]
+        alpha = metrics["alpha"]
+    weight = algo._config.conservative_weight  # type: ignore[attr-defined]
+    assert losses[1.0] != losses[0.0]
+    assert losses[1.0] - losses[0.0] == pytest.approx(alpha * weight * expected, rel=1e-4, abs=1e-4)
