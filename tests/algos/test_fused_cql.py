@@ -66,6 +66,10 @@ def test_one_update_gives_d3rlpys_losses_and_gradients(hover_expert: str, case: 
     for a, b in zip(_weights(ours), _weights(theirs), strict=True):
         assert torch.equal(a, b)  # built from the same seed
     grads = {"fused": _recording_grads(ours), "d3rlpy": _recording_grads(theirs)}
+    targets = {
+        name: [p.detach().clone() for p in algo._impl._modules.targ_q_funcs.parameters()]
+        for name, algo in (("fused", ours), ("d3rlpy", theirs))
+    }
     np.random.seed(0)  # noqa: NPY002
     batch = buffer.sample_transition_batch(64)
     torch.manual_seed(1)
@@ -78,6 +82,16 @@ def test_one_update_gives_d3rlpys_losses_and_gradients(hover_expert: str, case: 
     for part in ("critic", "actor"):
         for g_ours, g_theirs in zip(grads["fused"][part], grads["d3rlpy"][part], strict=True):
             torch.testing.assert_close(g_ours, g_theirs, rtol=1e-4, atol=1e-6)
+    # and where the step left every network; the target critics move by tau times the critics'
+    # step, too little for the weights' tolerance, so their moves are compared
+    for w_ours, w_theirs in zip(_weights(ours), _weights(theirs), strict=True):
+        torch.testing.assert_close(w_ours, w_theirs, rtol=1e-4, atol=1e-6)
+    moves = {}
+    for name, algo in (("fused", ours), ("d3rlpy", theirs)):
+        after = [p.detach() for p in algo._impl._modules.targ_q_funcs.parameters()]
+        moves[name] = torch.cat([(a - b).flatten() for a, b in zip(after, targets[name], strict=True)])
+    assert float(moves["d3rlpy"].abs().max()) > 1e-7  # the soft update moved them
+    torch.testing.assert_close(moves["fused"], moves["d3rlpy"], rtol=1e-2, atol=1e-7)
 
 
 @pytest.mark.parametrize("case", ["cql", "adv-cql-state"])
