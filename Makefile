@@ -78,7 +78,7 @@ bench: install
 # figure from each of benchmarks/transfer and benchmarks/transfer-* (kept `droneoffline
 # transfer` runs: HoverDownfall, and the scenario studies) that exists.
 results-page: install
-	$(BIN)/droneoffline report benchmarks/cpu --out docs/results.md --evaluation 20 --summary-into README.md --cards-into datasets --gaps benchmarks/gap --notes-into docs/notes --budget benchmarks/budget \
+	$(BIN)/droneoffline report benchmarks/cpu --out docs/results.md --wide --evaluation 20 --summary-into README.md --cards-into datasets --gaps benchmarks/gap --notes-into docs/notes --budget benchmarks/budget \
 		--table benchmarks/table.toml --preset-section benchmarks/long:benchmarks/table-long.toml $(foreach d,$(wildcard benchmarks/transfer benchmarks/transfer-*),--transfer $(d)) \
 		$(foreach d,$(wildcard benchmarks/scenarios),--robustness $(d))
 

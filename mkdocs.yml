@@ -23,6 +23,9 @@ markdown_extensions:
   - pymdownx.arithmatex:
       generic: true
 
+extra_css:
+  - stylesheets/tables.css
+
 extra_javascript:
   - assets/mathjax-config.js
   - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js

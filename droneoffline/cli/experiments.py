@@ -266,6 +266,14 @@ def report(
             metavar="RUNS:PLAN",
         ),
     ] = None,
+    wide: Annotated[
+        bool,
+        typer.Option(
+            "--wide",
+            help="Open the page with MkDocs Material's front matter hiding the side bars, so that "
+            "on the site its tables take the full width.",
+        ),
+    ] = False,
 ) -> None:
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
     from droneoffline.experiments.cards import measured_baselines, write_cards  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -293,6 +301,7 @@ def report(
             sections=sections,
             timing=budget,
             robustness=tuple(robustness or ()),
+            wide=wide,
         )
         if summary_into is not None:
             write_summary(summary_into, runs_dir, evaluation, table)

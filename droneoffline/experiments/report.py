@@ -72,6 +72,7 @@ def write_report(
     sections: tuple[tuple[Path, Path], ...] = (),
     timing: Path | None = None,
     robustness: tuple[Path, ...] = (),
+    wide: bool = False,
 ) -> Path:
     """Results table, learning curves (drawn into ``<out dir>/figures``) and reproduction details.
 
@@ -83,6 +84,8 @@ def write_report(
     finished run yet, from the time per update of ``timing``'s runs (the budget study's).
     ``robustness``: folders of runs flown in the scenarios whose rows join the robustness table
     (kept apart from ``runs_dir`` because their cells would count twice in the score tables).
+    ``wide``: the page opens with :data:`WIDE_FRONT`, so that on the site it takes the width of
+    the side bars too (its tables fit a 1,300-pixel window).
     Raises :class:`~droneoffline.experiments.plots.ResultsError` where there are no finished
     runs, or a run has no such evaluation.
     """
@@ -100,6 +103,7 @@ def write_report(
             sections=sections,
             timing=timing,
             robustness=robustness,
+            wide=wide,
         )
     except BaseException:
         shutil.rmtree(staged, ignore_errors=True)
@@ -122,6 +126,7 @@ def _write_report(
     sections: tuple[tuple[Path, Path], ...] = (),
     timing: Path | None = None,
     robustness: tuple[Path, ...] = (),
+    wide: bool = False,
 ) -> Path:
     """:func:`write_report`, its figures drawn into ``staged`` first."""
     if not runs_dir.is_dir():
@@ -217,7 +222,7 @@ def _write_report(
     lines += ["| | |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in run_versions_table(runs)]
     _move_figures(staged, out)
-    write_text(out, "\n".join(lines) + "\n")
+    write_text(out, (WIDE_FRONT if wide else "") + "\n".join(lines) + "\n")
     return out
 
 
@@ -427,6 +432,13 @@ def best_offline_leads(runs: list[Run]) -> dict[str, dict[str, Any]]:
 #: the table ``report --notes-into`` writes, then :data:`CELLS_END`.
 #: How a page ``report`` writes begins: a file that begins otherwise is not written over.
 PAGE_HEAD = "# Results: "
+#: MkDocs Material's front matter hiding both side bars: the page's tables get their width
+WIDE_FRONT = "---\nhide:\n  - navigation\n  - toc\n---\n\n"
+
+
+def _made_by_report(text: str) -> bool:
+    """Whether ``text`` opens as a page ``report`` writes (with or without :data:`WIDE_FRONT`)."""
+    return text.startswith(PAGE_HEAD) or text.startswith(WIDE_FRONT + PAGE_HEAD)
 
 
 def check_page_target(out: Path) -> None:
@@ -437,10 +449,10 @@ def check_page_target(out: Path) -> None:
     if out.exists():
         try:
             with out.open(encoding="utf-8") as f:
-                first = f.readline()
+                first = f.read(len(WIDE_FRONT) + len(PAGE_HEAD))
         except (OSError, UnicodeDecodeError):
             first = ""
-        if not first.startswith(PAGE_HEAD):
+        if not _made_by_report(first):
             raise ResultsError(
                 f"{out} exists and is not a page `report` made: remove it or give another --out"
             )
@@ -452,7 +464,7 @@ def _page_text(path: Path) -> str:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):
         return ""
-    return text if text.startswith(PAGE_HEAD) else ""
+    return text if _made_by_report(text) else ""
 
 
 def check_summary_target(readme: Path) -> str:

@@ -45,6 +45,7 @@ def test_the_results_page_is_the_report_of_the_committed_runs(
         table=Path("benchmarks/table.toml"),
         sections=((Path("benchmarks/long"), Path("benchmarks/table-long.toml")),),
         timing=Path("benchmarks/budget"),
+        wide=True,
     )
     committed = REPO / "docs" / "results.md"
     assert made.read_text() == committed.read_text(), "run `make results-page` and commit docs/results.md"
@@ -227,3 +228,17 @@ def test_a_cells_block_is_made_from_the_runs_it_names() -> None:
     assert "| hover-expert-v0 | bc | 2 | 95.0 +- 5.0 | [90.0, 100.0] |" in made
     assert "| hover-expert-v0 | cql | 0 | no committed run | |" in made
     assert "stale" not in made and made.startswith("a\n") and made.endswith("<!-- end of cells -->\nb\n")
+
+
+def test_a_wide_page_opens_with_the_front_matter_and_report_may_write_it_again(tmp_path: Path) -> None:
+    from droneoffline.experiments.plots import ResultsError  # noqa: PLC0415
+    from droneoffline.experiments.report import PAGE_HEAD, WIDE_FRONT, check_page_target  # noqa: PLC0415
+
+    page = (REPO / "docs" / "results.md").read_text()
+    assert page.startswith(WIDE_FRONT + PAGE_HEAD)  # as `make results-page` writes it
+    ours, theirs = tmp_path / "ours.md", tmp_path / "theirs.md"
+    ours.write_text(WIDE_FRONT + PAGE_HEAD + "benchmarks/cpu\n")
+    check_page_target(ours)  # a page report made, wide or not, is replaced
+    theirs.write_text(WIDE_FRONT + "# Notes of mine\n")
+    with pytest.raises(ResultsError, match="is not a page `report` made"):
+        check_page_target(theirs)
