@@ -72,6 +72,17 @@ ADVICE_BASELINE = Setting(
     choices=ADVICE_BASELINES,
     absent="none",
 )
+#: The marginal reading's models of p(a_s) (droneoffline.algos.torch.adv_cql_impl.ADVICE_DENSITIES).
+ADVICE_DENSITIES = ("gaussian", "mixture")
+ADVICE_DENSITY = Setting(
+    "advice_density",
+    str,
+    "ADV-CQL, marginal reading: the model of the student's marginal density p(a_s): gaussian "
+    "(the batch's) or mixture (the mean of the squashed policies at the batch's other states).",
+    field="advice_density",
+    choices=ADVICE_DENSITIES,
+    absent="gaussian",
+)
 CONSERVATIVE_TEACHER = Setting(
     "conservative_teacher",
     float,
@@ -94,6 +105,7 @@ def _preset(name: str) -> dict[str, Any]:
         advice="state",
         advice_weight=0.1,
         advice_baseline="none",
+        advice_density="gaussian",
         conservative_teacher=0.0,
         posterior_hidden_units=list(HIDDEN_UNITS[name]),
         **aggregation_preset(name, 2000 if name == "cpu" else 10_000),
@@ -125,6 +137,7 @@ ADV_CQL = register(
             ADVICE,
             ADVICE_WEIGHT,
             ADVICE_BASELINE,
+            ADVICE_DENSITY,
             CONSERVATIVE_TEACHER,
             *AGGREGATION_SETTINGS,
         ),

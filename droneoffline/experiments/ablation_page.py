@@ -118,6 +118,7 @@ FIRST = {
     "advice_weight": 0.1,
     "advice_temperature": False,
     "advice_baseline": "none",
+    "advice_density": "gaussian",
     "conservative_teacher": 0.0,
 }
 
@@ -147,6 +148,7 @@ def _advice_fields(config: dict) -> dict[str, object]:
         "advice": config.get("advice", FIRST["advice"]),
         **advice_weight_fields(config.get("advice_weight", FIRST["advice_weight"])),
         "advice_baseline": config.get("advice_baseline", FIRST["advice_baseline"]),
+        "advice_density": config.get("advice_density", FIRST["advice_density"]),
         "conservative_teacher": float(config.get("conservative_teacher", FIRST["conservative_teacher"])),
     }
 

@@ -229,6 +229,9 @@ def test_the_registry_and_the_algorithm_agree_on_the_advice_baselines() -> None:
     from droneoffline.algos.torch import adv_cql_impl  # noqa: PLC0415
 
     assert declared.ADVICE_BASELINES == adv_cql_impl.ADVICE_BASELINES
+    assert declared.ADVICE_DENSITIES == adv_cql_impl.ADVICE_DENSITIES
+    with pytest.raises(ValueError, match="advice_density is the marginal reading's"):
+        ADVCQLConfig(advice="state", advice_density="mixture", update="fused")
     assert declared.ADVICE_VARIANTS == adv_cql_impl.ADVICE
     with pytest.raises(ValueError, match="advice_baseline 'median' is not one of: none, batch-mean"):
         ADVCQLConfig(advice_baseline="median")

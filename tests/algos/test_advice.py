@@ -23,7 +23,10 @@ from droneoffline.algos import registry
 from droneoffline.algos.torch.adv_cql_impl import (
     GaussianPosterior,
     MarginalPosterior,
+    batch_gaussian_log_prob,
+    batch_mixture_log_prob,
     marginal_reward,
+    squashed_sample_pre_tanh,
     state_reward,
 )
 from droneoffline.data import load, to_replay_buffer
@@ -167,8 +170,9 @@ def _critic_terms(dataset: str, teacher: str, **settings: object) -> tuple[torch
         {"advice": "marginal", "advice_weight": "temperature"},
         {"conservative_teacher": 1.0, "advice_weight": 0.0},
         {"advice": "marginal", "advice_baseline": "batch-mean"},
+        {"advice": "marginal", "advice_density": "mixture"},
     ],
-    ids=["marginal", "marginal-temperature", "conservative-teacher", "marginal-centred"],
+    ids=["marginal", "marginal-temperature", "conservative-teacher", "marginal-centred", "marginal-mixture"],
 )
 def test_another_teacher_changes_what_the_critic_learns_from_under_each_new_variant(
     hover_expert: str, settings: dict[str, object]
@@ -261,3 +265,48 @@ def test_the_conservative_teacher_moves_the_data_term_by_its_formula(hover_exper
     weight = algo._config.conservative_weight  # type: ignore[attr-defined]
     assert losses[1.0] != losses[0.0]
     assert losses[1.0] - losses[0.0] == pytest.approx(alpha * weight * expected, rel=1e-4, abs=1e-4)
+
+
+def _policy(mu: torch.Tensor, log_std: torch.Tensor) -> Any:
+    from d3rlpy.models.torch import ActionOutput  # noqa: PLC0415
+
+    return ActionOutput(mu, torch.tanh(mu), log_std)
+
+
+def test_the_mixture_of_one_policy_is_that_policys_squashed_density() -> None:
+    from d3rlpy.models.torch import build_squashed_gaussian_distribution  # noqa: PLC0415
+
+    torch.manual_seed(0)
+    b, a = 32, 4
+    mu, log_std = torch.randn(1, a).expand(b, a), torch.full((b, a), -0.7)
+    policy = _policy(mu, log_std)
+    action, _, pre_tanh = squashed_sample_pre_tanh(policy, torch.Generator().manual_seed(1))
+    live = torch.ones(b, 1)
+    mixture = batch_mixture_log_prob(pre_tanh, policy, live)
+    exact = build_squashed_gaussian_distribution(policy).log_prob(action)
+    torch.testing.assert_close(mixture, exact.view(b, 1), rtol=1e-4, atol=1e-3)
+    # a row leaves itself and the dead rows out: they can be anything
+    dead = live.clone()
+    dead[::2] = 0.0
+    scrambled = _policy(torch.where(dead.bool(), mu, torch.full_like(mu, 9.0)), log_std)
+    torch.testing.assert_close(
+        batch_mixture_log_prob(pre_tanh, scrambled, dead), mixture, rtol=1e-4, atol=1e-3
+    )
+
+
+def test_the_mixture_follows_a_two_mode_marginal_the_gaussian_spreads_over() -> None:
+    """Half the states' policies near -0.6, half near +0.6 (narrow): the student's marginal has
+    two modes. The batch's Gaussian puts its mass between them, so its log-density at the
+    samples is lower: the Gaussian reading adds that negentropy to the advice, the mixture not."""
+    gen = torch.Generator().manual_seed(2)
+    b, a = 256, 2
+    side = torch.where(torch.arange(b) % 2 == 0, 1.0, -1.0).view(b, 1)
+    mu = (torch.atanh(torch.tensor(0.6)) * side).expand(b, a)
+    policy = _policy(mu, torch.full((b, a), -3.0))
+    action, log_pi, pre_tanh = squashed_sample_pre_tanh(policy, gen)
+    live = torch.ones(b, 1)
+    mixture = batch_mixture_log_prob(pre_tanh, policy, live)
+    gaussian = batch_gaussian_log_prob(action, live)
+    # the mixture is the right density here: each sample's own mode, halved (one of two modes)
+    torch.testing.assert_close(mixture, log_pi - math.log(2), rtol=1e-3, atol=5e-2)
+    assert float((mixture - gaussian).mean()) > 2.0  # nats of negentropy the Gaussian adds

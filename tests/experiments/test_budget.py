@@ -231,6 +231,7 @@ def test_the_chosen_variants_settings_come_from_its_runs(
         "advice_weight": 0.1,
         "advice_temperature": False,
         "advice_baseline": "none",
+        "advice_density": "gaussian",
         "conservative_teacher": 0.0,
     }
     monkeypatch.setattr(ab, "cells", lambda cpu: complete(temperature.name))
@@ -239,6 +240,7 @@ def test_the_chosen_variants_settings_come_from_its_runs(
         "advice_weight": 1.0,
         "advice_temperature": True,
         "advice_baseline": "none",
+        "advice_density": "gaussian",
         "conservative_teacher": 0.0,
     }
     monkeypatch.setattr(ab, "cells", lambda cpu: complete(ab.VARIANTS[0].name))

@@ -21,6 +21,7 @@ from d3rlpy.types import Shape
 from droneoffline.algos.torch.adv_cql_impl import (
     ADVICE,
     ADVICE_BASELINES,
+    ADVICE_DENSITIES,
     ADVCQLImpl,
     ADVCQLModules,
     Advice,
@@ -75,6 +76,9 @@ class ADVCQLConfig(CQLConfig, AggregationConfig):
         advice_weight: :math:`\alpha`, the weight of the intrinsic reward.
         advice_temperature: :math:`\alpha` follows the actor's learned temperature instead.
         advice_clip: :math:`c`, the clip of the intrinsic reward.
+        advice_density: the ``marginal`` reading's model of the student's marginal density
+            p(a_s): ``gaussian`` (the batch's, fitted each update) or ``mixture`` (the mean of the
+            squashed policies at the batch's other states).
         advice_baseline: ``none``, or ``batch-mean``: :math:`r_{int}` minus its mean over the
             batch's live rows, so that the advice has no per-step constant part (what is left
             is how much more one state's student action says of the teacher than another's).
@@ -97,6 +101,7 @@ class ADVCQLConfig(CQLConfig, AggregationConfig):
     advice_temperature: bool = False
     advice_clip: float = 10.0
     advice_baseline: str = "none"
+    advice_density: str = "gaussian"
     conservative_teacher: float = 0.0
     posterior_learning_rate: float = 3e-4
     posterior_hidden_units: list[int] = dataclasses.field(default_factory=lambda: [256, 256])
@@ -112,6 +117,12 @@ class ADVCQLConfig(CQLConfig, AggregationConfig):
             raise ValueError(
                 f"advice_baseline {self.advice_baseline!r} is not one of: {', '.join(ADVICE_BASELINES)}"
             )
+        if self.advice_density not in ADVICE_DENSITIES:
+            raise ValueError(
+                f"advice_density {self.advice_density!r} is not one of: {', '.join(ADVICE_DENSITIES)}"
+            )
+        if self.advice_density != "gaussian" and self.advice != "marginal":
+            raise ValueError("advice_density is the marginal reading's: give advice=marginal with it")
         if not 0.0 <= self.conservative_teacher <= 1.0:
             raise ValueError(f"conservative_teacher must lie in [0, 1], got {self.conservative_teacher}")
         variant = (
@@ -119,6 +130,7 @@ class ADVCQLConfig(CQLConfig, AggregationConfig):
             or self.advice_temperature
             or self.conservative_teacher > 0
             or self.advice_baseline != "none"
+            or self.advice_density != "gaussian"
         )
         if not check_update(self.update) and variant:
             raise ValueError(
@@ -180,6 +192,7 @@ class ADVCQL(Aggregating, CQL):
                 temperature=config.advice_temperature,
                 clip=config.advice_clip,
                 baseline=config.advice_baseline,
+                density=config.advice_density,
                 seed=config.advice_seed,
                 conservative_teacher=config.conservative_teacher,
             ),

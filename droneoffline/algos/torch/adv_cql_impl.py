@@ -60,6 +60,8 @@ _LOG_2PI = math.log(2 * math.pi)
 ADVICE = ("state", "marginal")
 #: what r_int is measured from: nothing, or its mean over the batch's live rows
 ADVICE_BASELINES = ("none", "batch-mean")
+#: the model of the student's marginal action density p(a_s) of the ``marginal`` reading
+ADVICE_DENSITIES = ("gaussian", "mixture")
 #: Added to the variance of the batch's student actions before their Gaussian is fitted.
 MARGINAL_JITTER = 1e-4
 
@@ -139,15 +141,46 @@ def batch_gaussian_log_prob(x: torch.Tensor, live: torch.Tensor) -> torch.Tensor
     return gaussian_log_prob(x, mean, torch.linalg.cholesky(cov))
 
 
-def squashed_sample(policy: ActionOutput, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """a = tanh(mu + sigma eps) from ``policy`` with noise from ``generator``, and log pi(a): the
-    Gaussian log-density minus the tanh Jacobian. Shapes [B, A], [B, 1]."""
+def _log_tanh_jacobian(pre_tanh: torch.Tensor) -> torch.Tensor:
+    """log |d tanh(u) / du| = log(1 - tanh(u)^2) per element, in a form that stays finite."""
+    return 2 * (math.log(2) - pre_tanh - nn.functional.softplus(-2 * pre_tanh))
+
+
+def squashed_sample_pre_tanh(
+    policy: ActionOutput, generator: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`squashed_sample`, and the sample before its tanh ``[B, A]``."""
     assert policy.logstd is not None
     noise = torch.randn(policy.mu.shape, generator=generator, device=policy.mu.device)
     pre_tanh = policy.mu + policy.logstd.exp() * noise
     log_pi = (-0.5 * noise.pow(2) - policy.logstd - 0.5 * _LOG_2PI).sum(dim=1, keepdim=True)
-    jacobian = 2 * (math.log(2) - pre_tanh - nn.functional.softplus(-2 * pre_tanh))
-    return torch.tanh(pre_tanh), log_pi - jacobian.sum(dim=1, keepdim=True)
+    jacobian = _log_tanh_jacobian(pre_tanh)
+    return torch.tanh(pre_tanh), log_pi - jacobian.sum(dim=1, keepdim=True), pre_tanh
+
+
+def squashed_sample(policy: ActionOutput, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """a = tanh(mu + sigma eps) from ``policy`` with noise from ``generator``, and log pi(a): the
+    Gaussian log-density minus the tanh Jacobian. Shapes [B, A], [B, 1]."""
+    action, log_pi, _ = squashed_sample_pre_tanh(policy, generator)
+    return action, log_pi
+
+
+def batch_mixture_log_prob(pre_tanh: torch.Tensor, policy: ActionOutput, live: torch.Tensor) -> torch.Tensor:
+    """log p_hat(a_i) for every row, a_i = tanh(``pre_tanh``_i), p_hat the mixture of the
+    squashed policies of the batch's other live rows: the mean over j != i of pi(a_i | s'_j).
+    Densities in the squashed space, as q_psi's and :func:`batch_gaussian_log_prob`'s: ``[B, 1]``.
+    A row with no other live row takes its own policy (its reward is zeroed anyway if it is not live)."""
+    assert policy.logstd is not None
+    u = pre_tanh.unsqueeze(1)  # [B (i), 1, A]
+    mu, log_std = policy.mu.unsqueeze(0), policy.logstd.unsqueeze(0)  # [1, B (j), A]
+    z = (u - mu) * torch.exp(-log_std)
+    log_n = (-0.5 * z.pow(2) - log_std - 0.5 * _LOG_2PI).sum(dim=2)  # [B, B]
+    others = (live.view(1, -1) > 0) & ~torch.eye(len(pre_tanh), dtype=torch.bool, device=u.device)
+    alone = ~others.any(dim=1, keepdim=True)
+    mask = others | (alone & torch.eye(len(pre_tanh), dtype=torch.bool, device=u.device))
+    count = mask.sum(dim=1, keepdim=True).clamp(min=1)
+    log_mix = torch.logsumexp(log_n.masked_fill(~mask, float("-inf")), dim=1, keepdim=True) - count.log()
+    return log_mix - _log_tanh_jacobian(pre_tanh).sum(dim=1, keepdim=True)
 
 
 def state_reward(
@@ -163,11 +196,18 @@ def state_reward(
 
 
 def marginal_reward(
-    posterior: MarginalPosterior, student: torch.Tensor, teacher: torch.Tensor, live: torch.Tensor
+    posterior: MarginalPosterior,
+    student: torch.Tensor,
+    teacher: torch.Tensor,
+    live: torch.Tensor,
+    log_p: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``marginal``: (log q_psi(a_s | a_t), the unclipped reward log q - log p_hat(a_s)), both [B, 1]."""
+    """``marginal``: (log q_psi(a_s | a_t), the unclipped reward log q - log p_hat(a_s)), both
+    [B, 1]; p_hat the batch's Gaussian (:func:`batch_gaussian_log_prob`) unless ``log_p`` gives it."""
     log_q = posterior.log_prob(student, teacher)
-    return log_q, log_q.detach() - batch_gaussian_log_prob(student, live)
+    if log_p is None:
+        log_p = batch_gaussian_log_prob(student, live)
+    return log_q, log_q.detach() - log_p
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,6 +227,7 @@ class Advice:
     temperature: bool = False
     clip: float = 10.0
     baseline: str = "none"
+    density: str = "gaussian"
     seed: int = 0
     conservative_teacher: float = 0.0
 
@@ -265,7 +306,7 @@ class ADVCQLImpl(FusedCQLImpl):
         assert isinstance(next_obs, torch.Tensor)
         with torch.no_grad():
             policy = self._modules.policy(next_obs) if next_policy is None else next_policy
-            student, log_pi = squashed_sample(policy, self._torch_gen)
+            student, log_pi, pre_tanh = squashed_sample_pre_tanh(policy, self._torch_gen)
             raw = batch.numpy_batch.next_observations if batch.numpy_batch is not None else None
             teacher = self._teacher_actions(next_obs, raw)
 
@@ -278,7 +319,10 @@ class ADVCQLImpl(FusedCQLImpl):
                 log_q, reward = state_reward(self._modules.posterior, student, log_pi, teacher, next_obs)
             else:
                 assert isinstance(self._modules.posterior, MarginalPosterior)
-                log_q, reward = marginal_reward(self._modules.posterior, student, teacher, live)
+                mixture = self._advice.density == "mixture"
+                with torch.no_grad():
+                    log_p = batch_mixture_log_prob(pre_tanh, policy, live) if mixture else None
+                log_q, reward = marginal_reward(self._modules.posterior, student, teacher, live, log_p)
             posterior_loss = -(log_q * live).sum() / live.sum().clamp(min=1.0)
         if train:
             self._modules.posterior_optim.zero_grad()
