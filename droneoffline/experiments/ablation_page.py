@@ -71,6 +71,14 @@ VARIANTS = (
         "adv-cql",
         False,
     ),
+    # also after the criterion: the marginal reading with the mixture density in place of the
+    # batch's Gaussian (how much the Gaussian's negentropy moves the results)
+    Variant(
+        "marginal, 0.1, mixture density (diagnostic)",
+        "ablation/marginal-0.1-mixture",
+        "adv-cql",
+        False,
+    ),
 )
 
 
