@@ -195,7 +195,8 @@ class Payload(Disturbance):
     summary = "mass and inertia scaled"
     params: ClassVar[dict[str, Param]] = {
         "scale": Param(
-            "factor on mass and inertia (above the thrust-to-weight ratio no motor speed lifts it)",
+            "factor on mass and inertia (bounded by the thrust-to-weight ratio; the action authority "
+            "holds altitude only to about 1.10)",
             1.0,
             0.0,
             physics.THRUST_TO_WEIGHT,
@@ -232,6 +233,15 @@ class OffsetPayload(Disturbance):
             "payload position, body frame, from the rotor-plane centre (m)", (0.0, 0.0, 0.0), -0.1, 0.1
         ),
     }
+
+    def __init__(self, values: Mapping[str, Any]) -> None:
+        super().__init__(values)
+        if sum(1 for x in self.values["offset"] if x != 0.0) > 1:
+            # off one axis the inertia about the shifted centre has products the model drops
+            raise ScenarioError(
+                f"offset_payload offset must lie along one body axis (the model keeps the inertia's "
+                f"diagonal only), not {tuple(self.values['offset'])!r}"
+            )
 
     def body(self, body: Body) -> Body:
         m, mp = body.mass, float(self.values["mass_fraction"]) * physics.MASS

@@ -185,7 +185,7 @@ def test_a_worn_motor_pushes_and_twists_less() -> None:
     t = SUBSTEPS * DT
     _, angvel = _velocities(env)
     # motor 0 sits at (+d, +d) and yaws +z: losing thrust there rolls left side down and
-    # pitches nose up; losing its drag torque yaws the drone by -z
+    # pitches nose down (a positive pitch rate); losing its drag torque yaws the drone by -z
     assert angvel[0] == pytest.approx(-physics.PROP_OFFSET * loss / physics.IXX * t, rel=1e-2)
     assert angvel[1] == pytest.approx(physics.PROP_OFFSET * loss / physics.IYY * t, rel=1e-2)
     assert angvel[2] == pytest.approx(-yaw_loss / physics.IZZ * t, rel=1e-2)
@@ -284,6 +284,26 @@ def test_gusts_are_the_gauss_markov_process_they_claim_to_be() -> None:
     assert np.corrcoef(g[:-1], g[1:])[0, 1] == pytest.approx(math.exp(-DT / tau), abs=1e-3)
     lag = round(tau / DT)  # correlation e^-1 one correlation time apart
     assert np.corrcoef(g[:-lag], g[lag:])[0, 1] == pytest.approx(math.exp(-1), abs=0.03)
+
+
+def test_each_gust_axis_starts_stationary_with_its_std_and_apart_from_the_others() -> None:
+    std, tau = 0.4, 0.5
+    starts = []
+    for seed in range(4000):
+        wind = scenarios.Wind({"gust_std": std, "gust_tau": tau})
+        wind.reset(np.random.default_rng(seed))
+        starts.append(wind.advance())
+    g = np.array(starts)  # [episodes, 3]: the first step of each, a step from the start
+    np.testing.assert_allclose(g.std(axis=0), std, rtol=0.05)
+    np.testing.assert_allclose(g.mean(axis=0), 0.0, atol=4 * std / math.sqrt(len(g)))
+    corr = np.corrcoef(g.T)
+    assert np.abs(corr[np.triu_indices(3, 1)]).max() < 0.06  # three processes, not one
+
+
+def test_an_offset_payload_off_one_axis_is_refused() -> None:
+    with pytest.raises(scenarios.ScenarioError, match="must lie along one body axis"):
+        scenarios.OffsetPayload({"mass_fraction": 0.5, "offset": (0.01, 0.01, 0.0)})
+    scenarios.OffsetPayload({"mass_fraction": 0.5, "offset": (0.0, -0.01, 0.0)})  # one axis: taken
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
