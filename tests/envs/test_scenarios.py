@@ -191,6 +191,21 @@ def test_a_worn_motor_pushes_and_twists_less() -> None:
     assert angvel[2] == pytest.approx(-yaw_loss / physics.IZZ * t, rel=1e-2)
 
 
+def test_a_payload_scales_the_inertia_the_same_torque_turns() -> None:
+    # a worn motor's known torque on a drone whose mass and inertia are scaled by s: the angular
+    # rates after one control step are the nominal inertia's over s
+    factor, s = 0.9, 1.02
+    env = _placed({"payload": {"scale": s}, "motor_wear": {"motor": 0, "factor": factor}})
+    env.step(np.zeros(4, dtype=np.float32))
+    loss = (1 - factor) * physics.KF * physics.HOVER_RPM**2
+    yaw_loss = (1 - factor) * physics.KM * physics.HOVER_RPM**2
+    t = SUBSTEPS * DT
+    _, angvel = _velocities(env)
+    assert angvel[0] == pytest.approx(-physics.PROP_OFFSET * loss / (s * physics.IXX) * t, rel=2e-3)
+    assert angvel[1] == pytest.approx(physics.PROP_OFFSET * loss / (s * physics.IYY) * t, rel=2e-3)
+    assert angvel[2] == pytest.approx(-yaw_loss / (s * physics.IZZ) * t, rel=2e-3)
+
+
 def test_motor_lag_step_response_reaches_63_percent_at_its_time_constant() -> None:
     tau = 10 * DT  # two control steps
     env = _placed({"motor_lag": {"tau": tau}})
