@@ -176,6 +176,20 @@ def test_an_offset_payload_adds_its_weight_and_the_moment_of_the_shifted_centre_
     assert abs(angvel[0]) < 1e-9 and abs(angvel[2]) < 1e-9
 
 
+def test_an_offset_payload_to_the_left_drops_the_left_side() -> None:
+    fraction, offset = 0.04, 0.01  # 1.08 g at 1 cm to the left (+y)
+    env = _placed({"offset_payload": {"mass_fraction": fraction, "offset": [0.0, offset, 0.0]}})
+    env.step(np.zeros(4, dtype=np.float32))
+    m, mp = physics.MASS, fraction * physics.MASS
+    c = mp * offset / (m + mp)
+    ixx = physics.IXX + m * c**2 + mp * (offset - c) ** 2
+    thrust = 4 * physics.KF * physics.HOVER_RPM**2
+    # the thrust acts c to the right of the centre of mass: a negative roll rate, left side down
+    _, angvel = _velocities(env)
+    assert angvel[0] == pytest.approx(-c * thrust / ixx * SUBSTEPS * DT, rel=1e-3)
+    assert abs(angvel[1]) < 1e-9 and abs(angvel[2]) < 1e-9
+
+
 def test_a_worn_motor_pushes_and_twists_less() -> None:
     factor = 0.9
     env = _placed({"motor_wear": {"motor": 0, "factor": factor}})
