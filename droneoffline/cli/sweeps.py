@@ -243,7 +243,7 @@ def transfer(
         ),
     ] = "all",
 ) -> None:
-    """The offline-transfer study (paper figure 5): fine-tune hover-trained agents on HoverDownfall.
+    """The offline-transfer study (paper figure 5): pre-train on --source, fine-tune on --target.
 
     Beside each fine-tuning, the same algorithm trained on the target data from scratch says
     what the pre-training buys (OUT/scratch). Each run's evaluations print as they come and

@@ -1,4 +1,5 @@
-"""The offline-transfer study (paper figure 5): hover-trained CQL and ADV-CQL fine-tuned on HoverDownfall.
+"""The offline-transfer study (paper figure 5): CQL and ADV-CQL pre-trained on one task's data and
+fine-tuned on a shifted task's (HoverDownfall by default, or data flown in a scenario).
 
 Each algorithm is trained on the hover data, then trained on from that model with the
 HoverDownfall data; the policy (actor) loss of the fine-tuning, mean +- std over seeds, is
@@ -110,6 +111,9 @@ def run_transfer(
             f"normalised score {evaluation['normalized_score']:.1f}"
         )
 
+    for run_dir, algo, dataset, init_from in _planned(out, algos, seeds, arms, source=source, target=target):
+        _refuse_another_studys_run(run_dir, algo, dataset, init_from)  # before the first run starts
+
     made = []
     for algo in algos:
         for seed in seeds:
@@ -125,6 +129,50 @@ def run_transfer(
                 run(algo, target, seed, finetune_steps, scratch)
                 made.append(scratch)
     return made
+
+
+def _planned(
+    out: Path, algos: tuple[str, ...], seeds: tuple[int, ...], arms: str, *, source: str, target: str
+) -> list[tuple[Path, str, str, str]]:
+    """Each run the study makes: its folder, algorithm, dataset and the model it starts from."""
+    planned = []
+    for algo in algos:
+        for seed in seeds:
+            if arms != "scratch":
+                pre = out / "pretrain" / algo / f"seed-{seed}"
+                planned += [
+                    (pre, algo, source, ""),
+                    (out / "finetune" / algo / f"seed-{seed}", algo, target, str(pre)),
+                ]
+            if arms != "transfer":
+                planned.append((out / "scratch" / algo / f"seed-{seed}", algo, target, ""))
+    return planned
+
+
+def _refuse_another_studys_run(run_dir: Path, algo: str, dataset: str, init_from: str) -> None:
+    """One line, before anything runs, where ``run_dir`` holds a run of another algorithm,
+    dataset or starting model: reused or resumed, it would stand in the study for this one."""
+    if not (run_dir / "config.json").is_file():
+        return
+    from droneoffline.data import parse_dataset_id  # noqa: PLC0415  (ids only)
+    from droneoffline.runs import load_config  # noqa: PLC0415  (the same)
+
+    saved = load_config(run_dir)
+    same_start = (saved.init_from or "") == init_from or (
+        bool(saved.init_from)
+        and bool(init_from)
+        and Path(saved.init_from).resolve() == Path(init_from).resolve()
+    )
+    if (
+        saved.algo != algo
+        or parse_dataset_id(saved.dataset).full != parse_dataset_id(dataset).full
+        or not same_start
+    ):
+        raise DroneOfflineError(
+            f"{run_dir} holds a run of {saved.algo} on {saved.dataset}"
+            + (f" from {saved.init_from}" if saved.init_from else "")
+            + f", not of {algo} on {dataset}: give another --out for this study (nothing was run)"
+        )
 
 
 #: Which runs ``transfer --arms`` makes: all, the pre-training and fine-tuning, or the

@@ -70,7 +70,11 @@ def transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> list
         f"{datasets(transfer_runs(folder, 'pretrain'))}, then on {datasets(finetuned)}): the policy loss "
         "and the normalised score of the fine-tuning, mean +- std over seeds; dashed, the same "
         "algorithm trained on the new task's data from scratch for as many updates, which says what "
-        "the pre-training buys.",
+        "the pre-training buys (the pre-trained arm has had its pre-training's updates besides). "
+        "The policy loss is the actor's, temperature x log pi - Q: its level follows the critics' "
+        "scale, and a fine-tuned run starts from the pre-trained critics (and their temperature "
+        "and conservative weight; the optimisers start afresh), so compare its shape across arms, "
+        "not its level.",
         "",
     ]
     if not finetuned:

@@ -200,3 +200,23 @@ def test_transfer_to_data_of_a_scenario_flies_the_pretrained_model_there_zero_sh
     assert f"![{figure}](figures/{figure}.png)" in text
     command = f"droneoffline transfer --target {target} --algos cql,adv-cql --seeds 0,1,2"
     assert f"{command} --out runs/transfer-offset-payload" in text
+
+
+def test_a_folder_of_another_targets_study_is_refused_before_anything_runs(tmp_path: Path) -> None:
+    make_dataset("hover-expert-v0", episodes=2)
+    make_dataset("hover_downfall-expert-v0", episodes=2)
+    target = collect_shifted("hover-offset-payload-expert-v0", episodes=2)
+    out = tmp_path / "transfer"
+    args = ["transfer", "--algos", "cql", "--seeds", "0", "--out", str(out), "--pretrain-steps", "2"]
+    args += ["--steps", "2", "--eval-every", "2", "--final-episodes", "1"]
+    assert runner.invoke(app, args).exit_code == 0  # the HoverDownfall study
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    again = runner.invoke(app, [*args, "--target", target])
+    assert again.exit_code == 2
+    assert "finetune/cql/seed-0 holds a run of cql on hover_downfall-expert-v0" in again.stderr
+    assert "give another --out for this study (nothing was run)" in again.stderr
+    assert sorted(p.relative_to(out) for p in out.rglob("*") if "transfer.log" not in p.name) == [
+        p for p in before if "transfer.log" not in p.name
+    ]
+    # the same study again reuses its runs
+    assert runner.invoke(app, args).exit_code == 0
