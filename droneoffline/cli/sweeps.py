@@ -231,9 +231,18 @@ def transfer(
     target: Annotated[str, typer.Option(help="Fine-tuning dataset.")] = "hover_downfall-expert-v0",
     pretrain_steps: Annotated[int, typer.Option(min=1, help="Updates on the source data.")] = 10_000,
     steps: Annotated[int, typer.Option(min=1, help="Fine-tuning updates on the target data.")] = 5_000,
+    scratch_steps: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="Updates of the from-scratch baseline (default: as many as --steps; give "
+            "--pretrain-steps + --steps to match the pre-trained arm's updates in all).",
+        ),
+    ] = None,
     eval_every: Annotated[
         int, typer.Option(min=1, help="Updates between evaluations (and loss points).")
     ] = 500,
+    eval_episodes: Annotated[int, typer.Option(min=1, help="Episodes of each periodic evaluation.")] = 3,
     final_episodes: opt.FinalEpisodes = FINAL_EPISODES,
     arms: Annotated[
         str,
@@ -264,7 +273,10 @@ def transfer(
             raise DroneOfflineError(f"--out {out} is a file: give a folder")
         log.say(
             f"transfer: {algos} x seeds {seeds}, {source} ({pretrain_steps:,} updates) "
-            f"then {target} ({steps:,}) into {out}" + ("" if arms == "all" else f", {arms} runs only")
+            f"then {target} ({steps:,}"
+            + ("" if scratch_steps in (None, steps) or arms == "transfer" else f"; scratch {scratch_steps:,}")
+            + f") into {out}"
+            + ("" if arms == "all" else f", {arms} runs only")
         )
 
         def say(line: str) -> None:  # the log file appears with the first run, after every check
@@ -279,7 +291,9 @@ def transfer(
             target=target,
             pretrain_steps=pretrain_steps,
             finetune_steps=steps,
+            scratch_steps=scratch_steps,
             eval_every=eval_every,
+            eval_episodes=eval_episodes,
             final_episodes=final_episodes,
             arms=arms,
             say=say,

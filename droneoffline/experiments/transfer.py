@@ -38,6 +38,7 @@ def run_transfer(
     target: str = "hover_downfall-expert-v0",
     pretrain_steps: int = 10_000,
     finetune_steps: int = 5_000,
+    scratch_steps: int | None = None,
     eval_every: int = 500,
     eval_episodes: int = 3,
     final_episodes: int = FINAL_EPISODES,
@@ -45,7 +46,8 @@ def run_transfer(
     say: Callable[[str], None] | None = None,
 ) -> list[Path]:
     """Pre-train on ``source``, fine-tune on ``target``, and train on ``target`` from scratch
-    (``arms``: ``all``, ``transfer`` for the first two alone, ``scratch`` for the last alone);
+    (``arms``: ``all``, ``transfer`` for the first two alone, ``scratch`` for the last alone;
+    ``scratch_steps`` its updates, by default as many as the fine-tuning's);
     the fine-tuning and from-scratch run directories. Where ``target`` was flown in a
     dynamics-shift scenario, the pre-trained model is flown in it too (zero-shot, its final
     evaluation's episodes), before the fine-tuning."""
@@ -86,12 +88,18 @@ def run_transfer(
             shown = "" if score is None else f", normalised score {score:.1f}"
             tell(f"  {name}: finished, {final_episodes} episodes of the final model{shown}")
 
-    if not algos:
-        raise DroneOfflineError("no algorithms: give --algos, e.g. cql,adv-cql")
-    if arms not in ARMS:
-        raise DroneOfflineError(f"unknown --arms {arms!r}; valid: {', '.join(ARMS)}")
-    for algo in algos:  # every name and setting checked before the first run starts
-        RunConfig.resolve(algo, source, seed=seeds[0], steps=pretrain_steps, eval_every=eval_every)
+    scratch_steps = finetune_steps if scratch_steps is None else scratch_steps
+    steps_of = {"pretrain": pretrain_steps, "finetune": finetune_steps, "scratch": scratch_steps}
+    _check_study(
+        out,
+        algos=algos,
+        seeds=seeds,
+        arms=arms,
+        data=(source, target),
+        steps_of=steps_of,
+        eval_every=eval_every,
+        eval_episodes=eval_episodes,
+    )
     shift = RunConfig.resolve(
         algos[0], target, seed=seeds[0], steps=finetune_steps, eval_every=eval_every
     ).scenario
@@ -111,9 +119,6 @@ def run_transfer(
             f"normalised score {evaluation['normalized_score']:.1f}"
         )
 
-    for run_dir, algo, dataset, init_from in _planned(out, algos, seeds, arms, source=source, target=target):
-        _refuse_another_studys_run(run_dir, algo, dataset, init_from)  # before the first run starts
-
     made = []
     for algo in algos:
         for seed in seeds:
@@ -126,9 +131,36 @@ def run_transfer(
                 made.append(fine)
             if arms != "transfer":
                 scratch = out / "scratch" / algo / f"seed-{seed}"
-                run(algo, target, seed, finetune_steps, scratch)
+                run(algo, target, seed, scratch_steps, scratch)
                 made.append(scratch)
     return made
+
+
+def _check_study(
+    out: Path,
+    *,
+    algos: tuple[str, ...],
+    seeds: tuple[int, ...],
+    arms: str,
+    data: tuple[str, str],
+    steps_of: dict[str, int],
+    eval_every: int,
+    eval_episodes: int,
+) -> None:
+    """Every name and setting, and every run folder the study would reuse, checked before the
+    first run starts; ``data`` is the source and the target."""
+    if not algos:
+        raise DroneOfflineError("no algorithms: give --algos, e.g. cql,adv-cql")
+    if arms not in ARMS:
+        raise DroneOfflineError(f"unknown --arms {arms!r}; valid: {', '.join(ARMS)}")
+    if steps_of["scratch"] < 1:
+        raise DroneOfflineError(f"--scratch-steps {steps_of['scratch']}: give at least 1 update")
+    source, target = data
+    for algo in algos:
+        RunConfig.resolve(algo, source, seed=seeds[0], steps=steps_of["pretrain"], eval_every=eval_every)
+    for run_dir, algo, dataset, init_from in _planned(out, algos, seeds, arms, source=source, target=target):
+        _refuse_another_studys_run(run_dir, algo, dataset, init_from)
+        _refuse_another_schedule(run_dir, steps_of[run_dir.parent.parent.name], eval_every, eval_episodes)
 
 
 def _planned(
@@ -175,6 +207,24 @@ def _refuse_another_studys_run(run_dir: Path, algo: str, dataset: str, init_from
         )
 
 
+def _refuse_another_schedule(run_dir: Path, steps: int, eval_every: int, eval_episodes: int) -> None:
+    """One line, before anything runs, where ``run_dir`` holds a run of another length or
+    evaluation schedule: a run resumes with its own saved settings, so the new ones would be
+    silently ignored (or a finished run reused as if it had them)."""
+    if not (run_dir / "config.json").is_file():
+        return
+    from droneoffline.runs import load_config  # noqa: PLC0415  (ids only)
+
+    saved = load_config(run_dir)
+    have = (saved.steps, saved.eval_every, saved.eval_episodes)
+    if have != (steps, eval_every, eval_episodes):
+        raise DroneOfflineError(
+            f"{run_dir} holds a run of {saved.steps:,} updates evaluated every {saved.eval_every:,} "
+            f"on {saved.eval_episodes} episodes, not {steps:,} every {eval_every:,} on "
+            f"{eval_episodes}: give the same settings, or another --out (nothing was run)"
+        )
+
+
 #: Which runs ``transfer --arms`` makes: all, the pre-training and fine-tuning, or the
 #: from-scratch baseline alone.
 ARMS = ("all", "transfer", "scratch")
@@ -185,6 +235,21 @@ def metric_series(run: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
     with (run / "metrics.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if r.get(column)]
     return np.array([int(r["step"]) for r in rows]), np.array([float(r[column]) for r in rows])
+
+
+def _zero_shot_scores(finetuned: list[Path]) -> list[float]:
+    """The pre-trained models' scores flown zero-shot in the fine-tuning data's scenario (their
+    saved evaluations, ``pretrain/<algo>/seed-N`` beside ``finetune/``); none for a task target."""
+    from droneoffline.experiments.transfer_page import final_evaluation  # noqa: PLC0415  (the page reads the same)
+
+    scores = []
+    for run in finetuned:
+        scenario = json.loads((run / "config.json").read_text()).get("scenario")
+        pre = run.parent.parent.parent / "pretrain" / run.parent.name / run.name
+        evaluation = final_evaluation(pre, scenario) if scenario else None
+        if evaluation:
+            scores.append(float(evaluation["normalized_score"]))
+    return scores
 
 
 def plot_transfer(runs: list[Path], path: Path) -> Path:
@@ -219,6 +284,19 @@ def plot_transfer(runs: list[Path], path: Path) -> Path:
             style = {"linestyle": "--", "marker": "s"} if scratch else {"marker": "o"}
             ax.plot(steps, mean, color=colour, markersize=3, label=f"{name} ({seeds})", **style)
             ax.fill_between(steps, mean - std, mean + std, color=colour, alpha=0.1 if scratch else 0.2)
+            zero = [] if scratch or column != "normalized_score" else _zero_shot_scores(members)
+            if zero:  # where the fine-tuning starts: the pre-trained model in the target's scenario
+                ax.errorbar(
+                    [0],
+                    [np.mean(zero)],
+                    yerr=[np.std(zero)],
+                    color=colour,
+                    marker="*",
+                    markersize=10,
+                    capsize=3,
+                    linestyle="none",
+                    label=f"{algo} pre-trained, zero-shot ({len(zero)})",
+                )
         ax.set(xlabel=f"updates on {target}", ylabel=label)
         ax.grid(alpha=0.3)
         ax.legend()

@@ -62,6 +62,7 @@ def transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> list
         return ", ".join(f"`{n}`" for n in _datasets_of(runs)) or "(none kept)"
 
     targets = _datasets_of(finetuned)
+    scratch = transfer_runs(folder, "scratch")
     lines = [
         "## Transfer" + (f" to {', '.join(targets)}" if targets and targets != [DEFAULT_TARGET] else ""),
         "",
@@ -69,8 +70,8 @@ def transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> list
         f"another's (`droneoffline transfer`; the runs under `{folder}`: trained on "
         f"{datasets(transfer_runs(folder, 'pretrain'))}, then on {datasets(finetuned)}): the policy loss "
         "and the normalised score of the fine-tuning, mean +- std over seeds; dashed, the same "
-        "algorithm trained on the new task's data from scratch for as many updates, which says what "
-        "the pre-training buys (the pre-trained arm has had its pre-training's updates besides). "
+        f"algorithm trained on the new task's data from scratch {_scratch_length(finetuned, scratch)}, "
+        "which says what the pre-training buys. "
         "The policy loss is the actor's, temperature x log pi - Q: its level follows the critics' "
         "scale, and a fine-tuned run starts from the pre-trained critics (and their temperature "
         "and conservative weight; the optimisers start afresh), so compare its shape across arms, "
@@ -79,11 +80,30 @@ def transfer_section(folder: Path, finetuned: list[Path], figures: Path) -> list
     ]
     if not finetuned:
         return [*lines, f"No figure yet: `{folder}` holds no finished fine-tuning runs.", ""]
-    scratch = transfer_runs(folder, "scratch")
     other = [d.replace("/", "-") for d in targets if d != DEFAULT_TARGET]
     name = "_".join(["transfer_policy_loss", *other])  # HoverDownfall's keeps its name
     fig = plot_transfer(finetuned + scratch, figures / f"{name}.png")
     return [*lines, f"![{fig.stem}](figures/{fig.name})", "", *_transfer_table(folder, finetuned)]
+
+
+def _steps(runs: list[Path]) -> set[int]:
+    return {int(read_json(r / "config.json", "the run's config")["steps"]) for r in runs}
+
+
+def _scratch_length(finetuned: list[Path], scratch: list[Path]) -> str:
+    """How long the from-scratch arm trained, against the fine-tuning (and the pre-training)."""
+    fine, base = _steps(finetuned), _steps(scratch)
+    if not base or base == fine:
+        return (
+            "for as many updates as the fine-tuning (the pre-trained arm has had its "
+            "pre-training's updates besides)"
+        )
+    pre_runs = [r.parent.parent.parent / "pretrain" / r.parent.name / r.name for r in finetuned]
+    pre = _steps([r for r in pre_runs if (r / "config.json").is_file()])
+    length = "/".join(f"{n:,}" for n in sorted(base))
+    if len(pre) == 1 and len(fine) == 1 and base == {next(iter(pre)) + next(iter(fine))}:
+        return f"for {length} updates, as many as the pre-trained arm's pre-training and fine-tuning together"
+    return f"for {length} updates (the fine-tuning: {'/'.join(f'{n:,}' for n in sorted(fine))})"
 
 
 #: The target of ``droneoffline transfer`` when none is given (HoverDownfall's expert data).
@@ -94,7 +114,7 @@ TRANSFER_ALGOS = ("cql", "adv-cql")
 TRANSFER_SEEDS = (0, 1, 2)
 
 
-def _final_evaluation(run: Path, scenario: str | None = None) -> dict[str, Any] | None:
+def final_evaluation(run: Path, scenario: str | None = None) -> dict[str, Any] | None:
     """The largest saved evaluation of a run's final model (``evaluations.json``) on its own
     task, or (``scenario``) in that named scenario; None if there is none."""
     try:
@@ -163,16 +183,16 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
         if not runs:
             continue
         pre_runs = [folder / "pretrain" / algo / f"seed-{s}" for s in seeds]
-        pre = [_final_evaluation(r) for r in pre_runs]
-        zero = [e["normalized_score"] for e in (_final_evaluation(r, shift) for r in pre_runs) if e]
-        fine = [_final_evaluation(r) for r in runs]
+        pre = [final_evaluation(r) for r in pre_runs]
+        zero = [e["normalized_score"] for e in (final_evaluation(r, shift) for r in pre_runs) if e]
+        fine = [final_evaluation(r) for r in runs]
         first = [v for v in (first_score(r) for r in runs) if v is not None]
         got = [e for e in fine if e]
         base = [scratch[(algo, s)] for s in seeds if (algo, s) in scratch]
         if len(base) < len(seeds) and algo in TRANSFER_ALGOS:
             missing_scratch[algo] = [s for s in seeds if (algo, s) not in scratch]
         base_first = [v for v in (first_score(r) for r in base) if v is not None]
-        base_end = [e["normalized_score"] for e in (_final_evaluation(r) for r in base) if e]
+        base_end = [e["normalized_score"] for e in (final_evaluation(r) for r in base) if e]
         lines.append(
             f"| {algo} | {', '.join(map(str, seeds))} "
             f"| {cell([e['normalized_score'] for e in pre if e])} | "
@@ -183,15 +203,61 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
             f"| {cell(base_first)} | {cell(base_end)} |"
         )
     lines.append("")
+    lines += _paired_lines(by_algo, scratch)
     if missing_scratch:
-        lines += _to_run(
-            "From scratch still to run", missing_scratch, folder, "--arms scratch ", target=target
-        )
+        longer = _steps(list(scratch.values())) - _steps(finetuned)
+        arms = "--arms scratch " + (f"--scratch-steps {min(longer)} " if len(longer) == 1 else "")
+        lines += _to_run("From scratch still to run", missing_scratch, folder, arms, target=target)
     if missing:
         lines += _to_run(
             "Still to run", missing, folder, note=" (finished runs in the folder are reused)", target=target
         )
     return lines
+
+
+def _paired_lines(by_algo: dict[str, list[Path]], scratch: dict[tuple[str, int], Path]) -> list[str]:
+    """Differences paired by seed, from the saved final evaluations: each algorithm fine-tuned
+    minus from scratch, and ADV-CQL minus CQL fine-tuned (where both have the seed)."""
+
+    def finals(runs: list[Path]) -> dict[int, float]:
+        got = {}
+        for run in runs:
+            evaluation = final_evaluation(run)
+            if evaluation:
+                got[int(read_json(run / "config.json", "the run's config")["seed"])] = evaluation[
+                    "normalized_score"
+                ]
+        return got
+
+    def row(name: str, a: dict[int, float], b: dict[int, float]) -> str | None:
+        seeds = sorted(set(a) & set(b))
+        if not seeds:
+            return None
+        diffs = [a[s] - b[s] for s in seeds]
+        each = ", ".join(f"{d:+.1f}" for d in diffs)
+        above = sum(d > 0 for d in diffs)
+        shown = ", ".join(map(str, seeds))
+        return f"| {name} | {shown} | {np.mean(diffs):+.1f} | {each} | {above}/{len(seeds)} |"
+
+    tuned = {algo: finals(runs) for algo, runs in sorted(by_algo.items())}
+    rows = []
+    for algo, scores in tuned.items():
+        base = finals([run for (a, _), run in sorted(scratch.items()) if a == algo])
+        rows.append(row(f"{algo}: fine-tuned - from scratch", scores, base))
+    if "cql" in tuned and "adv-cql" in tuned:
+        rows.append(row("fine-tuned: adv-cql - cql", tuned["adv-cql"], tuned["cql"]))
+    shown = [r for r in rows if r]
+    if not shown:
+        return []
+    return [
+        "Paired by seed (final evaluations): the difference on each seed, its mean, and the seeds "
+        "on which the first scored higher (a tie is not).",
+        "",
+        "| difference | seeds | mean | each seed | higher |",
+        "|---|---|---:|---|---:|",
+        *shown,
+        "",
+    ]
 
 
 def _to_run(

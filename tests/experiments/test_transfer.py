@@ -11,8 +11,21 @@ from conftest import collect_shifted, make_dataset
 from typer.testing import CliRunner
 
 from droneoffline.cli import app
+from droneoffline.experiments.transfer import _zero_shot_scores, plot_transfer
 
 runner = CliRunner()
+
+
+def _page_with(tmp_path: Path, folder: Path) -> tuple[Path, Path, str]:
+    """A results page of one short BC run with ``folder``'s transfer section: the runs folder,
+    the page and its text."""
+    runs = tmp_path / "runs"
+    args = ["train", "--algo", "bc", "--dataset", "hover-expert-v0", "--steps", "2", "--eval-every", "2"]
+    assert runner.invoke(app, [*args, "--eval-episodes", "1", "--out", str(runs / "bc")]).exit_code == 0
+    page = tmp_path / "page" / "report.md"
+    made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(folder)])
+    assert made.exit_code == 0, made.output
+    return runs, page, page.read_text()
 
 
 def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss(tmp_path: Path) -> None:
@@ -81,32 +94,7 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
     keeping = runner.invoke(app, ["keep", str(out), "--into", str(kept)])
     assert keeping.exit_code == 0 and "kept 12 finished runs" in keeping.stdout
     assert not list(kept.rglob("model.d3"))
-    runs = tmp_path / "runs"
-    assert (
-        runner.invoke(
-            app,
-            [
-                "train",
-                "--algo",
-                "bc",
-                "--dataset",
-                "hover-expert-v0",
-                "--steps",
-                "2",
-                "--eval-every",
-                "2",
-                "--eval-episodes",
-                "1",
-                "--out",
-                str(runs / "bc"),
-            ],
-        ).exit_code
-        == 0
-    )
-    page = tmp_path / "page" / "report.md"
-    made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(kept)])
-    assert made.exit_code == 0, made.output
-    text = page.read_text()
+    runs, page, text = _page_with(tmp_path, kept)
     assert "![transfer_policy_loss](figures/transfer_policy_loss.png)" in text
     # beside the figure, the final scores from the kept runs' saved evaluations, and the seeds the
     # study (cql and adv-cql, seeds 0-2) still needs with the command that runs them
@@ -124,6 +112,22 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
     ends = np.array([e["normalized_score"] for e in base])
     assert row.rstrip(" |").split(" | ")[-1] == f"{ends.mean():.1f} +- {ends.std():.1f}"
     assert "Still to run: cql seeds 2, adv-cql seeds 2" in text
+    # paired by seed: fine-tuned minus from scratch, and adv-cql minus cql fine-tuned
+    diffs = values - ends
+    lines = text.splitlines()
+    (paired,) = [line for line in lines if line.startswith("| adv-cql: fine-tuned - from scratch |")]
+    assert paired.split(" | ")[2:4] == [f"{diffs.mean():+.1f}", ", ".join(f"{d:+.1f}" for d in diffs)]
+    cql = np.array(
+        [
+            json.loads((kept / "finetune" / "cql" / f"seed-{s}" / "evaluations.json").read_text())[0][
+                "normalized_score"
+            ]
+            for s in (0, 1)
+        ]
+    )
+    (versus,) = [line for line in text.splitlines() if line.startswith("| fine-tuned: adv-cql - cql |")]
+    assert versus.split(" | ")[2] == f"{(values - cql).mean():+.1f}"
+    assert "from scratch for as many updates as the fine-tuning" in text
     # the commands train into runs/<the kept folder's name>, and keep into it
     assert "droneoffline transfer --algos cql,adv-cql --seeds 2 --out runs/kept" in text
     assert (page.parent / "figures" / "transfer_policy_loss.png").stat().st_size > 5000
@@ -145,13 +149,7 @@ def test_the_from_scratch_arm_runs_alone_and_a_folder_without_it_says_what_to_ru
     only = runner.invoke(app, ["transfer", *common, "--arms", "transfer"])
     assert only.exit_code == 0, only.output
     assert not (out / "scratch").exists() and (out / "finetune" / "cql" / "seed-0" / "model.d3").is_file()
-    runs = tmp_path / "runs"
-    args = ["train", "--algo", "bc", "--dataset", "hover-expert-v0", "--steps", "2", "--eval-every", "2"]
-    assert runner.invoke(app, [*args, "--eval-episodes", "1", "--out", str(runs / "bc")]).exit_code == 0
-    page = tmp_path / "page" / "report.md"
-    made = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(out)])
-    assert made.exit_code == 0, made.output
-    text = page.read_text()
+    runs, page, text = _page_with(tmp_path, out)
     assert "From scratch still to run: cql seeds 0:" in text
     assert "droneoffline transfer --arms scratch --algos cql --seeds 0 --out runs/transfer" in text
     alone = runner.invoke(app, ["transfer", *common, "--arms", "scratch"])
@@ -201,6 +199,15 @@ def test_transfer_to_data_of_a_scenario_flies_the_pretrained_model_there_zero_sh
     command = f"droneoffline transfer --target {target} --algos cql,adv-cql --seeds 0,1,2"
     assert f"{command} --out runs/transfer-offset-payload" in text
 
+    # the figure starts the fine-tuning's score at the zero-shot score: drawn from the saved
+    # evaluation, and gone from the figure without it
+    fine_run = out / "finetune" / "cql" / "seed-0"
+    assert _zero_shot_scores([fine_run]) == [zero[0]["normalized_score"]]
+    with_it = plot_transfer([fine_run], tmp_path / "with.png").read_bytes()
+    (out / "pretrain" / "cql" / "seed-0" / "evaluations.json").write_text(json.dumps(own))
+    assert _zero_shot_scores([fine_run]) == []
+    assert plot_transfer([fine_run], tmp_path / "without.png").read_bytes() != with_it
+
 
 def test_a_folder_of_another_targets_study_is_refused_before_anything_runs(tmp_path: Path) -> None:
     make_dataset("hover-expert-v0", episodes=2)
@@ -220,3 +227,40 @@ def test_a_folder_of_another_targets_study_is_refused_before_anything_runs(tmp_p
     ]
     # the same study again reuses its runs
     assert runner.invoke(app, args).exit_code == 0
+
+
+def test_a_longer_scratch_arm_and_its_schedule_are_kept_and_another_schedule_is_refused(
+    tmp_path: Path,
+) -> None:
+    make_dataset("hover-expert-v0", episodes=2)
+    make_dataset("hover_downfall-expert-v0", episodes=2)
+    out = tmp_path / "transfer"
+    args = ["transfer", "--algos", "cql", "--seeds", "0", "--out", str(out), "--pretrain-steps", "4"]
+    args += ["--steps", "2", "--eval-every", "2", "--final-episodes", "1", "--eval-episodes", "2"]
+    result = runner.invoke(app, [*args, "--scratch-steps", "6"])
+    assert result.exit_code == 0, result.output
+    assert "then hover_downfall-expert-v0 (2; scratch 6) into" in result.output
+    scratch = json.loads((out / "scratch" / "cql" / "seed-0" / "config.json").read_text())
+    fine = json.loads((out / "finetune" / "cql" / "seed-0" / "config.json").read_text())
+    assert (scratch["steps"], fine["steps"]) == (6, 2)
+    assert scratch["eval_episodes"] == fine["eval_episodes"] == 2
+    assert len((out / "scratch" / "cql" / "seed-0" / "metrics.csv").read_text().splitlines()) == 4
+    # asked again with another schedule, a finished run would be reused as if it had it: refused
+    before = (out / "scratch" / "cql" / "seed-0" / "metrics.csv").read_text()
+    for other, said in (
+        (["--scratch-steps", "8"], "scratch/cql/seed-0 holds a run of 6 updates evaluated every 2 on 2"),
+        (["--scratch-steps", "6", "--eval-episodes", "3"], "pretrain/cql/seed-0 holds a run of 4 updates"),
+    ):
+        again = runner.invoke(app, [*args, *other])
+        assert again.exit_code == 2, again.output
+        assert said in again.stderr
+        assert "give the same settings, or another --out (nothing was run)" in again.stderr
+    assert (out / "scratch" / "cql" / "seed-0" / "metrics.csv").read_text() == before
+    assert runner.invoke(app, [*args, "--scratch-steps", "6"]).exit_code == 0  # the same study goes on
+    seed_1 = [*args[:4], "1", *args[5:], "--arms", "transfer"]
+    assert runner.invoke(app, seed_1).exit_code == 0  # a seed whose scratch arm is still to run
+    _, _, text = _page_with(tmp_path, out)
+    assert "from scratch for 6 updates, as many as the pre-trained arm's pre-training and fine-tuning" in text
+    # the seed still to run from scratch gets the same longer arm
+    assert "From scratch still to run: cql seeds 1:" in text
+    assert "droneoffline transfer --arms scratch --scratch-steps 6 --algos cql --seeds 1" in text
