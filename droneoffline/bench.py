@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
 import tempfile
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +24,7 @@ from droneoffline.envs.scenarios import ScenarioSpec
 from droneoffline.errors import DroneOfflineError
 from droneoffline.experiments.sweep import SweepOptions, plan, run_sweep
 from droneoffline.files import write_with
+from droneoffline.heavy import quiet_fd
 from droneoffline.runs import RunConfig
 from droneoffline.teachers import PIDTeacher
 from droneoffline.train import build_for, check_device, train
@@ -347,20 +344,6 @@ def bench_train(
     return rows
 
 
-@contextlib.contextmanager
-def _quiet_fd(fd: int) -> Iterator[None]:
-    """File descriptor ``fd`` sent to /dev/null (C code's lines, which Python's streams miss)."""
-    sys.stderr.flush()
-    saved, devnull = os.dup(fd), os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, fd)
-        yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
-        os.close(devnull)
-
-
 #: the update paths ``bench profile`` compares: d3rlpy's own (before) and the fused one (after)
 PROFILE_PATHS = ("d3rlpy", "fused")
 
@@ -388,7 +371,7 @@ def bench_profile(
         batches = [data.sample_transition_batch(made.config.batch_size) for _ in range(updates)]
         for _ in range(2):  # the first update allocates
             made.update(batches[0])
-        with _quiet_fd(2), profile(activities=[ProfilerActivity.CPU]) as prof:  # kineto's start/stop lines
+        with quiet_fd(2), profile(activities=[ProfilerActivity.CPU]) as prof:  # kineto's start/stop lines
             start = time.perf_counter()
             for batch in batches:
                 made.update(batch)

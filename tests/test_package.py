@@ -93,3 +93,28 @@ def test_the_installed_wheel_builds_and_verifies_a_dataset_from_an_empty_folder(
     assert (tmp_path / "minari/droneoffline/hover/expert-v0/card.md").is_file()
     after = sorted(p.relative_to(package) for p in package.rglob("*") if "__pycache__" not in p.parts)
     assert after == before and not any(empty.iterdir())
+
+
+def test_the_envs_import_pybullet_without_its_banner_which_a_plain_import_prints() -> None:
+    def stderr_of(code: str) -> str:
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        return done.stderr
+
+    assert "pybullet build time" in stderr_of("import pybullet")  # what is being silenced
+    assert "pybullet build time" not in stderr_of("import droneoffline.envs, pybullet")
+    # the descriptor comes back: what C code writes after the block still shows
+    after = "import os, droneoffline.envs; os.write(2, b'still here')"
+    assert stderr_of(after) == "still here"
+
+
+def test_quiet_fd_silences_the_descriptor_for_the_block_only() -> None:
+    code = (
+        "import os\n"
+        "from droneoffline.heavy import quiet_fd\n"
+        "os.write(2, b'before ')\n"
+        "with quiet_fd(2):\n"
+        "    os.write(2, b'inside ')\n"
+        "os.write(2, b'after')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stderr == "before after"

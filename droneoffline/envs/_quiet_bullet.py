@@ -6,10 +6,10 @@ error output. Imported first by ``droneoffline.envs``, so later ``import pybulle
 
 from __future__ import annotations
 
-import ctypes
 import importlib.util
-import os
 import sys
+
+from droneoffline.heavy import quiet_fd
 
 
 def import_pybullet_quietly() -> None:
@@ -29,15 +29,5 @@ def import_pybullet_quietly() -> None:
         import pybullet  # noqa: PLC0415  (the point: imported with stderr silenced)
 
         return
-    sys.stderr.flush()
-    saved = os.dup(fd)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, fd)
+    with quiet_fd(fd):
         import pybullet  # noqa: PLC0415, F401  (the point: imported with stderr silenced)
-
-        ctypes.CDLL(None).fflush(None)
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
-        os.close(devnull)
