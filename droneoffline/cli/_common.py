@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from droneoffline.algos.registry import Algorithm, Setting
+    from droneoffline.data.ids import DatasetId
 
 EXIT_USER_ERROR = 2
 #: Worker processes of collecting commands when --workers is not given: every core (at most 8).
@@ -155,6 +156,16 @@ def note_deprecated(aliases: Iterable[str]) -> None:
             continue  # a bad id: the command's own check says so
         if note:
             typer.echo(note, err=True)
+
+
+def resolve_noted(dataset_id: str) -> DatasetId:
+    """The dataset ``dataset_id`` names (a local one, or the suite's under its current id), with
+    the line naming the new id where it is a deprecated one: what a command taking one id does
+    first."""
+    from droneoffline.data import resolve  # noqa: PLC0415  (loaded when the command runs)
+
+    note_deprecated([dataset_id])
+    return resolve(dataset_id)
 
 
 def preset_help() -> str:

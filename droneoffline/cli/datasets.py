@@ -12,7 +12,14 @@ from typing import Annotated
 import typer
 
 from droneoffline.cli import getting, own_datasets
-from droneoffline.cli._common import DEFAULT_WORKERS, Progress, Quiet, note_deprecated, user_errors
+from droneoffline.cli._common import (
+    DEFAULT_WORKERS,
+    Progress,
+    Quiet,
+    note_deprecated,
+    resolve_noted,
+    user_errors,
+)
 from droneoffline.data import (
     datasets_root,
     list_local,
@@ -114,8 +121,7 @@ def show(
 ) -> None:
     """Episodes, steps, returns, success rate, normalised score and teacher of one dataset."""
     with user_errors():
-        note_deprecated([dataset_id])
-        summary = suite.summary(resolve(dataset_id))
+        summary = suite.summary(resolve_noted(dataset_id))
     if as_json:
         typer.echo(json.dumps(summary))
         return
@@ -331,10 +337,10 @@ def card(
 ) -> None:
     """A markdown card generated from the dataset: episodes, steps, returns, reference scores."""
     with user_errors():
-        note_deprecated([dataset_id])
+        did = resolve_noted(dataset_id)
         if out is not None:
             refuse_existing(out)
-        text = dataset_card(resolve(dataset_id))
+        text = dataset_card(did)
         if out is not None:
             write_text(out, text)
             typer.echo(f"wrote {out}")
@@ -370,8 +376,7 @@ def gap(
     from droneoffline.data.suite.gap import GAMMA, action_gap  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
 
     with user_errors():
-        note_deprecated([dataset_id])
-        did = resolve(dataset_id)
+        did = resolve_noted(dataset_id)
         if out is not None:
             refuse_existing(out)
             refuse_non_folder(out.parent)

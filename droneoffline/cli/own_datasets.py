@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from droneoffline.cli._common import DEFAULT_WORKERS, Progress, note_deprecated, user_errors
+from droneoffline.cli._common import DEFAULT_WORKERS, Progress, note_deprecated, resolve_noted, user_errors
 from droneoffline.data import datasets_root, resolve, share, suite
 from droneoffline.data.ids import parse_output_id
 from droneoffline.data.storage import metadata
@@ -66,8 +66,7 @@ def aggregate(
     """A new version with more episodes of the teacher the dataset records (DAgger-style growth)."""
     with user_errors("interrupted: no new version was written"):
         out = _new_id(new_id, out)
-        note_deprecated([dataset_id])
-        did = resolve(dataset_id)
+        did = resolve_noted(dataset_id)
         with Progress(episodes, f"aggregate {did.alias}", "episodes") as bar:
             target, path = share.aggregate(
                 did,
@@ -88,8 +87,7 @@ def pack(
 ) -> None:
     """One .tar.gz with the dataset's files, a manifest and their checksums."""
     with user_errors():
-        note_deprecated([dataset_id])
-        path = share.pack(resolve(dataset_id), out)
+        path = share.pack(resolve_noted(dataset_id), out)
     typer.echo(f"packed {path} ({path.stat().st_size / 1e6:.1f} MB)")
 
 
@@ -111,7 +109,6 @@ def publish(
     `datasets get ID --mirror hf://ORG` downloads it again (and checks its content hash).
     """
     with user_errors():
-        note_deprecated([dataset_id])
-        did = resolve(dataset_id)
+        did = resolve_noted(dataset_id)
         share.publish(did, remote, os.environ.get("HF_TOKEN") or os.environ.get("MINARI_TOKEN"))
     typer.echo(f"published {did.full} to {remote}")
