@@ -116,13 +116,14 @@ def sensitivity_lines(runs: list[Run]) -> list[str]:
     own = [r for r in runs if not _fixed(r)]
     if not own:
         return []
-    gaps = [verdict(r.steps, r.scores).last_three - verdict(r.steps, r.scores).best_three for r in own]
+    read = [verdict(r.steps, r.scores) for r in own]  # under the rule's own tolerance
+    gaps = [v.last_three - v.best_three for v in read]
     parts = []
     for near in OTHER_NEAR_BEST:
         flipped = [
             f"{r.dataset} {r.algo}"
-            for r in own
-            if verdict(r.steps, r.scores, near).verdict != verdict(r.steps, r.scores).verdict
+            for r, v in zip(own, read, strict=True)
+            if verdict(r.steps, r.scores, near).verdict != v.verdict
         ]
         b = study_budget([(r.algo, r.steps, r.scores) for r in own], near).budget
         parts.append(
