@@ -278,11 +278,8 @@ def report(
     """A markdown report: results table, learning curves, the exact commands and the versions used."""
     from droneoffline.experiments.cards import measured_baselines, write_cards  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
     from droneoffline.experiments.note_blocks import write_note_cells  # noqa: PLC0415  (the same)
-    from droneoffline.experiments.report import (  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
-        check_summary_target,
-        write_report,
-        write_summary,
-    )
+    from droneoffline.experiments.report import write_report  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
+    from droneoffline.experiments.summary import check_summary_target, write_summary  # noqa: PLC0415  (the same)
 
     with user_errors():
         if budget is not None and notes_into is None:

@@ -14,9 +14,6 @@ import numpy as np
 from droneoffline.algos.registry import FINAL_EPISODES, command_line, preset_summary, run_preset
 from droneoffline.errors import read_json
 from droneoffline.experiments.figures import plot_exp_cql, plot_learning_curves
-from droneoffline.experiments.note_blocks import (
-    plain_cpu_runs,
-)
 from droneoffline.experiments.plots import (
     ResultsError,
     Run,
@@ -26,11 +23,11 @@ from droneoffline.experiments.plots import (
     paired_table,
     results_table,
     split_finished,
-    trains_online,
     use_saved_evaluations,
 )
 from droneoffline.experiments.robustness import flown_over, flown_runs, robustness_section
-from droneoffline.experiments.stats import MIN_SEEDS, aggregate_iqm
+from droneoffline.experiments.score_tables import compact_section, paired_section
+from droneoffline.experiments.stats import MIN_SEEDS
 from droneoffline.experiments.table import TablePlan, coverage_section, load_plan
 from droneoffline.experiments.transfer_page import TRANSFER_TO_RUN, transfer_runs, transfer_section
 from droneoffline.files import write_text
@@ -173,13 +170,13 @@ def _write_report(
         lines += ["## Results", "", *compact_section(runs, None, source)]
     lines += preset_cells(runs, source)
     lines += ["", *robustness_section(flown_over(runs, flown), evaluation or FINAL_EPISODES)]
-    lines += _paired_section(
+    lines += paired_section(
         paired_table(runs, "bc"),
         "Paired with BC",
         "plain BC's (no aggregation)",
         "minus BC",
     )
-    lines += _paired_section(
+    lines += paired_section(
         paired_table(runs, "bc,bc-10"),
         "Paired with the better of BC and 10%-BC",
         "the better of plain BC's and 10%-BC's on that seed (10%-BC is CORL's filtered BC; the "
@@ -367,69 +364,6 @@ def _move_figures(staged: Path, out: Path) -> None:
         os.replace(figure, target / figure.name)
 
 
-#: The columns of the headline table, in the order the field reads them.
-HEADLINE_ALGOS = ("bc", "bc-10", "td3+bc", "iql", "cql", "adv-cql")
-SUMMARY_BEGIN = "<!-- results summary: made by `make results-page` from benchmarks/cpu; do not edit -->"
-SUMMARY_END = "<!-- end of results summary -->"
-
-
-def headline_table(runs_dir: Path, evaluation: int | None = None, table: Path | None = None) -> str:
-    """Per dataset, each baseline's mean final normalised score over its seeds, a markdown table
-    for the README: plain runs (the algorithms' default settings) of the cpu preset's length;
-    with a reference-table plan (``table``), the plan's datasets alone, in its order. The last
-    column is the best pure offline RL method's paired lead on the better of BC and 10%-BC
-    (:func:`best_offline_leads`)."""
-    runs = plain_cpu_runs(runs_dir, HEADLINE_ALGOS, evaluation)
-    order = sorted({r.dataset for r in runs})
-    if table is not None:
-        order = [d for d in load_plan(table).datasets if d in order]
-        runs = [r for r in runs if r.dataset in order]
-    if not runs:
-        raise ResultsError(f"no finished runs of {', '.join(HEADLINE_ALGOS)} under {runs_dir}")
-    algos = [a for a in HEADLINE_ALGOS if any(r.algo == a for r in runs)]
-    lead = best_offline_leads(runs)
-    head = ["dataset", *algos, "best offline RL minus max(BC, 10%-BC): mean, seeds' range, seeds ahead"]
-    lines = ["| " + " | ".join(head) + " |", "|---|" + "---|" * (len(head) - 1)]
-    for dataset in order:
-        cells = []
-        for algo in algos:
-            scores = [r.final_score for r in runs if r.dataset == dataset and r.algo == algo]
-            cells.append(f"{sum(scores) / len(scores):.1f} ({len(scores)})" if scores else "")
-        cells.append(lead_cell(lead.get(dataset)))
-        lines.append(f"| {dataset} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def lead_cell(best: dict[str, Any] | None) -> str:
-    """The summary's last cell: the lead, its interval and the seeds ahead; one seed has no
-    interval to show (a bootstrap over one difference is that difference)."""
-    if best is None:
-        return ""
-    lead = f"{best['algo']} {best['mean_difference']:+.1f}"
-    if len(best["seeds"]) < 2:
-        return f"{lead}, 1 seed so far"
-    return f"{lead}, {best['paired'].interval_text()}, {best['wins']}/{len(best['seeds'])}"
-
-
-#: The pure offline RL algorithms of the summary's last column (ADV-CQL adds teacher episodes
-#: while it trains, so it is not compared with imitation of the data alone).
-OFFLINE_RL = ("td3+bc", "iql", "cql")
-
-
-def best_offline_leads(runs: list[Run]) -> dict[str, dict[str, Any]]:
-    """Per dataset, the pure offline RL algorithm with the largest mean paired difference from
-    the better of BC and 10%-BC on each seed (as :func:`paired_table` computes it)."""
-    best: dict[str, dict[str, Any]] = {}
-    for row in paired_table(runs, "bc,bc-10"):
-        if row["algo"] in OFFLINE_RL and not row["settings"]:
-            now = best.get(row["dataset"])
-            if now is None or row["mean_difference"] > now["mean_difference"]:
-                best[row["dataset"]] = row
-    return best
-
-
-#: A block of committed cells in a note: ``<!-- cells: DATASET[,DATASET] ALGO[,ALGO] -->`` then
-#: the table ``report --notes-into`` writes, then :data:`CELLS_END`.
 #: How a page ``report`` writes begins: a file that begins otherwise is not written over.
 PAGE_HEAD = "# Results: "
 #: MkDocs Material's front matter hiding both side bars: the page's tables get their width
@@ -465,120 +399,3 @@ def _page_text(path: Path) -> str:
     except (OSError, UnicodeDecodeError):
         return ""
     return text if _made_by_report(text) else ""
-
-
-def check_summary_target(readme: Path) -> str:
-    """The text of ``readme``, which must hold the summary markers (else one line)."""
-    try:
-        text = readme.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        raise ResultsError(f"cannot read {readme}: {getattr(err, 'strerror', None) or err}") from None
-    if SUMMARY_BEGIN not in text or SUMMARY_END not in text:
-        raise ResultsError(f"{readme} has no results summary markers ({SUMMARY_BEGIN} ... {SUMMARY_END})")
-    return text
-
-
-def write_summary(
-    readme: Path, runs_dir: Path, evaluation: int | None = None, table: Path | None = None
-) -> None:
-    """Put :func:`headline_table` between the summary markers of ``readme``."""
-    text = check_summary_target(readme)
-    head, rest = text.split(SUMMARY_BEGIN, 1)
-    _, tail = rest.split(SUMMARY_END, 1)
-    made = headline_table(runs_dir, evaluation, table)
-    write_text(readme, f"{head}{SUMMARY_BEGIN}\n{made}\n{SUMMARY_END}{tail}")
-
-
-def _paired_section(paired: list[dict[str, Any]], title: str, against: str, column: str) -> list[str]:
-    """A paired-differences table of the page (none where nothing pairs)."""
-    if not paired:
-        return []
-    lines = [
-        "",
-        f"### {title}",
-        "",
-        f"Each algorithm's final normalised score minus {against} on the same seed (same dataset, "
-        f"preset and updates): the mean difference, the seeds' range (from {MIN_SEEDS} seeds a 95% "
-        "percentile-bootstrap interval of the mean), and the seeds won (a tie is not a win).",
-        "",
-        f"| dataset | algo | settings | seeds | {column} | range, or 95% CI | wins | differences |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for p in paired:
-        diffs = ", ".join(f"{d:+.1f}" for d in p["differences"])
-        lines.append(
-            f"| {p['dataset']} | {p['algo']} | {p['settings']} | {len(p['seeds'])} | "
-            f"{p['mean_difference']:+.1f} | {p['paired'].interval_text()} | "
-            f"{p['wins']}/{len(p['seeds'])} | {diffs} |"
-        )
-    return lines
-
-
-def compact_section(runs: list[Run], datasets: list[str] | None, source: str) -> list[str]:
-    """The D4RL-style table that opens the results: a row a dataset, a column an algorithm, each
-    cell the mean +- std of the default-settings runs over their seeds (seeds in brackets where
-    fewer than the row's most), the best mean of a row in bold; then each algorithm's IQM over
-    the datasets where it has every seed, with a stratified-bootstrap interval."""
-    plain = [r for r in runs if is_plain(r) and not trains_online(r.algo)]
-    if not plain:
-        return []
-    order = datasets or sorted({r.dataset for r in plain})
-    order = [d for d in order if any(r.dataset == d for r in plain)]
-    algos = [a for a in HEADLINE_ALGOS if any(r.algo == a for r in plain)]
-    algos += sorted({r.algo for r in plain} - set(algos))
-    cells: dict[tuple[str, str], list[float]] = {}
-    for r in plain:
-        if r.dataset in order:
-            cells.setdefault((r.dataset, r.algo), []).append(r.final_score)
-    lines = [
-        f"Final normalised score, mean +- std over seeds (population std, ddof 0; {source}; the "
-        "algorithms' default "
-        "settings), the best of a row in bold; a cell with fewer seeds than its row's most says "
-        "how many it has.",
-        "",
-        "| dataset | " + " | ".join(algos) + " |",
-        "|---|" + "---:|" * len(algos),
-    ]
-    for dataset in order:
-        scores = {a: cells[(dataset, a)] for a in algos if (dataset, a) in cells}
-        most = max(len(v) for v in scores.values())
-        best = max(float(np.mean(v)) for v in scores.values())
-        row = []
-        for a in algos:
-            if a not in scores:
-                row.append("")
-                continue
-            v = np.asarray(scores[a])
-            text = f"{v.mean():.1f} +- {v.std():.1f}" + (f" ({len(v)})" if len(v) < most else "")
-            row.append(f"**{text}**" if float(v.mean()) == best else text)
-        lines.append(f"| {dataset} | " + " | ".join(row) + " |")
-    lines += ["", *aggregate_lines(cells, order, algos), ""]
-    return lines
-
-
-def aggregate_lines(
-    cells: dict[tuple[str, str], list[float]], order: list[str], algos: list[str]
-) -> list[str]:
-    """Each algorithm's IQM over the (dataset, seed) final scores of the datasets where every
-    algorithm has the same seeds as the others (the most common count), with a 95%
-    stratified-bootstrap interval (:func:`~droneoffline.experiments.stats.aggregate_iqm`)."""
-    counts = [len(cells.get((d, a), [])) for d in order for a in algos]
-    seeds = max(set(counts), key=counts.count) if counts else 0
-    complete = [d for d in order if all(len(cells.get((d, a), [])) == seeds for a in algos)]
-    if seeds == 0 or not complete:
-        return []
-    matrix = {a: np.array([[cells[(d, a)][i] for d in complete] for i in range(seeds)]) for a in algos}
-    estimates = aggregate_iqm(matrix)
-    return [
-        f"Across the {len(complete)} datasets where every algorithm has {seeds} seeds: the IQM of the "
-        f"{seeds * len(complete)} (dataset, seed) final scores, with a 95% stratified-bootstrap "
-        "interval (seeds resampled within each dataset, as rliable's StratifiedBootstrap does; "
-        "computed with numpy and scipy by `droneoffline.experiments.stats`, since rliable does not "
-        "repeat its draws from a seed here).",
-        "",
-        "| | " + " | ".join(algos) + " |",
-        "|---|" + "---:|" * len(algos),
-        "| IQM [95% CI] | "
-        + " | ".join(f"{estimates[a][0]:.1f} [{estimates[a][1]:.1f}, {estimates[a][2]:.1f}]" for a in algos)
-        + " |",
-    ]

@@ -16,15 +16,15 @@ from droneoffline.experiments.cards import write_cards
 from droneoffline.experiments.note_blocks import fill_cells
 from droneoffline.experiments.plots import Run
 from droneoffline.experiments.plots import suite_checksums as the_suites_checksums  # before conftest's patch
-from droneoffline.experiments.report import (
+from droneoffline.experiments.report import write_report
+from droneoffline.experiments.stats import paired_spread
+from droneoffline.experiments.summary import (
     SUMMARY_BEGIN,
     SUMMARY_END,
     best_offline_leads,
     headline_table,
     lead_cell,
-    write_report,
 )
-from droneoffline.experiments.stats import paired_spread
 
 REPO = Path(__file__).resolve().parents[2]
 
