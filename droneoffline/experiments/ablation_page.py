@@ -3,10 +3,12 @@
 Each variant's runs are committed in a folder of their own (the state reading's and CQL with
 aggregation's are the reference table's, reused); the table goes between the markers of a
 note (``docs/notes/advice-ablation.md``), made again by ``make results-page``. The criterion
-that picks the default was written in the note before the runs were read: the variant with
-the best mean normalised score over the three datasets, a difference under
-:data:`TIE` points counting as a tie, which the simpler variant wins (:data:`VARIANTS` is in
-order of simplicity).
+that picks the default was written before the runs were read: among the new readings (the
+candidates of :data:`VARIANTS`), the one with the best mean normalised score over the three
+datasets, a difference under :data:`TIE` points counting as a tie, which the simpler variant
+wins (:data:`VARIANTS` is in order of simplicity). The state reading is the reference it is
+measured against, not a candidate: its advice can carry nothing of the teacher, which is what
+the new readings replace.
 """
 
 from __future__ import annotations
@@ -55,7 +57,8 @@ class Variant:
 
 #: simplest first: a tie goes to the earlier
 VARIANTS = (
-    Variant("state, 0.1 (the first implementation)", "", "adv-cql", True),
+    # the reference: the reading whose advice is a bound on a mutual information that is zero
+    Variant("state, 0.1 (the first implementation)", "", "adv-cql", False),
     Variant("marginal, 0.1", "ablation/marginal-0.1", "adv-cql", True),
     Variant(
         "teacher in the conservative term (advice weight 0)", "ablation/conservative-teacher", "adv-cql", True
@@ -111,9 +114,17 @@ def cells(cpu: Path) -> dict[tuple[str, str], list[tuple[int, float, float | Non
     return found
 
 
-def pick(means: dict[str, float]) -> str | None:
-    """The criterion: the best mean among the candidates, ties (under :data:`TIE`) to the simpler."""
-    order = [v.name for v in VARIANTS if v.candidate and v.name in means]
+#: The reference the candidates replace (the first implementation's reading).
+STATE = VARIANTS[0].name
+
+
+def pick(means: dict[str, float], *, with_state: bool = False) -> str | None:
+    """The criterion: the best mean among the candidates, ties (under :data:`TIE`) to the simpler;
+    ``with_state``: with the state reading counted as the simplest candidate too (the reading of
+    the criterion the note's first list of variants gave, reported beside the criterion's pick)."""
+    order = [
+        v.name for v in VARIANTS if (v.candidate or (with_state and v.name == STATE)) and v.name in means
+    ]
     if not order:
         return None
     best = max(means[n] for n in order)
@@ -211,10 +222,26 @@ def ablation_lines(cpu: Path) -> list[str]:
             f"Not every variant has all {len(SEEDS)} seeds on all three datasets yet (waiting: "
             + "; ".join(waiting)
             + "): the criterion picks no default until they do."
-            + (f" Of those complete, the criterion would pick: {chosen}." if chosen and len(done) > 1 else "")
+            + (f" Of those complete, the criterion would pick: {chosen}" if chosen and len(done) > 1 else "")
+            + (
+                f" (counting the state reading as a candidate, as the note's first list did: "
+                f"{pick(means, with_state=True)})."
+                if chosen and len(done) > 1 and STATE in means
+                else "."
+                if chosen and len(done) > 1
+                else ""
+            )
         )
     else:
         lines.append(f"The criterion picks: **{chosen}**.")
+        if STATE in means:
+            inclusive = pick(means, with_state=True)
+            lines += [
+                "",
+                "Counted as a candidate too, as this note's first list of the variants had it (see the "
+                f"correction above), the state reading ({means[STATE]:.1f}) would "
+                + ("be picked." if inclusive == STATE else f"not be picked: the pick would be {inclusive}."),
+            ]
     return lines
 
 

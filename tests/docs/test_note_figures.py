@@ -906,3 +906,15 @@ def test_the_adv_cql_page_quotes_the_state_readings_mean_advice() -> None:
     r_int = row.strip().strip("|").split("|")[-1].strip()
     assert float(r_int) < 0
     _says("../algorithms/adv-cql.md", f"`state` reading's negative mean ({r_int} in its committed runs")
+
+
+def test_the_ablations_correction_quotes_the_means_it_was_made_after() -> None:
+    from droneoffline.experiments.ablation_page import VARIANTS, variant_means  # noqa: PLC0415
+
+    means = variant_means(ROOT / "benchmarks" / "cpu")
+    state, marginal, temperature = (VARIANTS[i].name for i in (0, 1, 3))
+    _says(
+        "advice-ablation.md",
+        f"({means[state]:.1f} against {means[temperature]:.1f} and {means[marginal]:.1f}, "
+        "mean over the datasets)",
+    )

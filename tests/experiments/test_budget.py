@@ -128,11 +128,17 @@ def test_the_ablation_criterion_takes_the_best_mean_and_gives_ties_to_the_simple
     from droneoffline.experiments.ablation_page import TIE, VARIANTS, pick  # noqa: PLC0415
 
     state, marginal, conservative = (v.name for v in VARIANTS[:3])
-    cql = VARIANTS[-1].name
+    cql = next(v.name for v in VARIANTS if v.algo == "cql")
     assert pick({state: 50.0, marginal: 55.0, conservative: 54.5}) == marginal
-    assert pick({state: 50.0, marginal: 50.0 + TIE / 2}) == state  # a tie: the simpler
-    assert pick({state: 50.0, marginal: 50.0 + 2 * TIE}) == marginal
-    assert pick({state: 50.0, cql: 90.0}) == state  # CQL with aggregation is a reference, not a default
+    assert pick({marginal: 50.0, conservative: 50.0 + TIE / 2}) == marginal  # a tie: the simpler
+    assert pick({marginal: 50.0, conservative: 50.0 + 2 * TIE}) == conservative
+    # the references are not defaults: the state reading (whose advice carries nothing of the
+    # teacher) and CQL with aggregation
+    assert pick({state: 90.0, marginal: 50.0}) == marginal
+    assert pick({state: 50.0, cql: 90.0}) is None
+    # the reading the note's first list gave, reported beside: the state reading as the simplest
+    assert pick({state: 50.0, marginal: 50.0 + TIE / 2}, with_state=True) == state
+    assert pick({state: 50.0, marginal: 50.0 + 2 * TIE}, with_state=True) == marginal
     assert pick({}) is None
 
 
@@ -161,6 +167,29 @@ def test_the_ablation_pairs_each_variant_with_cql_aggregating(monkeypatch: pytes
     )
     assert rows[marginal].startswith(f"| {marginal} | +2.0 range [+2.0, +2.0] 1/1 |  |  |")
     assert ablation_page.BASELINE not in rows
+
+
+def test_the_ablation_says_its_pick_and_what_counting_the_state_reading_would_pick(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from droneoffline.experiments import ablation_page as ab  # noqa: PLC0415
+
+    def complete(scores: dict[str, float]) -> dict:
+        return {
+            (v.name, d): [(s, scores.get(v.name, 40.0), None) for s in ab.SEEDS]
+            for v in ab.VARIANTS
+            for d in ab.DATASETS
+        }
+
+    state, marginal, temperature = ab.VARIANTS[0].name, ab.VARIANTS[1].name, ab.VARIANTS[3].name
+    monkeypatch.setattr(ab, "cells", lambda cpu: complete({state: 53.5, temperature: 51.2}))
+    text = "\n".join(ab.ablation_lines(Path("unused")))
+    assert f"The criterion picks: **{temperature}**." in text
+    assert "the state reading (53.5) would be picked." in text
+    monkeypatch.setattr(ab, "cells", lambda cpu: complete({state: 45.0, marginal: 51.2}))
+    text = "\n".join(ab.ablation_lines(Path("unused")))
+    assert f"The criterion picks: **{marginal}**." in text
+    assert f"the state reading (45.0) would not be picked: the pick would be {marginal}." in text
 
 
 def test_the_sac_teachers_note_is_made_again_from_the_shipped_records(tmp_path: Path) -> None:
@@ -243,8 +272,10 @@ def test_the_chosen_variants_settings_come_from_its_runs(
         "advice_density": "gaussian",
         "conservative_teacher": 0.0,
     }
+    # the state reading best: a reference, not a candidate; the candidates tie, so the simplest
     monkeypatch.setattr(ab, "cells", lambda cpu: complete(ab.VARIANTS[0].name))
-    assert ab.chosen_settings(tmp_path) == ab.FIRST
+    assert ab.chosen_settings(tmp_path)["advice"] == "marginal"
+    assert ab.chosen_settings(tmp_path)["advice_weight"] == 0.1
     # one variant short of a seed: no choice yet
     short = complete(marginal.name)
     short[(ab.VARIANTS[3].name, ab.DATASETS[0])] = short[(ab.VARIANTS[3].name, ab.DATASETS[0])][:2]
