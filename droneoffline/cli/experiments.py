@@ -301,7 +301,7 @@ def report(
             wide=wide,
         )
         if summary_into is not None:
-            write_summary(summary_into, runs_dir, evaluation, table)
+            write_summary(summary_into, runs_dir, evaluation, table, sections)
         changed = (
             write_cards(cards_into, runs_dir, gaps, evaluation or 20) if cards_into is not None else None
         )

@@ -33,18 +33,26 @@ from droneoffline.experiments.table import Column, column_of, dataset_alias
 from droneoffline.files import write_text
 
 
-def plain_cpu_runs(runs_dir: Path, algos: tuple[str, ...], evaluation: int | None = None) -> list[Run]:
-    """The finished runs of ``algos`` under ``runs_dir`` with their default settings and the cpu
-    preset's length: the baseline runs the summary and the cards report (their final scores
-    from the saved ``evaluation``-episode evaluations, where given)."""
-    runs, _ = split_finished(find_runs(runs_dir))
-    cpu = run_preset("cpu")
+def plain_cpu_runs(
+    runs_dir: Path,
+    algos: tuple[str, ...],
+    evaluation: int | None = None,
+    preset: str = "cpu",
+    steps: int | None = None,
+) -> list[Run]:
+    """The finished runs of ``algos`` under ``runs_dir`` with their default settings and the
+    ``preset``'s length (by default the cpu preset's; ``steps``: that many updates instead):
+    the baseline runs the summary and the cards report (their final scores from the saved
+    ``evaluation``-episode evaluations, where given)."""
+    runs, _ = split_finished(find_runs(runs_dir)) if runs_dir.is_dir() else ([], [])
+    length = run_preset(preset)
     runs = [
         r
         for r in runs
         if r.algo in algos
         and is_plain(r)
-        and (r.settings.get("preset"), r.settings.get("steps")) == ("cpu", cpu.steps_for(r.task))
+        and r.settings.get("preset") == preset
+        and r.settings.get("steps") == (steps if steps is not None else length.steps_for(r.task))
     ]
     if evaluation is not None:
         use_saved_evaluations(runs, evaluation)

@@ -6,9 +6,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from droneoffline.algos.registry import run_preset
 from droneoffline.experiments.note_blocks import plain_cpu_runs
-from droneoffline.experiments.plots import ResultsError, Run, paired_table
-from droneoffline.experiments.table import load_plan
+from droneoffline.experiments.plots import (
+    ResultsError,
+    Run,
+    find_runs,
+    paired_table,
+    split_finished,
+    use_saved_evaluations,
+)
+from droneoffline.experiments.table import TablePlan, coverage, load_plan
 from droneoffline.files import write_text
 
 #: The columns of the headline table, in the order the field reads them.
@@ -20,13 +28,19 @@ SUMMARY_END = "<!-- end of results summary -->"
 def headline_table(runs_dir: Path, evaluation: int | None = None, table: Path | None = None) -> str:
     """Per dataset, each baseline's mean final normalised score over its seeds, a markdown table
     for the README: plain runs (the algorithms' default settings) of the cpu preset's length;
-    with a reference-table plan (``table``), the plan's datasets alone, in its order. The last
+    with a reference-table plan (``table``), the plan's datasets alone, in its order, at its
+    preset's length. The last
     column is the best pure offline RL method's paired lead on the better of BC and 10%-BC
     (:func:`best_offline_leads`)."""
-    runs = plain_cpu_runs(runs_dir, HEADLINE_ALGOS, evaluation)
+    plan = load_plan(table) if table is not None else None
+    runs = (
+        plain_cpu_runs(runs_dir, HEADLINE_ALGOS, evaluation, plan.preset, plan.steps)
+        if plan is not None
+        else plain_cpu_runs(runs_dir, HEADLINE_ALGOS, evaluation)
+    )
     order = sorted({r.dataset for r in runs})
-    if table is not None:
-        order = [d for d in load_plan(table).datasets if d in order]
+    if plan is not None:
+        order = [d for d in plan.datasets if d in order]
         runs = [r for r in runs if r.dataset in order]
     if not runs:
         raise ResultsError(f"no finished runs of {', '.join(HEADLINE_ALGOS)} under {runs_dir}")
@@ -83,12 +97,68 @@ def check_summary_target(readme: Path) -> str:
     return text
 
 
+def _length(preset: str, steps: int | None = None) -> str:
+    """A preset's updates, or a plan's own (``steps``)."""
+    run = run_preset(preset)
+    if steps is not None:
+        return f"{steps:,} updates"
+    gate = f", {run.gate_steps:,} on the gate task" if run.gate_steps != run.steps else ""
+    return f"{run.steps:,} updates{gate}"
+
+
+def plan_progress(plan: TablePlan, runs_dir: Path, evaluation: int | None = None) -> tuple[int, int]:
+    """How many of ``plan``'s cells have every seed finished under ``runs_dir``, and how many
+    cells it has."""
+    runs, _ = split_finished(find_runs(runs_dir)) if runs_dir.is_dir() else ([], [])
+    if evaluation is not None:
+        use_saved_evaluations(runs, evaluation)
+    found = coverage(plan, runs)
+    want = set(plan.seeds)
+    return sum({r.seed for r in group} == want for group in found.values()), len(plan.cells)
+
+
+def summary_block(
+    runs_dir: Path,
+    evaluation: int | None = None,
+    table: Path | None = None,
+    sections: tuple[tuple[Path, Path], ...] = (),
+) -> str:
+    """What goes between the README's summary markers: each other preset's table (``sections``:
+    its runs folder and plan) once every cell of its plan is complete, else a line saying how
+    far it is; then the main table (:func:`headline_table`)."""
+    parts = []
+    for other_runs, other_plan in sections:
+        other = load_plan(other_plan)
+        done, cells = plan_progress(other, other_runs, evaluation)
+        label = f"the {other.preset} preset (`{other_plan}`: {_length(other.preset, other.steps)})"
+        if done == cells:
+            parts += [f"At {label}:", "", headline_table(other_runs, evaluation, other_plan), ""]
+        else:
+            seeds = f"{len(other.seeds)} seed{'s' if len(other.seeds) != 1 else ''}"
+            parts += [
+                f"The table at {label} takes this place once every cell has its {seeds}: "
+                f"{done} of {cells} cells have them so far; the [results page](docs/results.md) "
+                "shows its runs as they land.",
+                "",
+            ]
+    plan = load_plan(table) if table is not None else None
+    preset = plan.preset if plan is not None else "cpu"
+    where = f"`{table}`: " if table is not None else ""
+    length = _length(preset, plan.steps if plan is not None else None)
+    parts += [f"At the {preset} preset ({where}{length}):", "", headline_table(runs_dir, evaluation, table)]
+    return "\n".join(parts)
+
+
 def write_summary(
-    readme: Path, runs_dir: Path, evaluation: int | None = None, table: Path | None = None
+    readme: Path,
+    runs_dir: Path,
+    evaluation: int | None = None,
+    table: Path | None = None,
+    sections: tuple[tuple[Path, Path], ...] = (),
 ) -> None:
-    """Put :func:`headline_table` between the summary markers of ``readme``."""
+    """Put :func:`summary_block` between the summary markers of ``readme``."""
     text = check_summary_target(readme)
     head, rest = text.split(SUMMARY_BEGIN, 1)
     _, tail = rest.split(SUMMARY_END, 1)
-    made = headline_table(runs_dir, evaluation, table)
+    made = summary_block(runs_dir, evaluation, table, sections)
     write_text(readme, f"{head}{SUMMARY_BEGIN}\n{made}\n{SUMMARY_END}{tail}")

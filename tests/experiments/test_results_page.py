@@ -24,6 +24,7 @@ from droneoffline.experiments.summary import (
     best_offline_leads,
     headline_table,
     lead_cell,
+    summary_block,
 )
 
 REPO = Path(__file__).resolve().parents[2]
@@ -62,8 +63,14 @@ def test_the_readmes_summary_table_is_made_from_the_committed_runs(monkeypatch: 
     monkeypatch.chdir(REPO)
     text = (REPO / "README.md").read_text()
     block = text.split(SUMMARY_BEGIN, 1)[1].split(SUMMARY_END, 1)[0].strip()
-    made = headline_table(Path("benchmarks/cpu"), evaluation=20, table=Path("benchmarks/table.toml"))
+    made = summary_block(
+        Path("benchmarks/cpu"),
+        evaluation=20,
+        table=Path("benchmarks/table.toml"),
+        sections=((Path("benchmarks/long"), Path("benchmarks/table-long.toml")),),
+    )
     assert block == made, "run `make results-page`"
+    assert headline_table(Path("benchmarks/cpu"), 20, Path("benchmarks/table.toml")) in block
 
 
 def test_the_cards_measured_sections_are_made_from_the_committed_runs_and_gap_reports(

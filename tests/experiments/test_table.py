@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from droneoffline.cli import app
 from droneoffline.experiments.plots import ResultsError, find_runs
+from droneoffline.experiments.summary import SUMMARY_BEGIN, SUMMARY_END
 from droneoffline.experiments.table import Column, coverage, load_plan, sweep_commands
 from droneoffline.runs import RunConfig
 from droneoffline.train import train
@@ -222,3 +223,43 @@ def test_a_report_keeps_each_presets_runs_in_a_table_of_its_own(hover_expert: st
     assert cpu < long
     assert text[cpu:long].count(f"| {hover_expert} | bc |") == 1  # one row each, not one row of both
     assert text[long:].count(f"| {hover_expert} | bc |") >= 1
+
+
+def test_the_readmes_summary_puts_another_presets_table_first_once_its_plan_is_complete(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    short = dict(steps=4, eval_every=2, eval_episodes=1)
+    runs, long_runs = tmp_path / "runs", tmp_path / "long-runs"
+    train(RunConfig.resolve("bc", hover_expert, seed=0, **short), runs / "bc" / "seed-0")  # type: ignore[arg-type]
+    cfg = RunConfig.resolve("bc", hover_expert, seed=0, preset="long", **short)  # type: ignore[arg-type]
+    train(cfg, long_runs / "bc" / "seed-0")
+    plan, long_plan = tmp_path / "table.toml", tmp_path / "table-long.toml"
+    plan.write_text(PLAN.replace("[0, 1, 2]", "[0]").replace(', "td3+bc"', ""))
+    long_plan.write_text(PLAN.replace("seeds = [0, 1, 2]", 'seeds = [0]\npreset = "long"'))
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\n{SUMMARY_BEGIN}\n{SUMMARY_END}\n\nafter\n")
+    args = ["report", str(runs), "--out", str(tmp_path / "page" / "results.md"), "--table", str(plan)]
+    args += ["--summary-into", str(readme), "--preset-section", f"{long_runs}:{long_plan}"]
+
+    def block() -> str:
+        made = runner.invoke(app, args)
+        assert made.exit_code == 0, made.output
+        return readme.read_text().split(SUMMARY_BEGIN)[1].split(SUMMARY_END)[0]
+
+    # one of the long plan's two cells complete: a line says how far it is, the cpu table follows
+    text = block()
+    assert (
+        f"The table at the long preset (`{long_plan}`: 4 updates) takes this place once every cell "
+        "has its 1 seed: 1 of 2 cells have them so far"
+    ) in text
+    assert f"At the cpu preset (`{plan}`: 4 updates):" in text and "| bc | td3+bc |" not in text
+    # its last cell done: the long table comes first, with both its columns
+    train(
+        RunConfig.resolve("td3+bc", hover_expert, seed=0, preset="long", **short),  # type: ignore[arg-type]
+        long_runs / "td3+bc" / "seed-0",
+    )
+    text = block()
+    assert "takes this place" not in text
+    head = f"At the long preset (`{long_plan}`: 4 updates):"
+    assert text.index(head) < text.index("| dataset | bc | td3+bc |") < text.index("At the cpu preset")
+    assert readme.read_text().endswith(f"{SUMMARY_END}\n\nafter\n")
