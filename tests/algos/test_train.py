@@ -225,6 +225,31 @@ def test_resume_needs_no_other_option_and_refuses_a_differing_one(hover_expert: 
     assert json.loads((run / "state.json").read_text())["step"] == 20
 
 
+def test_an_adv_cql_run_of_one_advice_variant_evaluates_and_refuses_to_resume_as_another(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    settings = {"advice": "marginal", "advice_weight": "temperature", "aggregate_every": 0}
+    cfg = RunConfig.resolve(
+        "adv-cql", hover_expert, steps=6, eval_every=3, eval_episodes=1, settings=settings
+    )
+    run = tmp_path / "run"
+    _train_until_ctrl_c(cfg, run, 3)
+    saved = json.loads((run / "config.json").read_text())
+    assert (saved["advice"], saved["advice_weight"]) == ("marginal", "temperature")
+    flown = runner.invoke(app, ["evaluate", str(run), "--episodes", "1", "--no-save"])
+    assert flown.exit_code == 0, flown.output
+    for other, said in (
+        (["--advice", "state"], "--advice state (the run's: marginal)"),
+        (["--advice-weight", "0.1"], "--advice-weight 0.1 (the run's: temperature)"),
+    ):
+        refused = runner.invoke(app, ["train", "--resume", str(run), *other])
+        assert refused.exit_code == 2 and said in refused.stderr, refused.output
+        assert len(refused.stderr.strip().splitlines()) == 1
+    assert json.loads((run / "state.json").read_text())["step"] == 3
+    same = runner.invoke(app, ["train", "--resume", str(run), "--advice", "marginal"])
+    assert same.exit_code == 0, same.output
+
+
 def test_a_run_from_another_machine_loads_on_the_best_device_here(hover_expert: str, tmp_path: Path) -> None:
     run = tmp_path / "run"
     train(RunConfig.resolve("bc", hover_expert, steps=2, eval_every=2, eval_episodes=1), run)

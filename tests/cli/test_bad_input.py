@@ -126,6 +126,10 @@ def test_bad_settings_and_names_stop_before_any_run(
     _one_line(runner.invoke(app, adv), "--advice-weight must be a finite number, got nan")
     baseline = ["train", "--algo", "adv-cql", *train[3:], "--advice-baseline", "median"]
     _one_line(runner.invoke(app, baseline), "--advice-baseline 'median' is not one of: none, batch-mean")
+    variant = ["train", "--algo", "adv-cql", *train[3:], "--advice", "conditional"]
+    _one_line(runner.invoke(app, variant), "--advice 'conditional' is not one of: state, marginal")
+    weight = ["train", "--algo", "adv-cql", *train[3:], "--advice-weight", "heavy"]
+    _one_line(runner.invoke(app, weight), "--advice-weight 'heavy': give a number or temperature")
     assert not out.exists()
     assert runner.invoke(app, [*train[:-1], str(out / "seeded"), "--set", "aggregate_seed=0"]).exit_code == 0
     transfer = [
