@@ -166,19 +166,29 @@ class Algorithm:
     def setting(self, name: str) -> Setting | None:
         return next((s for s in self.settings if s.name == name), None)
 
-    def preset_kwargs(self, preset: str) -> dict[str, Any]:
+    def _preset_values(self, preset: str) -> dict[str, Any]:
+        """The preset as written: a setting that fills more than one field (``Setting.fields``)
+        holds its setting's value there (ADV-CQL's advice weight may be ``temperature``)."""
         run_preset(preset)
         if preset not in self.presets:
             raise UnknownAlgoError(f"{self.name} has no preset {preset!r}; it has {', '.join(self.presets)}")
         return {k: v for k, v in self.presets[preset].items() if k != "hidden_units"}
 
+    def preset_kwargs(self, preset: str) -> dict[str, Any]:
+        """The preset as the config's keyword arguments."""
+        kwargs = self._preset_values(preset)
+        for s in self.settings:
+            if s.fields is not None and s.field in kwargs:
+                kwargs.update(s.fields(kwargs.pop(s.field)))
+        return kwargs
+
     def default(self, setting: Setting, preset: str) -> Any:
         """A setting's value when a run does not give it."""
         if setting.default is not None or setting.field is None:
             return setting.default
-        kwargs = self.preset_kwargs(preset)
-        if setting.field in kwargs:
-            return kwargs[setting.field]
+        values = self._preset_values(preset)
+        if setting.field in values:
+            return values[setting.field]
         return _config_default(self.config_class, setting.field)  # imports the config's module
 
     def defaults(self, preset: str) -> dict[str, Any]:

@@ -120,9 +120,33 @@ def test_a_plain_fit_from_python_aggregates_what_train_would(hover_expert: str) 
 def test_adv_cql_config_defaults_are_the_cpu_presets() -> None:
     preset = registry.get("adv-cql").preset_kwargs("cpu")
     config = ADVCQLConfig()
-    for key in ("aggregate_every", "aggregate_episodes", "n_action_samples", "advice_weight", "batch_size"):
-        assert getattr(config, key) == preset[key], key
+    keys = ("aggregate_every", "aggregate_episodes", "n_action_samples", "batch_size")
+    # the advice's settings too: a config made in Python gets the default the ablation set
+    keys += ("advice", "advice_weight", "advice_temperature", "advice_baseline", "advice_density")
+    for key in (*keys, "conservative_teacher"):
+        assert getattr(config, key) == preset.get(key, False), key
     assert list(config.posterior_hidden_units) == list(preset["posterior_hidden_units"])
+
+
+def test_a_preset_may_hold_the_temperature_as_the_advice_weight() -> None:
+    """What `temperature` means on the command line it means in a preset: the weight follows the
+    learned temperature, and the run records `temperature`, not the 1.0 the config holds."""
+    adv = registry.get("adv-cql")
+    presets = {**adv.presets, "cpu": {**adv.presets["cpu"], "advice_weight": "temperature"}}
+    changed = dataclasses.replace(adv, presets=presets)
+    config = changed.make_config("cpu", {}, {})
+    assert (config.advice_weight, config.advice_temperature) == (1.0, True)
+    assert changed.defaults("cpu")["advice_weight"] == "temperature"
+    assert changed.make_config("cpu", {"advice_weight": 0.1}, {}).advice_temperature is False
+    # a number stays a number, with the flag off
+    paper = dataclasses.replace(
+        adv, presets={**adv.presets, "paper": {**adv.presets["paper"], "advice_weight": 0.3}}
+    )
+    assert (paper.make_config("paper", {}, {}).advice_weight, paper.defaults("paper")["advice_weight"]) == (
+        0.3,
+        0.3,
+    )
+    assert paper.make_config("paper", {}, {}).advice_temperature is False
 
 
 def test_compiling_the_graph_is_refused_in_one_line() -> None:
