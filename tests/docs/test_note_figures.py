@@ -350,14 +350,23 @@ def test_clipping_puts_the_share_the_docs_say_of_hovers_noisy_actions_on_a_bound
     assert f"clipping put {share} of hover's action coordinates on a bound" in versioning
 
 
+#: Where the reference table's ADV-CQL runs of the state reading (the first implementation) are
+#: kept, which the notes' ADV-CQL figures are about.
+STATE_RUNS = ROOT / "benchmarks" / "cpu"
+
+
+def _run(folder: str, algo: str, seed: int) -> Path:
+    return (STATE_RUNS if algo == "adv-cql" else ROOT / "benchmarks" / "cpu") / folder / algo / f"seed-{seed}"
+
+
 def _curve(folder: str, algo: str, seed: int) -> list[dict[str, float]]:
-    path = ROOT / "benchmarks" / "cpu" / folder / algo / f"seed-{seed}" / "metrics.csv"
+    path = _run(folder, algo, seed) / "metrics.csv"
     with path.open() as f:
         return [{k: float(v) for k, v in r.items() if v not in (None, "")} for r in csv.DictReader(f)]
 
 
 def _final(folder: str, algo: str, seed: int) -> dict:
-    path = ROOT / "benchmarks" / "cpu" / folder / algo / f"seed-{seed}" / "evaluations.json"
+    path = _run(folder, algo, seed) / "evaluations.json"
     return next(e for e in json.loads(path.read_text()) if e["episodes"] == 20 and not e.get("scenario"))
 
 
@@ -869,7 +878,7 @@ def test_the_speed_notes_profile_is_the_committed_one() -> None:
 
 
 def test_the_ablation_notes_state_reading_never_rewards_above_zero() -> None:
-    runs = sorted((ROOT / "benchmarks" / "cpu").glob("*/adv-cql/seed-*/metrics.csv"))
+    runs = sorted(STATE_RUNS.glob("*/adv-cql/seed-*/metrics.csv"))
     highest = []
     for metrics in runs:
         config = json.loads((metrics.parent / "config.json").read_text())
