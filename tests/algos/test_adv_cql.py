@@ -120,11 +120,15 @@ def test_a_plain_fit_from_python_aggregates_what_train_would(hover_expert: str) 
 def test_adv_cql_config_defaults_are_the_cpu_presets() -> None:
     preset = registry.get("adv-cql").preset_kwargs("cpu")
     config = ADVCQLConfig()
-    keys = ("aggregate_every", "aggregate_episodes", "n_action_samples", "batch_size")
-    # the advice's settings too: a config made in Python gets the default the ablation set
-    keys += ("advice", "advice_weight", "advice_temperature", "advice_baseline", "advice_density")
-    for key in (*keys, "conservative_teacher"):
-        assert getattr(config, key) == preset.get(key, False), key
+    for key in ("aggregate_every", "aggregate_episodes", "n_action_samples", "batch_size"):
+        assert getattr(config, key) == preset[key], key
+    # the advice's own defaults are the first implementation's, whatever the presets' default:
+    # a model saved before the advice settings existed loads as it was trained (as the update
+    # path defaults to d3rlpy's, for the models saved before the fused one)
+    from droneoffline.experiments.ablation_page import FIRST  # noqa: PLC0415
+
+    assert {k: getattr(config, k) for k in FIRST} == FIRST
+    assert config.update == "d3rlpy"
     assert list(config.posterior_hidden_units) == list(preset["posterior_hidden_units"])
 
 

@@ -3,7 +3,10 @@
 The algorithm is whole here: the advice (``adv_cql_impl.py``) and the aggregation of
 teacher episodes into the replay buffer it trains on. A plain
 ``ADVCQLConfig(task="hover", teacher="pid:std=0.1").create().fit(buffer, ...)`` from Python
-aggregates the same seeded episodes at the same update counts as ``droneoffline train``.
+aggregates the same seeded episodes at the same update counts as ``droneoffline train``. The
+config's own defaults for the advice and the update path are the first implementation's (what
+a model saved before those settings existed was trained with); the presets' defaults, which
+``train`` uses, are in the registry (``droneoffline algos show adv-cql``).
 """
 
 from __future__ import annotations
