@@ -17,14 +17,18 @@ from droneoffline.data import collect_episodes, load, to_replay_buffer
 from droneoffline.teachers import PIDTeacher, make_teacher
 
 
-def _config(name: str, **overrides: object) -> object:
-    return registry.get(name).make_config("cpu", {}, overrides)
+def _config(name: str, settings: dict[str, object] | None = None, **overrides: object) -> object:
+    """The cpu preset's config, with run ``settings`` (as ``--advice-weight``) and field overrides
+    (as ``--set``)."""
+    return registry.get(name).make_config("cpu", settings or {}, overrides)
 
 
-def _build(dataset: str, **overrides: object) -> tuple[d3rlpy.algos.QLearningAlgoBase, object]:
+def _build(
+    dataset: str, settings: dict[str, object] | None = None, **overrides: object
+) -> tuple[d3rlpy.algos.QLearningAlgoBase, object]:
     buffer = to_replay_buffer(load(dataset))
     d3rlpy.seed(3)
-    algo = _config("adv-cql", **overrides).create()  # type: ignore[attr-defined]
+    algo = _config("adv-cql", settings, **overrides).create()  # type: ignore[attr-defined]
     algo.build_with_dataset(buffer)
     return algo, buffer
 
@@ -40,7 +44,7 @@ def test_with_zero_advice_weight_adv_cql_is_exactly_cql(hover_expert: str) -> No
     cql = _config("cql").create()  # type: ignore[attr-defined]
     cql.build_with_dataset(buffer)
     cql_losses = _fit(cql, buffer, 8)
-    adv, _ = _build(hover_expert, advice_weight=0.0)
+    adv, _ = _build(hover_expert, {"advice_weight": 0.0, "conservative_teacher": 0.0})
     adv.attach_teacher(make_teacher("pid"))
     adv_losses = _fit(adv, buffer, 8)
     for a, b in zip(cql_losses, adv_losses, strict=True):
@@ -53,7 +57,7 @@ def test_with_zero_advice_weight_adv_cql_is_exactly_cql(hover_expert: str) -> No
             strict=True,
         ):
             assert torch.equal(p, q)
-    weighted, _ = _build(hover_expert, advice_weight=1.0)
+    weighted, _ = _build(hover_expert, {"advice_weight": 1.0})
     weighted.attach_teacher(make_teacher("pid"))
     assert _fit(weighted, buffer, 2)[-1]["critic_loss"] != adv_losses[1]["critic_loss"]
 
@@ -153,6 +157,12 @@ def test_a_preset_may_hold_the_temperature_as_the_advice_weight() -> None:
     assert paper.make_config("paper", {}, {}).advice_temperature is False
 
 
+def test_a_weight_the_temperature_would_override_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"advice_weight 0\.3 would be ignored"):
+        ADVCQLConfig(advice_temperature=True, advice_weight=0.3, update="fused")
+    assert ADVCQLConfig(advice_temperature=True, advice_weight=1.0, update="fused").advice_temperature
+
+
 def test_compiling_the_graph_is_refused_in_one_line() -> None:
     with pytest.raises(ValueError, match="cannot compile its graph"):
         ADVCQLConfig(compile_graph=True).create()
@@ -202,7 +212,9 @@ def test_advice_is_larger_where_the_learner_acts_like_the_teacher(hover_expert: 
     then r_int is evaluated (without training) once with those and once with the PID's
     actions, which the untrained learner does not follow.
     """
-    algo, buffer = _build(hover_expert)
+    algo, buffer = _build(
+        hover_expert, {"advice": "state", "advice_weight": 0.1}
+    )  # the state reading's q_psi
     impl = algo._impl
     logstd = impl._modules.policy._logstd
     with torch.no_grad():  # a near-deterministic learner: std 0.05 everywhere

@@ -128,6 +128,12 @@ class ADVCQLConfig(CQLConfig, AggregationConfig):
             raise ValueError("advice_density is the marginal reading's: give advice=marginal with it")
         if not 0.0 <= self.conservative_teacher <= 1.0:
             raise ValueError(f"conservative_teacher must lie in [0, 1], got {self.conservative_teacher}")
+        if self.advice_temperature and self.advice_weight != 1.0:
+            raise ValueError(
+                f"advice_weight {self.advice_weight:g} would be ignored: the weight follows the "
+                "learned temperature (advice_temperature); give the weight as a setting "
+                "(--advice-weight N, or temperature) rather than the field alone"
+            )
         variant = (
             self.advice != "state"
             or self.advice_temperature
