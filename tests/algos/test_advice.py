@@ -191,7 +191,7 @@ def test_the_temperature_weight_follows_the_actors_learned_temperature(hover_exp
     algo, buffer = _adv(hover_expert, "pid:std=0.1", advice="marginal", advice_weight="temperature")
     np.random.seed(0)  # noqa: NPY002
     weights = [algo.update(buffer.sample_transition_batch(64))["advice_weight"] for _ in range(30)]  # type: ignore[attr-defined]
-    temps = float(get_parameter(algo._impl._modules.log_temp).exp())  # type: ignore[attr-defined]
+    temps = float(get_parameter(algo._impl._modules.log_temp).exp().detach())  # type: ignore[attr-defined]
     assert weights[0] == pytest.approx(1.0, abs=1e-3)  # the temperature starts at 1.0
     assert weights[-1] < weights[0]  # and moves: the weight with it
     assert temps == pytest.approx(weights[-1], abs=5e-4)
