@@ -102,6 +102,9 @@ def test_the_envs_import_pybullet_without_its_banner_which_a_plain_import_prints
 
     assert "pybullet build time" in stderr_of("import pybullet")  # what is being silenced
     assert "pybullet build time" not in stderr_of("import droneoffline.envs, pybullet")
+    # Python's stderr replaced (a notebook, a capture): the C code's descriptor is silenced still
+    replaced = "import io, sys; sys.stderr = io.StringIO(); import droneoffline.envs"
+    assert "pybullet build time" not in stderr_of(replaced)
     # the descriptor comes back: what C code writes after the block still shows
     after = "import os, droneoffline.envs; os.write(2, b'still here')"
     assert stderr_of(after) == "still here"

@@ -25,9 +25,10 @@ def import_pybullet_quietly() -> None:
         return
     try:
         fd = sys.stderr.fileno()
-    except (AttributeError, OSError, ValueError):  # stderr replaced (pytest capture, notebooks)
-        import pybullet  # noqa: PLC0415  (the point: imported with stderr silenced)
-
-        return
-    with quiet_fd(fd):
-        import pybullet  # noqa: PLC0415, F401  (the point: imported with stderr silenced)
+    except (AttributeError, OSError, ValueError):  # stderr replaced (pytest capture, notebooks):
+        fd = 2  # the C code writes to the process's descriptor 2 all the same
+    try:
+        with quiet_fd(fd):
+            import pybullet  # noqa: PLC0415  (the point: imported with stderr silenced)
+    except OSError:  # no descriptor to silence (closed): import it as it is
+        import pybullet  # noqa: PLC0415, F401
