@@ -23,12 +23,8 @@ def import_pybullet_quietly() -> None:
         installed = False
     if not installed:
         return
-    try:
-        fd = sys.stderr.fileno()
-    except (AttributeError, OSError, ValueError):  # stderr replaced (pytest capture, notebooks):
-        fd = 2  # the C code writes to the process's descriptor 2 all the same
-    try:
-        with quiet_fd(fd):
+    try:  # the C code writes to the process's descriptor 2, whatever Python's sys.stderr is
+        with quiet_fd(2):
             import pybullet  # noqa: PLC0415  (the point: imported with stderr silenced)
     except OSError:  # no descriptor to silence (closed): import it as it is
         import pybullet  # noqa: PLC0415, F401
