@@ -27,4 +27,4 @@ def import_pybullet_quietly() -> None:
         with quiet_fd(2):
             import pybullet  # noqa: PLC0415  (the point: imported with stderr silenced)
     except OSError:  # no descriptor to silence (closed): import it as it is
-        import pybullet  # noqa: PLC0415, F401
+        import pybullet  # noqa: PLC0415, F401  (the same, where it cannot be silenced)
