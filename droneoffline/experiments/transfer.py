@@ -159,8 +159,14 @@ def _check_study(
     for algo in algos:
         RunConfig.resolve(algo, source, seed=seeds[0], steps=steps_of["pretrain"], eval_every=eval_every)
     for run_dir, algo, dataset, init_from in _planned(out, algos, seeds, arms, source=source, target=target):
-        _refuse_another_studys_run(run_dir, algo, dataset, init_from)
-        _refuse_another_schedule(run_dir, steps_of[run_dir.parent.parent.name], eval_every, eval_episodes)
+        if (run_dir / "config.json").is_file():
+            from droneoffline.runs import load_config  # noqa: PLC0415  (only where a run is there)
+
+            saved = load_config(run_dir)
+            _refuse_another_studys_run(run_dir, saved, algo, dataset, init_from)
+            _refuse_another_schedule(
+                run_dir, saved, steps_of[run_dir.parent.parent.name], eval_every, eval_episodes
+            )
 
 
 def _planned(
@@ -181,15 +187,13 @@ def _planned(
     return planned
 
 
-def _refuse_another_studys_run(run_dir: Path, algo: str, dataset: str, init_from: str) -> None:
-    """One line, before anything runs, where ``run_dir`` holds a run of another algorithm,
+def _refuse_another_studys_run(
+    run_dir: Path, saved: RunConfig, algo: str, dataset: str, init_from: str
+) -> None:
+    """One line, before anything runs, where ``run_dir`` holds (``saved``) a run of another algorithm,
     dataset or starting model: reused or resumed, it would stand in the study for this one."""
-    if not (run_dir / "config.json").is_file():
-        return
     from droneoffline.data import parse_dataset_id  # noqa: PLC0415  (ids only)
-    from droneoffline.runs import load_config  # noqa: PLC0415  (the same)
 
-    saved = load_config(run_dir)
     same_start = (saved.init_from or "") == init_from or (
         bool(saved.init_from)
         and bool(init_from)
@@ -207,15 +211,12 @@ def _refuse_another_studys_run(run_dir: Path, algo: str, dataset: str, init_from
         )
 
 
-def _refuse_another_schedule(run_dir: Path, steps: int, eval_every: int, eval_episodes: int) -> None:
+def _refuse_another_schedule(
+    run_dir: Path, saved: RunConfig, steps: int, eval_every: int, eval_episodes: int
+) -> None:
     """One line, before anything runs, where ``run_dir`` holds a run of another length or
     evaluation schedule: a run resumes with its own saved settings, so the new ones would be
     silently ignored (or a finished run reused as if it had them)."""
-    if not (run_dir / "config.json").is_file():
-        return
-    from droneoffline.runs import load_config  # noqa: PLC0415  (ids only)
-
-    saved = load_config(run_dir)
     have = (saved.steps, saved.eval_every, saved.eval_episodes)
     if have != (steps, eval_every, eval_episodes):
         raise DroneOfflineError(
