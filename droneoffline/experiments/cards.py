@@ -25,7 +25,7 @@ from droneoffline.data.suite.baselines import (
 )
 from droneoffline.data.suite.recipes import load_recipes, predecessors
 from droneoffline.errors import DroneOfflineError
-from droneoffline.experiments.note_blocks import plain_cpu_runs
+from droneoffline.experiments.note_blocks import plain_runs
 from droneoffline.experiments.plots import ResultsError
 from droneoffline.files import write_text
 
@@ -60,7 +60,7 @@ def measured_baselines(
     evaluation) and the gap report ``gap_dir/<alias>.json``."""
     if not gap_dir.is_dir():
         raise ResultsError(f"no gap reports folder {gap_dir} (pass --gaps DIR)")
-    runs = plain_cpu_runs(runs_dir, tuple(CARD_BASELINES), evaluation) if runs_dir.is_dir() else []
+    runs = plain_runs(runs_dir, tuple(CARD_BASELINES), evaluation) if runs_dir.is_dir() else []
     measured: dict[str, dict[str, Any]] = {}
     for did in sorted(load_recipes(recipes_dir), key=lambda d: d.alias):
         entry: dict[str, Any] = {}

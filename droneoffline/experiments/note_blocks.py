@@ -33,7 +33,7 @@ from droneoffline.experiments.table import Column, column_of, dataset_alias
 from droneoffline.files import write_text
 
 
-def plain_cpu_runs(
+def plain_runs(
     runs_dir: Path,
     algos: tuple[str, ...],
     evaluation: int | None = None,
@@ -221,7 +221,7 @@ def write_note_cells(
 ) -> list[Path]:
     """Make every block of committed cells in the notes under ``notes`` again (and, with
     ``recipes_dir``, every block of card figures); the notes changed."""
-    runs = plain_cpu_runs(runs_dir, tuple(registry_names()), evaluation)
+    runs = plain_runs(runs_dir, tuple(registry_names()), evaluation)
     cells: dict[tuple[str, Column], dict[int, float]] | None = None
     changed = []
     for note in sorted(notes.glob("*.md")):

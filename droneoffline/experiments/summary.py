@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from droneoffline.algos.registry import run_preset
-from droneoffline.experiments.note_blocks import plain_cpu_runs
+from droneoffline.experiments.note_blocks import plain_runs
 from droneoffline.experiments.plots import (
     ResultsError,
     Run,
@@ -34,9 +34,9 @@ def headline_table(runs_dir: Path, evaluation: int | None = None, table: Path | 
     (:func:`best_offline_leads`)."""
     plan = load_plan(table) if table is not None else None
     runs = (
-        plain_cpu_runs(runs_dir, HEADLINE_ALGOS, evaluation, plan.preset, plan.steps)
+        plain_runs(runs_dir, HEADLINE_ALGOS, evaluation, plan.preset, plan.steps)
         if plan is not None
-        else plain_cpu_runs(runs_dir, HEADLINE_ALGOS, evaluation)
+        else plain_runs(runs_dir, HEADLINE_ALGOS, evaluation)
     )
     order = sorted({r.dataset for r in runs})
     if plan is not None:

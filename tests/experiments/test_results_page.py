@@ -172,11 +172,11 @@ def _blocks_hold(begin: re.Pattern[str], fill: Callable[[str], str]) -> int:
 
 def test_the_cells_the_notes_quote_are_the_committed_runs(monkeypatch: pytest.MonkeyPatch) -> None:
     from droneoffline.algos.registry import names  # noqa: PLC0415
-    from droneoffline.experiments.note_blocks import CELLS_BEGIN, fill_cells, plain_cpu_runs  # noqa: PLC0415
+    from droneoffline.experiments.note_blocks import CELLS_BEGIN, fill_cells, plain_runs  # noqa: PLC0415
 
     monkeypatch.chdir(REPO)
     monkeypatch.setattr(plots, "suite_checksums", the_suites_checksums)
-    runs = plain_cpu_runs(Path("benchmarks/cpu"), tuple(names()), 20)
+    runs = plain_runs(Path("benchmarks/cpu"), tuple(names()), 20)
     assert _blocks_hold(CELLS_BEGIN, lambda text: fill_cells(text, runs)) >= 1
 
 
