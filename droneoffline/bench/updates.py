@@ -1,153 +1,25 @@
-"""Benchmarks behind ``droneoffline bench``: each returns the figures it timed, as a dict."""
+"""The training benchmarks: updates per second of each algorithm, timed in turns, and the
+batch sampler against d3rlpy's."""
 
 from __future__ import annotations
 
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from droneoffline import envs
 from droneoffline.algos import load_d3rlpy, registry
 from droneoffline.algos.networks import BATCH_SIZE, HIDDEN_UNITS
 from droneoffline.allocator import keep_freed_memory
 from droneoffline.batches import TransitionSampler
-from droneoffline.data import collect_episodes, parse_dataset_id, write_dataset
+from droneoffline.data import collect_episodes
 from droneoffline.data.convert import BUFFER_ARRAYS, arrays_to_replay_buffer, episodes_to_arrays
-from droneoffline.data.storage import minari_root
-from droneoffline.data.suite.collect import default_workers
 from droneoffline.data.suite.replay import UNREADABLE_NPZ
-from droneoffline.envs import physics
-from droneoffline.envs.scenarios import ScenarioSpec
 from droneoffline.errors import DroneOfflineError
-from droneoffline.experiments.sweep import SweepOptions, plan, run_sweep
 from droneoffline.files import write_with
-from droneoffline.heavy import quiet_fd
-from droneoffline.runs import RunConfig
 from droneoffline.teachers import PIDTeacher
-from droneoffline.train import build_for, check_device, train
-
-
-def bench_env(
-    task: str = "hover", steps: int = 20_000, seed: int = 0, scenario: ScenarioSpec | None = None
-) -> dict[str, Any]:
-    """Control and physics steps per second of one env (``gymnasium.make``, wrappers included).
-
-    The actions are those the PID teacher chose in the same seeded episodes, recorded
-    first and replayed, so the timed loop is the env alone on realistic flights, resets
-    included. ``scenario``: time the env in a dynamics-shift scenario (and say which).
-    """
-    env = envs.make(
-        task, disable_env_checker=True, **({"scenario": scenario} if scenario is not None else {})
-    )
-    teacher = PIDTeacher()
-    episodes: list[tuple[int, list[np.ndarray]]] = []
-    recorded = 0
-    episode_seed = seed
-    while recorded < steps:
-        obs, _ = env.reset(seed=episode_seed)
-        actions: list[np.ndarray] = []
-        done = False
-        while not done and recorded < steps:
-            action = teacher.act(obs, deterministic=True)
-            actions.append(action)
-            obs, _, terminated, truncated, _ = env.step(action)
-            done = terminated or truncated
-            recorded += 1
-        episodes.append((episode_seed, actions))
-        episode_seed += 1
-
-    start = time.perf_counter()
-    for episode_seed, actions in episodes:
-        env.reset(seed=episode_seed)
-        for action in actions:
-            env.step(action)
-    elapsed = time.perf_counter() - start
-    env.close()
-    control = steps / elapsed
-    bare = _bare_pybullet_loop(steps)
-    return {
-        "bench": "env",
-        "task": envs.task_name(task),
-        **({"scenario": scenario} if scenario is not None else {}),
-        "steps": steps,
-        "seconds": round(elapsed, 4),
-        "control_steps_per_s": round(control, 1),
-        "physics_steps_per_s": round(control * physics.PHYSICS_STEPS_PER_CONTROL, 1),
-        "bare_pybullet_control_steps_per_s": round(bare, 1),
-        "env_over_bare": round(control / bare, 3),
-    }
-
-
-def _bare_pybullet_loop(steps: int) -> float:
-    """Control steps per second of a loop making only the env's PyBullet calls, for comparison."""
-    import pybullet as p  # noqa: PLC0415  (only the env benchmarks need PyBullet; a GPU machine may lack it)
-    import pybullet_data  # noqa: PLC0415  (the same)
-
-    from droneoffline.envs.base import urdf_path  # noqa: PLC0415  (the same: the env module imports PyBullet)
-
-    c = p.connect(p.DIRECT)
-    try:
-        p.setGravity(0, 0, -physics.GRAVITY, physicsClientId=c)
-        p.setTimeStep(1.0 / physics.PHYSICS_HZ, physicsClientId=c)
-        p.loadURDF(pybullet_data.getDataPath() + "/plane.urdf", physicsClientId=c)
-        drone = p.loadURDF(urdf_path(), [0, 0, 1], flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
-        force, torque, origin, frame = (
-            (0.0, 0.0, physics.MASS * physics.GRAVITY),
-            (0.0, 0.0, 0.0),
-            (0, 0, 0),
-            p.LINK_FRAME,
-        )
-        start = time.perf_counter()
-        for _ in range(steps):
-            for _ in range(physics.PHYSICS_STEPS_PER_CONTROL):
-                p.applyExternalForce(drone, -1, force, origin, frame, c)
-                p.applyExternalTorque(drone, -1, torque, frame, c)
-                p.stepSimulation(c)
-            p.getBasePositionAndOrientation(drone, c)
-            p.getBaseVelocity(drone, c)
-            p.getContactPoints(drone, -1, -1, -1, c)
-        return steps / (time.perf_counter() - start)
-    finally:
-        p.disconnect(physicsClientId=c)
-
-
-def bench_collect(task: str = "hover", episodes: int = 200, workers: int | None = None) -> dict[str, Any]:
-    """Transitions per second from the PID teacher into a Minari dataset (collection and write).
-
-    Written under a temporary datasets root that is removed afterwards; reference scores
-    are not computed (they are per task, not per dataset).
-    """
-
-    workers = workers or default_workers()
-    name = envs.task_name(task)
-    with tempfile.TemporaryDirectory() as tmp, minari_root(Path(tmp)):
-        start = time.perf_counter()
-        eps = collect_episodes(name, "pid:std=0.1", episodes, seed=0, workers=workers)
-        collected = time.perf_counter()
-        write_dataset(
-            parse_dataset_id(f"{name}-bench-v0"),
-            eps,
-            teacher_spec="pid:std=0.1",
-            description="bench",
-            ref_min_score=0.0,
-            ref_max_score=1.0,
-        )
-        done = time.perf_counter()
-    transitions = sum(len(e) for e in eps)
-    return {
-        "bench": "collect",
-        "task": name,
-        "workers": workers,
-        "episodes": episodes,
-        "transitions": transitions,
-        "seconds": round(done - start, 3),
-        "transitions_per_s": round(transitions / (done - start), 1),
-        "collect_transitions_per_s": round(transitions / (collected - start), 1),
-        "write_transitions_per_s": round(transitions / (done - collected), 1),
-    }
+from droneoffline.train import build_for, check_device
 
 
 def bench_buffer_arrays(episodes: int = 20) -> dict[str, np.ndarray]:
@@ -168,7 +40,7 @@ def save_bench_buffer(path: Path) -> int:
     return len(arrays["actions"])
 
 
-def _bench_buffer(path: Path | None) -> Any:
+def load_bench_buffer(path: Path | None) -> Any:
     if path is None:
         return arrays_to_replay_buffer(bench_buffer_arrays())
     try:
@@ -232,7 +104,7 @@ def _hidden_units(config: Any, preset: str) -> list[int]:
     return list(HIDDEN_UNITS[preset])
 
 
-def _timed_algo(algo_name: str, preset: str, data: Any, device: str) -> Any:
+def timed_algo(algo_name: str, preset: str, data: Any, device: str) -> Any:
     """One algorithm ``bench train`` times, built on ``data``: ``stock-cql`` is d3rlpy's CQLConfig
     with the preset's networks and batch; ``NAME@d3rlpy`` runs d3rlpy's update path."""
     d3rlpy = load_d3rlpy()
@@ -297,7 +169,7 @@ def bench_train(
     sync = torch.cuda.synchronize if on_gpu else None
 
     torch.set_num_threads(1)
-    data = _bench_buffer(buffer)
+    data = load_bench_buffer(buffer)
     rows: list[dict[str, Any]] = []
     counts = {
         "cpu": {"bc": 300, "cql": 40, "adv-cql": 40, "td3+bc": 100, "iql": 100, "sac": 60, "stock-cql": 40},
@@ -309,7 +181,7 @@ def bench_train(
     timed = (*algos, *(f"{a}@{p}" for p in paths for a in FUSED_ALGOS if a in algos))
     timed = (*timed, "stock-cql") if "cql" in algos else timed
     for name in presets:
-        made = {algo_name: _timed_algo(algo_name, name, data, device) for algo_name in timed}
+        made = {algo_name: timed_algo(algo_name, name, data, device) for algo_name in timed}
         n = {k: max(4, int(v * scale)) for k, v in counts[name].items() if k in made}
         speeds = _round_robin_updates_per_s(made, data, n, sync=sync)
         for algo_name in (a for a in timed if a != "stock-cql"):
@@ -344,68 +216,10 @@ def bench_train(
     return rows
 
 
-#: the update paths ``bench profile`` compares: d3rlpy's own (before) and the fused one (after)
-PROFILE_PATHS = ("d3rlpy", "fused")
-
-
-def bench_profile(
-    algo: str = "cql", preset: str = "cpu", updates: int = 200, top: int = 10, buffer: Path | None = None
-) -> list[dict[str, Any]]:
-    """torch.profiler over ``updates`` updates of ``algo`` (cql or adv-cql) on each update path
-    of :data:`PROFILE_PATHS`, one torch thread: per path, the time an update took under the
-    profiler and the ``top`` operators by self CPU time (each with its time and calls an update
-    and its share of the profiled time). The profiler adds its own cost to every operator, so
-    compare shares and counts, and take rates from ``bench train``."""
-    load_d3rlpy()
-    import torch  # noqa: PLC0415  (torch: slow to import)
-    from torch.profiler import ProfilerActivity, profile  # noqa: PLC0415  (the same)
-
-    if algo not in FUSED_ALGOS:
-        raise DroneOfflineError(f"bench profile profiles {', '.join(FUSED_ALGOS)}; not {algo}")
-    keep_freed_memory()  # as training does
-    torch.set_num_threads(1)
-    data = _bench_buffer(buffer)
-    rows = []
-    for path in PROFILE_PATHS:
-        made = _timed_algo(algo if path == "fused" else f"{algo}@{path}", preset, data, "cpu:0")
-        batches = [data.sample_transition_batch(made.config.batch_size) for _ in range(updates)]
-        for _ in range(2):  # the first update allocates
-            made.update(batches[0])
-        with quiet_fd(2), profile(activities=[ProfilerActivity.CPU]) as prof:  # kineto's start/stop lines
-            start = time.perf_counter()
-            for batch in batches:
-                made.update(batch)
-            seconds = time.perf_counter() - start
-        ops = sorted(prof.key_averages(), key=lambda e: -e.self_cpu_time_total)
-        total = sum(e.self_cpu_time_total for e in ops)
-        rows.append(
-            {
-                "bench": "profile",
-                "algo": algo,
-                "update": path,
-                "preset": preset,
-                "updates": updates,
-                "ms_per_update": round(1000 * seconds / updates, 2),
-                "operators": len(ops),
-                "calls_per_update": round(sum(e.count for e in ops) / updates, 1),
-                "top": [
-                    {
-                        "op": e.key,
-                        "self_ms_per_update": round(e.self_cpu_time_total / 1000 / updates, 3),
-                        "calls_per_update": round(e.count / updates, 1),
-                        "share": round(e.self_cpu_time_total / total, 3),
-                    }
-                    for e in ops[:top]
-                ],
-            }
-        )
-    return rows
-
-
 def bench_sample(batch_size: int = 256, batches: int = 200, buffer: Path | None = None) -> dict[str, Any]:
     """Batches per second of d3rlpy's ``sample_transition_batch`` and of the vectorised sampler
     training uses (:mod:`droneoffline.batches`), timed in turns on the same buffer."""
-    data = _bench_buffer(buffer)
+    data = load_bench_buffer(buffer)
     sampler = TransitionSampler(data)
     sampler.sample(batch_size)  # builds its arrays
     elapsed = {"d3rlpy": 0.0, "vectorised": 0.0}
@@ -422,44 +236,4 @@ def bench_sample(batch_size: int = 256, batches: int = 200, buffer: Path | None 
         "d3rlpy_batches_per_s": round(per_s["d3rlpy"], 1),
         "vectorised_batches_per_s": round(per_s["vectorised"], 1),
         "ratio": round(per_s["vectorised"] / per_s["d3rlpy"], 2),
-    }
-
-
-def bench_sweep(runs: int = 4, steps: int = 800, workers: int = 2) -> dict[str, Any]:
-    """Wall time of ``runs`` CQL runs as a sweep on a local Ray instance against one after another.
-
-    The sweep's time includes starting Ray and its workers. Both use the same small
-    hover dataset, written first under a temporary datasets root.
-    """
-
-    with tempfile.TemporaryDirectory() as tmp, minari_root(Path(tmp) / "datasets"):
-        did = parse_dataset_id("hover-medium-v0")
-        write_dataset(
-            did,
-            collect_episodes("hover", "pid", 20, noise=1.0, workers=1),
-            teacher_spec="pid",
-            description="bench",
-            ref_min_score=8.0,
-            ref_max_score=194.0,
-        )
-        options = SweepOptions(steps=steps, eval_every=steps, eval_episodes=2, final_episodes=0)
-        start = time.perf_counter()
-        for seed in range(runs):
-            cfg = RunConfig.resolve(
-                "cql", did.alias, seed=seed, steps=steps, eval_every=steps, eval_episodes=2
-            )
-            train(cfg, Path(tmp) / "sequential" / str(seed))
-        sequential = time.perf_counter() - start
-        planned = plan(["hover"], ["cql"], list(range(runs)), "medium", Path(tmp) / "sweep")
-        start = time.perf_counter()
-        run_sweep(planned, options, num_cpus=workers)
-        swept = time.perf_counter() - start
-    return {
-        "bench": "sweep",
-        "runs": runs,
-        "steps": steps,
-        "workers": workers,
-        "sequential_s": round(sequential, 2),
-        "sweep_s": round(swept, 2),
-        "sweep_over_sequential": round(swept / sequential, 3),
     }
