@@ -97,13 +97,15 @@ CONSERVATIVE_TEACHER = Setting(
 
 
 def _preset(name: str) -> dict[str, Any]:
-    """CQL's preset, the posterior's layers (the preset's), and the aggregation: the paper's 10
-    episodes every 10,000 updates (paper, and long, whose runs are of the paper's length);
-    cpu 5 every 2,000 (its runs are 10,000 updates)."""
+    """CQL's preset, the advice the ablation picked (the marginal reading at the learned
+    temperature, the data's actions in the conservative term: ``docs/notes/advice-ablation.md``),
+    the posterior's layers (the preset's), and the aggregation: the paper's 10 episodes every
+    10,000 updates (paper, and long, whose runs are of the paper's length); cpu 5 every 2,000
+    (its runs are 10,000 updates)."""
     return dict(
         cql_preset(name),
-        advice="state",
-        advice_weight=0.1,
+        advice="marginal",
+        advice_weight="temperature",
         advice_baseline="none",
         advice_density="gaussian",
         conservative_teacher=0.0,

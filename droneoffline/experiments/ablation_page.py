@@ -58,7 +58,7 @@ class Variant:
 #: simplest first: a tie goes to the earlier
 VARIANTS = (
     # the reference: the reading whose advice is a bound on a mutual information that is zero
-    Variant("state, 0.1 (the first implementation)", "", "adv-cql", False),
+    Variant("state, 0.1 (the first implementation)", "ablation/state-0.1", "adv-cql", False),
     Variant("marginal, 0.1", "ablation/marginal-0.1", "adv-cql", True),
     Variant(
         "teacher in the conservative term (advice weight 0)", "ablation/conservative-teacher", "adv-cql", True

@@ -60,7 +60,9 @@ def test_cql_with_aggregation_is_adv_cql_at_advice_weight_zero(hover_expert: str
     common = {"batch_size": 32, "aggregate_every": 4, "aggregate_episodes": 1, "task": "hover"}
     cql = registry.get("cql").make_config("cpu", {}, {**common, "teacher": "pid", "aggregate_seed": 2})
     adv = registry.get("adv-cql").make_config(
-        "cpu", {}, {**common, "teacher": "pid", "advice_seed": 2, "advice_weight": 0.0}
+        "cpu",
+        {},
+        {**common, "teacher": "pid", "advice_seed": 2, "advice_weight": 0.0, "advice_temperature": False},
     )
     a, buffer_a = _fit(cql, hover_expert, 9)
     b, _ = _fit(adv, hover_expert, 9)

@@ -18,8 +18,21 @@ CASES = {
     "cql": ("cql", {}),
     "cql-soft-backup": ("cql", {"soft_q_backup": True}),
     "cql-fixed-weight": ("cql", {"alpha_learning_rate": 0.0}),
-    "adv-cql-state": ("adv-cql", {"teacher": "pid:std=0.1", "task": "hover"}),
+    # d3rlpy's update path runs the first implementation's advice alone (the state reading at a
+    # fixed weight), so the two paths are compared there
+    "adv-cql-state": (
+        "adv-cql",
+        {
+            "teacher": "pid:std=0.1",
+            "task": "hover",
+            "advice": "state",
+            "advice_weight": 0.1,
+            "advice_temperature": False,
+        },
+    ),
 }
+#: ADV-CQL at its preset's advice (the ablation's pick), for the fused paths compared with each other
+ADV_DEFAULT = {"teacher": "pid:std=0.1", "task": "hover"}
 
 
 def _build(name: str, update: str, dataset: str, **extra: Any) -> tuple[Any, Any]:
@@ -151,7 +164,7 @@ def test_a_saved_fused_model_loads_and_resumes_on_its_own_path(hover_expert: str
 def test_the_compiled_critic_pass_gives_the_fused_updates_losses(hover_expert: str, name: str) -> None:
     """``update="fused-compiled"`` (torch.compile of the critics' pass; about a minute to compile
     here) computes what the fused update computes: the same losses and gradients, float32 apart."""
-    extra = CASES["adv-cql-state"][1] if name == "adv-cql" else {}
+    extra = ADV_DEFAULT if name == "adv-cql" else {}
     ours, buffer = _build(name, "fused-compiled", hover_expert, **extra)
     theirs, _ = _build(name, "fused", hover_expert, **extra)
     grads = {"compiled": _recording_grads(ours), "fused": _recording_grads(theirs)}

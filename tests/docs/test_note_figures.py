@@ -352,7 +352,7 @@ def test_clipping_puts_the_share_the_docs_say_of_hovers_noisy_actions_on_a_bound
 
 #: Where the reference table's ADV-CQL runs of the state reading (the first implementation) are
 #: kept, which the notes' ADV-CQL figures are about.
-STATE_RUNS = ROOT / "benchmarks" / "cpu"
+STATE_RUNS = ROOT / "benchmarks" / "cpu" / "ablation/state-0.1"
 
 
 def _run(folder: str, algo: str, seed: int) -> Path:
@@ -926,4 +926,98 @@ def test_the_ablations_correction_quotes_the_means_it_was_made_after() -> None:
         "advice-ablation.md",
         f"({means[state]:.1f} against {means[temperature]:.1f} and {means[marginal]:.1f}, "
         "mean over the datasets)",
+    )
+
+
+#: the advice ablation's three datasets, by the folders their runs are kept in
+ABLATION_FOLDERS = ("hover-medium-replay-v0", "flythrugate-medium-replay-v0", "hover-medium-v1")
+ABLATION = ROOT / "benchmarks" / "cpu" / "ablation"
+
+
+def _ablation_finals(variant: str, folder: str) -> dict[int, dict]:
+    """Seed -> the final nominal 20-episode evaluation of an ablation variant's committed runs."""
+    base = (
+        (ABLATION / variant) if variant != "cql+aggregation" else ROOT / "benchmarks" / "cpu" / "aggregation"
+    )
+    algo = "cql" if variant == "cql+aggregation" else "adv-cql"
+    out = {}
+    for run in sorted((base / folder / algo).glob("seed-*")):
+        if (run / "evaluations.json").is_file():
+            found = [
+                e
+                for e in json.loads((run / "evaluations.json").read_text())
+                if e["episodes"] == 20 and not e.get("scenario")
+            ]
+            if found:
+                out[int(run.name.split("-")[1])] = found[-1]
+    return out
+
+
+def test_the_adv_cql_pages_reasons_for_its_default_are_the_ablations_runs() -> None:
+    teacher_in_term = ("conservative-teacher", "both")
+    marginal = ("marginal-0.1", "marginal-temperature")
+    hover, gate, noisy = ABLATION_FOLDERS
+    crash = {
+        (v, f): [e["crash_rate"] for e in _ablation_finals(v, f).values()]
+        for v in (*teacher_in_term, *marginal)
+        for f in ABLATION_FOLDERS
+    }
+    score = {
+        (v, f): [e["normalized_score"] for e in _ablation_finals(v, f).values()]
+        for v in (*teacher_in_term, *marginal, "cql+aggregation")
+        for f in ABLATION_FOLDERS
+    }
+    mean = {k: float(np.mean(v)) for k, v in score.items()}
+    # "the only variants whose final episodes on hover's replay data never crash, and it leads there"
+    assert all(max(crash[v, hover]) == 0 for v in teacher_in_term)
+    assert all(max(crash[v, hover]) > 0 for v in marginal)
+    assert max(m for (_, d), m in mean.items() if d == hover) == mean["conservative-teacher", hover]
+    # "every one of its final episodes on the gate task is a crash"
+    assert all(min(crash[v, gate]) == 1.0 for v in teacher_in_term)
+    # "on the noisy expert every episode of one seed of three (of two of three with the advice),
+    # where the marginal readings crash in none"
+    assert sorted(crash["conservative-teacher", noisy]).count(1.0) == 1
+    assert sorted(crash["both", noisy]).count(1.0) == 2
+    assert all(max(crash[v, noisy]) == 0 for v in marginal)
+    # "following the temperature is ahead on the gate task, level on the noisy expert and behind
+    # on hover's replay data, and its mean over the three is the higher"
+    t, f = "marginal-temperature", "marginal-0.1"
+    assert (
+        mean[t, gate] > mean[f, gate]
+        and abs(mean[t, noisy] - mean[f, noisy]) < 1
+        and mean[t, hover] < mean[f, hover]
+    )
+    assert sum(mean[t, d] for d in ABLATION_FOLDERS) > sum(mean[f, d] for d in ABLATION_FOLDERS)
+
+    # paired by seed with CQL aggregating the same episodes (every seed of both, so the means
+    # below are of complete cells)
+    def diffs(v: str, d: str) -> list[float]:
+        mine, base = _ablation_finals(v, d), _ablation_finals("cql+aggregation", d)
+        assert sorted(mine) == sorted(base) == [0, 1, 2], (v, d)
+        return [mine[s]["normalized_score"] - base[s]["normalized_score"] for s in SEEDS]
+
+    # "the default is behind on hover's replay data on every seed and on the gate task's mean,
+    # and level with it on the noisy expert"
+    assert max(diffs(t, hover)) < 0 and np.mean(diffs(t, gate)) < 0 and abs(np.mean(diffs(t, noisy))) < 2
+    # "CQL with aggregation's mean over the three datasets is above every variant's, the first
+    # implementation's included"
+    state = {
+        d: [e["normalized_score"] for e in _ablation_finals("state-0.1", d).values()]
+        for d in ABLATION_FOLDERS
+    }
+    assert all(len(s) == 3 for s in state.values())
+    over = {
+        v: np.mean([mean[v, d] for d in ABLATION_FOLDERS])
+        for v in (*teacher_in_term, *marginal, "cql+aggregation")
+    }
+    over["state-0.1"] = np.mean([np.mean(s) for s in state.values()])
+    assert max(over, key=over.get) == "cql+aggregation", over
+    # "the teacher in the conservative term ... ahead on hover's replay data on every seed and far
+    # behind it on the other two"
+    for v in teacher_in_term:
+        assert min(diffs(v, hover)) > 0 and np.mean(diffs(v, gate)) < -25 and np.mean(diffs(v, noisy)) < -25
+    _says(
+        "../algorithms/adv-cql.md",
+        "**The default is `marginal` at `temperature`**",
+        "every one of its final episodes on the gate task is a crash",
     )
