@@ -8,7 +8,7 @@ from typing import Any
 
 from droneoffline.algos import load_d3rlpy
 from droneoffline.allocator import keep_freed_memory
-from droneoffline.bench.updates import FUSED_ALGOS, load_bench_buffer, timed_algo
+from droneoffline.bench.updates import FUSED_ALGOS, comparable, load_bench_buffer, timed_algo
 from droneoffline.errors import DroneOfflineError
 from droneoffline.heavy import quiet_fd
 
@@ -23,7 +23,8 @@ def bench_profile(
     of :data:`PROFILE_PATHS`, one torch thread: per path, the time an update took under the
     profiler and the ``top`` operators by self CPU time (each with its time and calls an update
     and its share of the profiled time). The profiler adds its own cost to every operator, so
-    compare shares and counts, and take rates from ``bench train``."""
+    compare shares and counts, and take rates from ``bench train``. ADV-CQL is profiled at the
+    advice d3rlpy's update runs on both paths (:func:`~droneoffline.bench.updates.comparable`)."""
     load_d3rlpy()
     import torch  # noqa: PLC0415  (torch: slow to import)
     from torch.profiler import ProfilerActivity, profile  # noqa: PLC0415  (the same)
@@ -35,7 +36,7 @@ def bench_profile(
     data = load_bench_buffer(buffer)
     rows = []
     for path in PROFILE_PATHS:
-        made = timed_algo(algo if path == "fused" else f"{algo}@{path}", preset, data, "cpu:0")
+        made = timed_algo(comparable(algo, path), preset, data, "cpu:0")
         batches = [data.sample_transition_batch(made.config.batch_size) for _ in range(updates)]
         for _ in range(2):  # the first update allocates
             made.update(batches[0])

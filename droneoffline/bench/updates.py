@@ -93,6 +93,19 @@ def _round_robin_updates_per_s(
 TRAIN_ALGOS = ("bc", "cql", "adv-cql", "td3+bc", "iql", "sac")
 #: the CQL family, timed on both update paths: ``NAME@d3rlpy`` is d3rlpy's own update
 FUSED_ALGOS = ("cql", "adv-cql")
+#: the advice d3rlpy's update path runs (the first implementation's, the state reading at a
+#: fixed weight): ADV-CQL's two paths are compared at it, ``adv-cql@fused-state`` beside
+#: ``adv-cql@d3rlpy``, since its default advice runs on the fused update alone
+FIRST_ADVICE = {"advice": "state", "advice_weight": 0.1, "advice_temperature": False}
+
+
+def comparable(algo: str, path: str) -> str:
+    """The name :func:`timed_algo` builds for ``algo`` (cql or adv-cql) on update ``path``
+    (``d3rlpy`` or ``fused``) where the two paths must compute the same thing: ADV-CQL at the
+    advice d3rlpy's path runs (:data:`FIRST_ADVICE`) on both."""
+    if algo == "adv-cql":
+        return f"{algo}@{path}" if path == "d3rlpy" else f"{algo}@fused-state"
+    return algo if path == "fused" else f"{algo}@{path}"
 
 
 def _hidden_units(config: Any, preset: str) -> list[int]:
@@ -106,7 +119,9 @@ def _hidden_units(config: Any, preset: str) -> list[int]:
 
 def timed_algo(algo_name: str, preset: str, data: Any, device: str) -> Any:
     """One algorithm ``bench train`` times, built on ``data``: ``stock-cql`` is d3rlpy's CQLConfig
-    with the preset's networks and batch; ``NAME@d3rlpy`` runs d3rlpy's update path."""
+    with the preset's networks and batch; ``NAME@d3rlpy`` runs d3rlpy's update path, and
+    ``NAME@fused-state`` the fused one, ADV-CQL both at :data:`FIRST_ADVICE` (d3rlpy's path
+    runs no other advice)."""
     d3rlpy = load_d3rlpy()
     from d3rlpy.models.encoders import VectorEncoderFactory  # noqa: PLC0415  (torch: slow to import)
 
@@ -118,7 +133,11 @@ def timed_algo(algo_name: str, preset: str, data: Any, device: str) -> Any:
         ).create(device=device)
     else:
         base, _, path = algo_name.partition("@")
-        overrides = {"update": path} if path else {}
+        overrides: dict[str, Any] = (
+            dict(FIRST_ADVICE) if path in ("d3rlpy", "fused-state") and base == "adv-cql" else {}
+        )
+        if path:
+            overrides["update"] = "fused" if path == "fused-state" else path
         algo = registry.get(base).make_config(preset, {}, overrides).create(device=device)
     build_for(algo, data)
     if algo_name.startswith("adv-cql"):
@@ -139,7 +158,8 @@ def bench_train(
     """Updates per second of ``algos`` on each preset's networks (one thread), on ``device``.
 
     CQL and ADV-CQL are timed on both update paths in the same rounds: the fused one their
-    presets run, and d3rlpy's own (``cql@d3rlpy``), for the ratio; with ``compiled`` also the
+    presets run, and d3rlpy's own (``cql@d3rlpy``), for the ratio (ADV-CQL's at the advice
+    d3rlpy's path runs, :func:`comparable`, beside its default on the fused one); with ``compiled`` also the
     fused one with the critics' pass compiled (``cql@fused-compiled``, compiled during the two
     warm-up updates, before the timing). ``allocator``: set glibc's
     thresholds as training does (:mod:`droneoffline.allocator`); False times glibc's defaults.
@@ -177,8 +197,11 @@ def bench_train(
     }
     paths = ("d3rlpy", "fused-compiled") if compiled else ("d3rlpy",)
     for preset_counts in counts.values():
-        preset_counts.update({f"{a}@{p}": preset_counts[a] for a in FUSED_ALGOS for p in paths})
+        preset_counts.update(
+            {f"{a}@{p}": preset_counts[a] for a in FUSED_ALGOS for p in (*paths, "fused-state")}
+        )
     timed = (*algos, *(f"{a}@{p}" for p in paths for a in FUSED_ALGOS if a in algos))
+    timed = (*timed, comparable("adv-cql", "fused")) if "adv-cql" in algos else timed
     timed = (*timed, "stock-cql") if "cql" in algos else timed
     for name in presets:
         made = {algo_name: timed_algo(algo_name, name, data, device) for algo_name in timed}
@@ -186,11 +209,17 @@ def bench_train(
         speeds = _round_robin_updates_per_s(made, data, n, sync=sync)
         for algo_name in (a for a in timed if a != "stock-cql"):
             base, _, path = algo_name.partition("@")
+            state = base == "adv-cql" and path in ("d3rlpy", "fused-state")
             rows.append(
                 {
                     "bench": "train",
                     "algo": base,
-                    **({"update": path or "fused"} if base in FUSED_ALGOS else {}),
+                    **(
+                        {"update": "fused" if path == "fused-state" else path or "fused"}
+                        if base in FUSED_ALGOS
+                        else {}
+                    ),
+                    **({"advice": "state, 0.1" if state else "default"} if base == "adv-cql" else {}),
                     "preset": name,
                     **where,
                     "batch_size": made[algo_name].config.batch_size,
@@ -208,7 +237,9 @@ def bench_train(
         for a in FUSED_ALGOS:
             if a in speeds:
                 key = a.replace("-", "_")
-                ratios[f"{key}_fused_over_d3rlpy"] = round(speeds[a] / speeds[f"{a}@d3rlpy"], 3)
+                ratios[f"{key}_fused_over_d3rlpy"] = round(
+                    speeds[comparable(a, "fused")] / speeds[comparable(a, "d3rlpy")], 3
+                )
                 if f"{a}@fused-compiled" in speeds:
                     ratios[f"{key}_compiled_over_fused"] = round(speeds[f"{a}@fused-compiled"] / speeds[a], 3)
         if ratios:

@@ -95,13 +95,21 @@ def test_bench_train_times_every_offline_baseline_and_sac() -> None:
     result = runner.invoke(app, ["bench", "train", "--preset", "cpu", "--scale", "0.05"])
     assert result.exit_code == 0, result.output
     rows = [json.loads(line) for line in result.stdout.splitlines()]
-    timed = {(r["algo"], r.get("update")): r for r in rows if "algo" in r}
-    assert {algo for algo, _ in timed} == {"bc", "cql", "adv-cql", "td3+bc", "iql", "sac"}
-    # both CQL-family update paths, timed in the same rounds
-    assert {("cql", "fused"), ("cql", "d3rlpy"), ("adv-cql", "fused"), ("adv-cql", "d3rlpy")} <= set(timed)
+    timed = {(r["algo"], r.get("update"), r.get("advice")): r for r in rows if "algo" in r}
+    assert {algo for algo, _, _ in timed} == {"bc", "cql", "adv-cql", "td3+bc", "iql", "sac"}
+    # both CQL-family update paths, timed in the same rounds (ADV-CQL's compared at the advice
+    # d3rlpy's path runs, its default timed on the fused path beside them)
+    assert {
+        ("cql", "fused", None),
+        ("cql", "d3rlpy", None),
+        ("adv-cql", "fused", "default"),
+        ("adv-cql", "fused", "state, 0.1"),
+        ("adv-cql", "d3rlpy", "state, 0.1"),
+    } <= set(timed)
     assert all(r["updates_per_s"] > 0 and r["preset"] == "cpu" for r in timed.values())
     ratios = next(r for r in rows if "adv_cql_over_cql" in r)
     assert ratios["adv_cql_over_cql"] > 0 and ratios["cql_fused_over_d3rlpy"] > 0
+    assert ratios["adv_cql_fused_over_d3rlpy"] > 0
     assert rows[-1]["bench"] == "sample" and rows[-1]["ratio"] > 0
 
 
@@ -192,10 +200,12 @@ def test_bench_train_times_from_a_saved_buffer_where_pybullet_minari_and_ray_are
     assert "Gym has been unmaintained" not in done.stderr  # d3rlpy's old-gym banner stays quiet
     rows = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
     timed = [r for r in rows if r.get("bench") == "train" and "algo" in r]
-    assert [(r["algo"], r.get("update")) for r in timed] == [
-        ("bc", None),
-        ("adv-cql", "fused"),
-        ("adv-cql", "d3rlpy"),
+    # ADV-CQL at its default on the fused update, and at the advice d3rlpy's update runs on both
+    assert [(r["algo"], r.get("update"), r.get("advice")) for r in timed] == [
+        ("bc", None, None),
+        ("adv-cql", "fused", "default"),
+        ("adv-cql", "d3rlpy", "state, 0.1"),
+        ("adv-cql", "fused", "state, 0.1"),
     ]
     assert all(r["device"] == "cpu:0" and r["updates_per_s"] > 0 for r in timed)
     assert not any("adv_cql_over_cql" in r for r in rows)  # no CQL was timed: no ratio to it
