@@ -145,8 +145,10 @@ def paired_block(
     cells: dict[tuple[str, Column], dict[int, float]], datasets: list[str], algos: list[str], baseline: str
 ) -> str:
     """Each algorithm minus ``baseline`` (the better of its algorithms on each seed) on the seeds
-    both ran, per dataset: the mean difference, its range or interval, the seeds won."""
+    both ran, per dataset: the mean difference, its range or interval, the seeds won; then, per
+    algorithm, a line counting the datasets it leads or trails on every seed (:func:`tally`)."""
     base_columns = [_column(b) for b in baseline.split(",")]
+    wins: dict[str, dict[str, tuple[int, int]]] = {token: {} for token in algos}
     lines = [
         f"| dataset | algorithm | seeds | minus {baseline.replace(',', ' or ')} | range, or 95% CI | wins |",
         "|---|---|---|---|---|---|",
@@ -161,11 +163,36 @@ def paired_block(
                 lines.append(f"| {dataset} | {token} | 0 | no seed of both committed | | |")
                 continue
             paired = paired_spread(np.array([mine[s] - best[s] for s in seeds]))
+            wins[token][dataset] = (paired.wins, paired.n)
             lines.append(
                 f"| {dataset} | {token} | {paired.n} | {paired.mean:+.1f} | {paired.interval_text()} "
                 f"| {paired.wins}/{paired.n} |"
             )
-    return "\n".join(lines)
+    tallies = [tally(token, baseline, wins[token], len(datasets)) for token in algos]
+    return "\n".join([*lines, "", "\n\n".join(tallies)])
+
+
+#: the seeds a cell has when it is complete (the reference table's 0-2)
+FULL_SEEDS = 3
+
+
+def tally(token: str, baseline: str, wins: dict[str, tuple[int, int]], datasets: int) -> str:
+    """One line of a paired block: on how many of the datasets whose cells are complete on both
+    sides (:data:`FULL_SEEDS` paired seeds) ``token`` is ahead on every seed, behind on every
+    seed, or either way, and how many are not complete yet."""
+    full = {d: w for d, (w, n) in wins.items() if n >= FULL_SEEDS}
+    ahead = [d for d, w in full.items() if w == wins[d][1]]
+    behind = [d for d, w in full.items() if w == 0]
+
+    def named(ds: list[str]) -> str:
+        return f" ({', '.join(ds)})" if ds else ""
+
+    line = (
+        f"{token} against {baseline.replace(',', ' or ')}, on the {len(full)} of {datasets} datasets with "
+        f"{FULL_SEEDS} seeds of both: ahead on every seed on {len(ahead)}{named(ahead)}, behind on every "
+        f"seed on {len(behind)}{named(behind)}, either way on {len(full) - len(ahead) - len(behind)}."
+    )
+    return line + ("" if len(full) == datasets else f" {datasets - len(full)} not complete yet.")
 
 
 def fill_paired(text: str, cells: dict[tuple[str, Column], dict[int, float]]) -> str:
