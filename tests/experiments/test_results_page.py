@@ -212,14 +212,15 @@ def test_a_paired_block_pairs_by_seed_with_the_better_baseline_on_each() -> None
     assert f"| {d} | cql+aggregation | 1 | -10.0 | range [-10.0, -10.0] | 0/1 |" in best
     assert "old" not in best and f"| {d} | iql | 0 | no seed of both committed | | |" in block("iql", "bc")
     # the tally counts complete cells alone: cql's 3 seeds against bc, not its 2 against the better
-    assert (
-        "cql against bc, on the 1 of 1 datasets with 3 seeds of both: ahead on every seed on 1 (hover-expert-v0), behind on every seed on 0, either way on 0."
-        in block("cql", "bc")
+    tally_bc = (
+        "cql against bc, on the 1 of 1 datasets with 3 seeds of both: ahead on every seed on 1 "
+        "(hover-expert-v0), behind on every seed on 0, either way on 0."
     )
-    assert (
-        "cql against bc or bc-10, on the 0 of 1 datasets with 3 seeds of both: ahead on every seed on 0, behind on every seed on 0, either way on 0. 1 not complete yet."
-        in best
+    tally_best = (
+        "cql against bc or bc-10, on the 0 of 1 datasets with 3 seeds of both: ahead on every seed "
+        "on 0, behind on every seed on 0, either way on 0. 1 not complete yet."
     )
+    assert tally_bc in block("cql", "bc") and tally_best in best
 
 
 def test_the_card_figures_the_notes_quote_are_the_committed_cards() -> None:
