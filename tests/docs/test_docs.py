@@ -316,3 +316,22 @@ def test_the_scenarios_page_shows_the_measured_table() -> None:
     assert block.group(1).strip() == shown.stdout.strip(), (
         "docs/scenarios.md's table is not `droneoffline envs scenarios --markdown`: paste it again"
     )
+
+
+def test_the_algorithms_pages_python_config_is_the_presets_and_a_bare_config_is_not() -> None:
+    page = (DOCS / "algorithms" / "index.md").read_text()
+    block = next(b for b in re.findall(r"```python\n(.*?)```", page, re.S) if "make_config" in b)
+    scope: dict[str, Any] = {}
+    exec(block, scope)  # the page's own lines: the registry's config at the cpu preset, built
+    from droneoffline.algos import ADVCQLConfig, registry  # noqa: PLC0415  (d3rlpy: slow to import)
+
+    preset = registry.get("adv-cql").preset_kwargs("cpu")
+    made = scope["config"]
+    assert (
+        (made.advice, made.advice_temperature)
+        == ("marginal", True)
+        == (preset["advice"], preset["advice_temperature"])
+    )
+    # "a bare ADVCQLConfig(...) is not the same thing": the first implementation's advice
+    bare = ADVCQLConfig(task="hover", teacher="pid:std=0.1")
+    assert (bare.advice, bare.advice_temperature, bare.update) == ("state", False, "d3rlpy")
