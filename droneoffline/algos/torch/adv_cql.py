@@ -1,12 +1,12 @@
 """ADV-CQL as a d3rlpy algorithm: its config, the algorithm and the aggregation of teacher episodes.
 
 The algorithm is whole here: the advice (``adv_cql_impl.py``) and the aggregation of
-teacher episodes into the replay buffer it trains on. A plain
-``ADVCQLConfig(task="hover", teacher="pid:std=0.1").create().fit(buffer, ...)`` from Python
-aggregates the same seeded episodes at the same update counts as ``droneoffline train``. The
-config's own defaults for the advice and the update path are the first implementation's (what
-a model saved before those settings existed was trained with); the presets' defaults, which
-``train`` uses, are in the registry (``droneoffline algos show adv-cql``).
+teacher episodes into the replay buffer it trains on. The config's own defaults for the
+advice and the update path are the first implementation's (the state reading on d3rlpy's
+update: what a model saved before those settings existed was trained with), not the presets'.
+To train from Python what ``droneoffline train`` trains, take the config from the registry:
+``registry.get("adv-cql").make_config("cpu", {}, {"task": "hover", "teacher": "pid:std=0.1"})``
+(``droneoffline algos show adv-cql`` prints each preset's defaults).
 """
 
 from __future__ import annotations
