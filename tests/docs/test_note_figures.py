@@ -1021,3 +1021,22 @@ def test_the_adv_cql_pages_reasons_for_its_default_are_the_ablations_runs() -> N
         "**The default is `marginal` at `temperature`**",
         "every one of its final episodes on the gate task is a crash",
     )
+
+
+def test_adv_cqls_lead_on_hover_downfalls_replay_data_is_the_committed_runs() -> None:
+    # "where ADV-CQL at the default is far ahead of CQL": more than 20 points on every seed
+    folder = ROOT / "benchmarks" / "cpu" / "hover_downfall-medium-replay-v0"
+    adv = {int(r.name[5:]): _final_of(r) for r in sorted((folder / "adv-cql").glob("seed-*"))}
+    cql = {int(r.name[5:]): _final_of(r) for r in sorted((folder / "cql").glob("seed-*"))}
+    assert sorted(adv) == sorted(cql) == list(SEEDS)
+    assert all(adv[s] - cql[s] > 20 for s in SEEDS), (adv, cql)
+    _says("reference-table.md", "where ADV-CQL at the default is far ahead of CQL")
+
+
+def _final_of(run: Path) -> float:
+    found = [
+        e
+        for e in json.loads((run / "evaluations.json").read_text())
+        if e["episodes"] == 20 and not e.get("scenario")
+    ]
+    return found[-1]["normalized_score"]
