@@ -41,6 +41,8 @@ def save_bench_buffer(path: Path) -> int:
 
 
 def load_bench_buffer(path: Path | None) -> Any:
+    """The replay buffer the training benchmarks sample from: the arrays saved at ``path`` by
+    :func:`save_bench_buffer` (checked, one line if unreadable), or collected here when None."""
     if path is None:
         return arrays_to_replay_buffer(bench_buffer_arrays())
     try:

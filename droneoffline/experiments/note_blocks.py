@@ -148,7 +148,7 @@ def paired_block(
     both ran, per dataset: the mean difference, its range or interval, the seeds won; then, per
     algorithm, a line counting the datasets it leads or trails on every seed (:func:`tally`)."""
     base_columns = [_column(b) for b in baseline.split(",")]
-    wins: dict[str, dict[str, tuple[int, int]]] = {token: {} for token in algos}
+    wins: dict[str, dict[str, tuple[int, int, int]]] = {token: {} for token in algos}
     lines = [
         f"| dataset | algorithm | seeds | minus {baseline.replace(',', ' or ')} | range, or 95% CI | wins |",
         "|---|---|---|---|---|---|",
@@ -162,8 +162,9 @@ def paired_block(
             if not seeds:
                 lines.append(f"| {dataset} | {token} | 0 | no seed of both committed | | |")
                 continue
-            paired = paired_spread(np.array([mine[s] - best[s] for s in seeds]))
-            wins[token][dataset] = (paired.wins, paired.n)
+            differences = np.array([mine[s] - best[s] for s in seeds])
+            paired = paired_spread(differences)
+            wins[token][dataset] = (paired.wins, int((differences < 0).sum()), paired.n)
             lines.append(
                 f"| {dataset} | {token} | {paired.n} | {paired.mean:+.1f} | {paired.interval_text()} "
                 f"| {paired.wins}/{paired.n} |"
@@ -176,13 +177,13 @@ def paired_block(
 FULL_SEEDS = 3
 
 
-def tally(token: str, baseline: str, wins: dict[str, tuple[int, int]], datasets: int) -> str:
+def tally(token: str, baseline: str, wins: dict[str, tuple[int, int, int]], datasets: int) -> str:
     """One line of a paired block: on how many of the datasets whose cells are complete on both
     sides (:data:`FULL_SEEDS` paired seeds) ``token`` is ahead on every seed, behind on every
-    seed, or either way, and how many are not complete yet."""
-    full = {d: w for d, (w, n) in wins.items() if n >= FULL_SEEDS}
-    ahead = [d for d, w in full.items() if w == wins[d][1]]
-    behind = [d for d, w in full.items() if w == 0]
+    seed, or either way (a tie on a seed counts as neither), and how many are not complete yet."""
+    full = {d: (w, lost, n) for d, (w, lost, n) in wins.items() if n >= FULL_SEEDS}
+    ahead = [d for d, (w, _, n) in full.items() if w == n]
+    behind = [d for d, (_, lost, n) in full.items() if lost == n]
 
     def named(ds: list[str]) -> str:
         return f" ({', '.join(ds)})" if ds else ""

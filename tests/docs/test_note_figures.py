@@ -431,12 +431,26 @@ def _speed_rows() -> list[dict]:
     return [json.loads(line) for line in lines if line.startswith("{")]
 
 
+def _rates(rows: list[dict]) -> dict[tuple[str, str | None], float]:
+    """Updates per second by (algo, update) from `bench train` rows. ADV-CQL's fused rate is its
+    default advice's; its d3rlpy rate is at the state reading, the only advice that path runs
+    (rows made before `bench train` tagged the advice have one ADV-CQL row a path: that one)."""
+    out: dict[tuple[str, str | None], float] = {}
+    for r in rows:
+        if r.get("bench") != "train" or "algo" not in r:
+            continue
+        if r.get("advice") == "state, 0.1" and r.get("update") != "d3rlpy":
+            continue  # the state reading on the fused path: the two paths' comparison, not the rate
+        out[(r["algo"], r.get("update"))] = r["updates_per_s"]
+    return out
+
+
 def test_the_speed_note_quotes_the_compiled_paths_committed_timing() -> None:
     rows = _speed_rows()
     machine = next(r for r in rows if r["bench"] == "machine")
     # the first `bench train` call is the one with the compiled path (it ends at its sampler row)
     first = rows[: next(i for i, r in enumerate(rows) if r["bench"] == "sample")]
-    rate = {(r["algo"], r["update"]): r["updates_per_s"] for r in first if r.get("update")}
+    rate = {k: v for k, v in _rates(first).items() if k[1]}
     ratios = next(r for r in first if "cql_compiled_over_fused" in r)
     phrases = [f"On {machine['date']}, both cores idle, `benchmarks/timings/speed.sh`"]
     for algo, key, name in (("cql", "cql", "CQL"), ("adv-cql", "adv_cql", "ADV-CQL")):
@@ -481,11 +495,7 @@ def test_the_speed_notes_training_table_is_the_committed_bench() -> None:
     phrases = []
     ratios = {}
     for preset in ("cpu", "paper"):
-        rate = {
-            (r["algo"], r.get("update")): r["updates_per_s"]
-            for r in second
-            if r["bench"] == "train" and r.get("preset") == preset and "algo" in r
-        }
+        rate = _rates([r for r in second if r.get("preset") == preset])
         ratios[preset] = next(r for r in second if r.get("preset") == preset and "adv_cql_over_cql" in r)
         cells = [
             f"{rate[('bc', None)]:.1f}" if preset == "cpu" else f"{rate[('bc', None)]:.2f}",
@@ -972,7 +982,7 @@ def test_the_adv_cql_pages_reasons_for_its_default_are_the_ablations_runs() -> N
     assert all(max(crash[v, hover]) == 0 for v in teacher_in_term)
     assert all(max(crash[v, hover]) > 0 for v in marginal)
     assert max(m for (_, d), m in mean.items() if d == hover) == mean["conservative-teacher", hover]
-    # "every one of its final episodes on the gate task is a crash"
+    # "every one of their final episodes on the gate task is a crash"
     assert all(min(crash[v, gate]) == 1.0 for v in teacher_in_term)
     # "on the noisy expert every episode of one seed of three (of two of three with the advice),
     # where the marginal readings crash in none"
@@ -1019,7 +1029,7 @@ def test_the_adv_cql_pages_reasons_for_its_default_are_the_ablations_runs() -> N
     _says(
         "../algorithms/adv-cql.md",
         "**The default is `marginal` at `temperature`**",
-        "every one of its final episodes on the gate task is a crash",
+        "every one of their final episodes on the gate task is a crash",
     )
 
 
@@ -1040,3 +1050,17 @@ def _final_of(run: Path) -> float:
         if e["episodes"] == 20 and not e.get("scenario")
     ]
     return found[-1]["normalized_score"]
+
+
+def test_adv_cql_at_its_default_collapses_on_takeoffs_replay_data_too() -> None:
+    # "At the default ... it collapses too: every final episode a crash, on every seed"
+    runs = sorted((ROOT / "benchmarks" / "cpu" / "takeoff-medium-replay-v0" / "adv-cql").glob("seed-*"))
+    assert [r.name for r in runs] == [f"seed-{s}" for s in SEEDS]
+    for run in runs:
+        final = [
+            e
+            for e in json.loads((run / "evaluations.json").read_text())
+            if e["episodes"] == 20 and not e.get("scenario")
+        ][-1]
+        assert final["crash_rate"] == 1.0 and final["normalized_score"] < 0, run
+    _says("reference-table.md", "At the default (the ADV-CQL row of the cells above) it collapses too")
