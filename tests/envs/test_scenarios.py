@@ -13,7 +13,7 @@ import pybullet as p
 import pytest
 
 from droneoffline import envs
-from droneoffline.envs import physics, scenarios
+from droneoffline.envs import disturbances, physics, scenarios
 from droneoffline.envs.scenarios import SCENARIOS, ScenarioError
 from droneoffline.errors import DroneOfflineError
 from droneoffline.teachers import make_teacher
@@ -306,7 +306,7 @@ def test_the_same_seed_gives_the_same_gusts_and_another_seed_others() -> None:
 
 def test_gusts_are_the_gauss_markov_process_they_claim_to_be() -> None:
     std, tau = 0.5, 0.25
-    wind = scenarios.Wind({"gust_std": std, "gust_tau": tau})
+    wind = disturbances.Wind({"gust_std": std, "gust_tau": tau})
     wind.reset(np.random.default_rng(0))
     g = np.array([wind.advance()[0] for _ in range(400_000)])
     assert g.std() == pytest.approx(std, rel=0.03)
@@ -319,7 +319,7 @@ def test_each_gust_axis_starts_stationary_with_its_std_and_apart_from_the_others
     std, tau = 0.4, 0.5
     starts = []
     for seed in range(4000):
-        wind = scenarios.Wind({"gust_std": std, "gust_tau": tau})
+        wind = disturbances.Wind({"gust_std": std, "gust_tau": tau})
         wind.reset(np.random.default_rng(seed))
         starts.append(wind.advance())
     g = np.array(starts)  # [episodes, 3]: the first step of each, a step from the start
@@ -330,9 +330,9 @@ def test_each_gust_axis_starts_stationary_with_its_std_and_apart_from_the_others
 
 
 def test_an_offset_payload_off_one_axis_is_refused() -> None:
-    with pytest.raises(scenarios.ScenarioError, match="must lie along one body axis"):
-        scenarios.OffsetPayload({"mass_fraction": 0.5, "offset": (0.01, 0.01, 0.0)})
-    scenarios.OffsetPayload({"mass_fraction": 0.5, "offset": (0.0, -0.01, 0.0)})  # one axis: taken
+    with pytest.raises(disturbances.ScenarioError, match="must lie along one body axis"):
+        disturbances.OffsetPayload({"mass_fraction": 0.5, "offset": (0.01, 0.01, 0.0)})
+    disturbances.OffsetPayload({"mass_fraction": 0.5, "offset": (0.0, -0.01, 0.0)})  # one axis: taken
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
