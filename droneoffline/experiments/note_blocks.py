@@ -5,7 +5,8 @@ A note quotes committed results between markers that ``make results-page`` fills
 default-settings cpu runs), a ``<!-- paired: DATASETS ALGOS minus BASELINE -->`` block (each
 algorithm's final score minus the baseline's on the same seeds: the mean difference, the
 seeds' range or from 5 seeds a 95% interval, the seeds won; ``cql+aggregation`` names CQL
-aggregating as ADV-CQL does, a baseline ``bc,bc-10`` the better of the two on each seed) or a
+aggregating as ADV-CQL does, ``adv-cql@NAME`` the ADV-CQL runs of the ablation folder
+``ablation/NAME``, a baseline ``bc,bc-10`` the better of the two on each seed) or a
 ``<!-- card figures: DATASETS -->`` block (each dataset's own score beside BC's and 10%-BC's,
 from its card). Tests hold the committed notes to them.
 """
@@ -107,14 +108,21 @@ def fill_cells(text: str, runs: list[Run]) -> str:
 
 
 PAIRED_BEGIN = re.compile(
-    r"<!-- paired: (?P<datasets>[a-z0-9_,-]+) (?P<algos>[a-z0-9+,-]+) minus (?P<baseline>[a-z0-9+,-]+) -->"
+    r"<!-- paired: (?P<datasets>[a-z0-9_,-]+) (?P<algos>[a-z0-9+,@.-]+) "
+    r"minus (?P<baseline>[a-z0-9+,@.-]+) -->"
 )
 PAIRED_END = "<!-- end of paired -->"
 _AGGREGATING = "+aggregation"
+_VARIANT = "@"
+#: the folder of ``runs_dir`` whose subfolders hold one ablation variant each
+ABLATION = "ablation"
 
 
 def _column(token: str) -> Column:
-    """``cql`` or ``cql+aggregation`` as a table column."""
+    """``cql``, ``cql+aggregation`` or ``adv-cql@NAME`` (the runs of ``ablation/NAME``) as a column."""
+    if _VARIANT in token:
+        algo, variant = token.split(_VARIANT, 1)
+        return Column(algo, variant=variant)
     if token.endswith(_AGGREGATING):
         return Column(token.removesuffix(_AGGREGATING), aggregate=True)
     return Column(token)
@@ -122,7 +130,9 @@ def _column(token: str) -> Column:
 
 def cpu_cells(runs_dir: Path, evaluation: int | None = None) -> dict[tuple[str, Column], dict[int, float]]:
     """Each (dataset, column) of the finished cpu runs of the preset's length: its final score
-    by seed (the saved ``evaluation``-episode evaluations, where given)."""
+    by seed (the saved ``evaluation``-episode evaluations, where given). A run kept under
+    ``ablation/NAME`` counts in the column of its variant, and in its table column as well where
+    its settings are one's (the default's own ablation runs are table cells)."""
     runs, _ = split_finished(find_runs(runs_dir))
     cpu = run_preset("cpu")
     runs = [
@@ -132,13 +142,21 @@ def cpu_cells(runs_dir: Path, evaluation: int | None = None) -> dict[tuple[str, 
     ]
     cells: dict[tuple[str, Column], dict[int, float]] = {}
     for r in runs:
-        column, alias = column_of(r, "cpu"), dataset_alias(r.dataset)
-        if column is None or alias is None:
+        alias = dataset_alias(r.dataset)
+        columns = [c for c in (column_of(r, "cpu"), _variant_of(r, runs_dir)) if c is not None]
+        if not columns or alias is None:
             continue
         if evaluation is not None:
             use_saved_evaluations([r], evaluation)
-        cells.setdefault((alias, column), {})[r.seed] = r.final_score
+        for column in columns:
+            cells.setdefault((alias, column), {})[r.seed] = r.final_score
     return cells
+
+
+def _variant_of(run: Run, runs_dir: Path) -> Column | None:
+    """The ablation column of a run kept under ``runs_dir/ablation/NAME``, else None."""
+    parts = run.path.relative_to(runs_dir).parts
+    return Column(run.algo, variant=parts[1]) if len(parts) > 1 and parts[0] == ABLATION else None
 
 
 def paired_block(

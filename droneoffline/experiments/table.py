@@ -37,13 +37,18 @@ FINAL_EPISODES = registry.FINAL_EPISODES
 
 @dataclass(frozen=True)
 class Column:
-    """An algorithm as the table runs it: its defaults, or (``aggregate``) with aggregation."""
+    """An algorithm as the table runs it: its defaults, or (``aggregate``) with aggregation; or
+    (``variant``) the runs of one ablation folder, ``benchmarks/cpu/ablation/<variant>``, which
+    the notes pair with the table's columns but no plan holds."""
 
     algo: str
     aggregate: bool = False
+    variant: str | None = None
 
     @property
     def label(self) -> str:
+        if self.variant is not None:
+            return f"{self.algo} ({self.variant})"
         return f"{self.algo} + aggregation" if self.aggregate else self.algo
 
 

@@ -1034,13 +1034,46 @@ def test_the_adv_cql_pages_reasons_for_its_default_are_the_ablations_runs() -> N
 
 
 def test_adv_cqls_lead_on_hover_downfalls_replay_data_is_the_committed_runs() -> None:
-    # "where ADV-CQL at the default is far ahead of CQL": more than 20 points on every seed
+    # "HoverDownfall's replay data, by about 36 points": ahead on every seed, mean 35-37
     folder = ROOT / "benchmarks" / "cpu" / "hover_downfall-medium-replay-v0"
     adv = {int(r.name[5:]): _final_of(r) for r in sorted((folder / "adv-cql").glob("seed-*"))}
     cql = {int(r.name[5:]): _final_of(r) for r in sorted((folder / "cql").glob("seed-*"))}
     assert sorted(adv) == sorted(cql) == list(SEEDS)
-    assert all(adv[s] - cql[s] > 20 for s in SEEDS), (adv, cql)
-    _says("reference-table.md", "where ADV-CQL at the default is far ahead of CQL")
+    differences = [adv[s] - cql[s] for s in SEEDS]
+    assert min(differences) > 0 and 35 <= np.mean(differences) <= 37, differences
+    _says(
+        "reference-table.md",
+        "It is ahead on every seed on one dataset of the nine, HoverDownfall's replay data, "
+        "by about 36 points",
+    )
+
+
+def test_the_defaults_two_large_losses_and_its_change_from_the_first_reading_are_the_committed_runs() -> None:
+    from droneoffline.experiments.note_blocks import cpu_cells  # noqa: PLC0415
+    from droneoffline.experiments.table import Column  # noqa: PLC0415
+
+    cells = cpu_cells(ROOT / "benchmarks" / "cpu", 20)
+
+    def paired(dataset: str, algo: Column, base: Column) -> list[float]:
+        mine, theirs = cells[(dataset, algo)], cells[(dataset, base)]
+        assert sorted(mine) == sorted(theirs) == list(SEEDS), dataset
+        return [mine[s] - theirs[s] for s in SEEDS]
+
+    default, state, cql = Column("adv-cql"), Column("adv-cql", variant="state-0.1"), Column("cql")
+    # "Two are large, about 23 points each: on hover-medium-v2 and on hover-noisy-expert-mix-v1"
+    for dataset in ("hover-medium-v2", "hover-noisy-expert-mix-v1"):
+        assert 22 <= -np.mean(paired(dataset, default, cql)) <= 24, dataset
+    _says(
+        "reference-table.md",
+        "Two are large, about 23 points each: on hover-medium-v2 and on hover-noisy-expert-mix-v1",
+    )
+    # "The default gained on HoverDownfall's replay data, by about 35 points on every seed"
+    gain = paired("hover_downfall-medium-replay-v0", default, state)
+    assert min(gain) > 0 and 34 <= np.mean(gain) <= 36, gain
+    _says(
+        "reference-table.md",
+        "The default gained on HoverDownfall's replay data, by about 35 points on every seed",
+    )
 
 
 def _final_of(run: Path) -> float:

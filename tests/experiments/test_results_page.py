@@ -223,6 +223,30 @@ def test_a_paired_block_pairs_by_seed_with_the_better_baseline_on_each() -> None
     assert tally_bc in block("cql", "bc") and tally_best in best
 
 
+def test_an_ablation_folders_runs_pair_as_their_variant_and_the_defaults_as_a_table_cell_too(
+    tmp_path: Path,
+) -> None:
+    from droneoffline.experiments.note_blocks import cpu_cells, fill_paired  # noqa: PLC0415
+    from droneoffline.experiments.table import Column  # noqa: PLC0415
+
+    d = "hover-medium-replay-v0"
+    for variant in ("state-0.1", "marginal-temperature"):  # the first reading, and the default's own runs
+        src = REPO / "benchmarks/cpu/ablation" / variant / d / "adv-cql/seed-0"
+        shutil.copytree(src, tmp_path / "ablation" / variant / d / "adv-cql/seed-0")
+    cells = cpu_cells(tmp_path, 20)
+    assert set(cells) == {
+        (d, Column("adv-cql", variant="state-0.1")),
+        (d, Column("adv-cql", variant="marginal-temperature")),
+        (d, Column("adv-cql")),  # the default's runs are the table's cell as well
+    }
+    state = cells[(d, Column("adv-cql", variant="state-0.1"))][0]
+    default = cells[(d, Column("adv-cql"))][0]
+    assert cells[(d, Column("adv-cql", variant="marginal-temperature"))][0] == default != state
+    text = f"<!-- paired: {d} adv-cql@state-0.1 minus adv-cql -->\nold\n<!-- end of paired -->"
+    row = f"| {d} | adv-cql@state-0.1 | 1 | {state - default:+.1f} |"
+    assert row in fill_paired(text, cells)
+
+
 def test_the_card_figures_the_notes_quote_are_the_committed_cards() -> None:
     from droneoffline.experiments.note_blocks import CARDS_BEGIN, fill_card_figures  # noqa: PLC0415
 
