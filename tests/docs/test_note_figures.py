@@ -1067,6 +1067,17 @@ def test_the_defaults_two_large_losses_and_its_change_from_the_first_reading_are
         "reference-table.md",
         "Two are large, about 23 points each: on hover-medium-v2 and on hover-noisy-expert-mix-v1",
     )
+    # "CQL aggregating the same episodes stays within about 2 points of CQL on every seed, and ADV-CQL is
+    # ahead of that control on every seed, by about 35 points"
+    d, aggregating = "hover_downfall-medium-replay-v0", Column("cql", aggregate=True)
+    assert max(abs(x) for x in paired(d, aggregating, cql)) <= 2.5
+    own = paired(d, default, aggregating)
+    assert min(own) > 0 and 34 <= np.mean(own) <= 36, own
+    _says(
+        "reference-table.md",
+        "CQL aggregating the same episodes stays within about 2 points of CQL on every seed, and ADV-CQL is "
+        "ahead of that control on every seed, by about 35 points",
+    )
     # "The default gained on HoverDownfall's replay data, by about 35 points on every seed"
     gain = paired("hover_downfall-medium-replay-v0", default, state)
     assert min(gain) > 0 and 34 <= np.mean(gain) <= 36, gain
