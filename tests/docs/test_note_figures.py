@@ -1078,6 +1078,19 @@ def test_the_defaults_two_large_losses_and_its_change_from_the_first_reading_are
         "CQL aggregating the same episodes stays within about 2 points of CQL on every seed, and ADV-CQL is "
         "ahead of that control on every seed, by about 35 points",
     )
+    # "the centred advice keeps most of the lead: it is ahead of CQL with aggregation on every seed,
+    # by about 28 points on average, against the default's 35 ... The bonus adds the rest, and that
+    # on one seed of three"
+    centred = paired(d, Column("adv-cql", variant="marginal-temperature-centred"), aggregating)
+    assert min(centred) > 0 and 27 <= np.mean(centred) <= 29 and np.mean(centred) > np.mean(own) / 2
+    bonus = paired(d, default, Column("adv-cql", variant="marginal-temperature-centred"))
+    assert sum(b > 2 for b in bonus) == 1, bonus
+    _says(
+        "reference-table.md",
+        "the centred advice keeps most of the lead: it is ahead of CQL with aggregation on every seed, "
+        "by about 28 points on average, against the default's 35",
+        "The bonus adds the rest, and that on one seed of three",
+    )
     # "The default gained on HoverDownfall's replay data, by about 35 points on every seed"
     gain = paired("hover_downfall-medium-replay-v0", default, state)
     assert min(gain) > 0 and 34 <= np.mean(gain) <= 36, gain
