@@ -1091,6 +1091,20 @@ def test_the_defaults_two_large_losses_and_its_change_from_the_first_reading_are
         "by about 28 points on average, against the default's 35",
         "The bonus adds the rest, and that on one seed of three",
     )
+    # "the two large losses are the advice's too. There CQL aggregating the same episodes is level
+    # with CQL on average, either way by seed. ADV-CQL is behind that control on every seed, by
+    # about 24 and 22 points"
+    for dataset, loss in (("hover-medium-v2", 24), ("hover-noisy-expert-mix-v1", 22)):
+        episodes = paired(dataset, aggregating, cql)
+        assert abs(np.mean(episodes)) < 2 and min(episodes) < 0 < max(episodes), (dataset, episodes)
+        advice = paired(dataset, default, aggregating)
+        assert max(advice) < 0 and loss - 1 <= -np.mean(advice) <= loss + 1, (dataset, advice)
+    _says(
+        "reference-table.md",
+        "On hover-medium-v2 and on the noisy-expert mix the two large losses are the advice's too. There "
+        "CQL aggregating the same episodes is level with CQL on average, either way by seed. ADV-CQL is "
+        "behind that control on every seed, by about 24 and 22 points.",
+    )
     # "The default gained on HoverDownfall's replay data, by about 35 points on every seed"
     gain = paired("hover_downfall-medium-replay-v0", default, state)
     assert min(gain) > 0 and 34 <= np.mean(gain) <= 36, gain
