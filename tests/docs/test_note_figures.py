@@ -1060,6 +1060,7 @@ def test_the_defaults_two_large_losses_and_its_change_from_the_first_reading_are
         return [mine[s] - theirs[s] for s in SEEDS]
 
     default, state, cql = Column("adv-cql"), Column("adv-cql", variant="state-0.1"), Column("cql")
+    centring = Column("adv-cql", variant="marginal-temperature-centred")
     # "Two are large, about 23 points each: on hover-medium-v2 and on hover-noisy-expert-mix-v1"
     for dataset in ("hover-medium-v2", "hover-noisy-expert-mix-v1"):
         assert 22 <= -np.mean(paired(dataset, default, cql)) <= 24, dataset
@@ -1081,9 +1082,9 @@ def test_the_defaults_two_large_losses_and_its_change_from_the_first_reading_are
     # "the centred advice keeps most of the lead: it is ahead of CQL with aggregation on every seed,
     # by about 28 points on average, against the default's 35 ... The bonus adds the rest, and that
     # on one seed of three"
-    centred = paired(d, Column("adv-cql", variant="marginal-temperature-centred"), aggregating)
+    centred = paired(d, centring, aggregating)
     assert min(centred) > 0 and 27 <= np.mean(centred) <= 29 and np.mean(centred) > np.mean(own) / 2
-    bonus = paired(d, default, Column("adv-cql", variant="marginal-temperature-centred"))
+    bonus = paired(d, default, centring)
     assert sum(b > 2 for b in bonus) == 1, bonus
     _says(
         "reference-table.md",
@@ -1104,6 +1105,17 @@ def test_the_defaults_two_large_losses_and_its_change_from_the_first_reading_are
         "On hover-medium-v2 and on the noisy-expert mix the two large losses are the advice's too. There "
         "CQL aggregating the same episodes is level with CQL on average, either way by seed. ADV-CQL is "
         "behind that control on every seed, by about 24 and 22 points.",
+    )
+    # "The centred advice is behind CQL with aggregation on every seed, by about 23 points, and the
+    # default is within about 1.5 points of it"
+    centred_v2 = paired("hover-medium-v2", centring, aggregating)
+    assert max(centred_v2) < 0 and 22 <= -np.mean(centred_v2) <= 24, centred_v2
+    gap = paired("hover-medium-v2", default, centring)
+    assert abs(np.mean(gap)) <= 1.5, gap
+    _says(
+        "reference-table.md",
+        "The centred advice is behind CQL with aggregation on every seed, by about 23 points, and the "
+        "default is within about 1.5 points of it.",
     )
     # "The default gained on HoverDownfall's replay data, by about 35 points on every seed"
     gain = paired("hover_downfall-medium-replay-v0", default, state)
