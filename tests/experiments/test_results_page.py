@@ -38,6 +38,8 @@ def test_the_results_page_is_the_report_of_the_committed_runs(
     monkeypatch.setattr(plots, "suite_checksums", the_suites_checksums)
     # as `make results-page` passes them: each transfer study that exists
     transfer = tuple(sorted(p for p in Path("benchmarks").glob("transfer*") if p.is_dir()))
+    # and the scenario runs' folder, where it exists
+    robustness = tuple(p for p in (Path("benchmarks/scenarios"),) if p.is_dir())
     made = write_report(
         Path("benchmarks/cpu"),
         tmp_path / "results.md",
@@ -46,6 +48,7 @@ def test_the_results_page_is_the_report_of_the_committed_runs(
         table=Path("benchmarks/table.toml"),
         sections=((Path("benchmarks/long"), Path("benchmarks/table-long.toml")),),
         timing=Path("benchmarks/budget"),
+        robustness=robustness,
         wide=True,
     )
     committed = REPO / "docs" / "results.md"
