@@ -41,6 +41,16 @@ def _folders(dataset: str) -> list[str]:
     return [dataset, *(old.alias for old in predecessors(parse_dataset_id(dataset)))]
 
 
+#: the folder of ``benchmarks/cpu`` whose subfolders hold one variant's runs each
+ABLATION = "ablation"
+
+
+def variant_name(run: Path, cpu: Path) -> str | None:
+    """The variant of a run kept as ``cpu/ablation/NAME/...``: NAME; None for any other run."""
+    parts = run.relative_to(cpu).parts
+    return parts[1] if len(parts) > 1 and parts[0] == ABLATION else None
+
+
 SEEDS = (0, 1, 2)
 EPISODES = 20
 #: differences in the mean over the datasets below this many points are ties
@@ -295,7 +305,7 @@ def write_ablation_note(note: Path, cpu: Path) -> bool:
 
 def robustness_lines(cpu: Path) -> list[str]:
     """The ablation runs' final models flown in every scenario, each variant a row."""
-    folder = cpu / "ablation"
+    folder = cpu / ABLATION
     runs = split_finished(find_runs(folder))[0] if folder.is_dir() else []
     if not runs:
         return []
@@ -306,5 +316,5 @@ def robustness_lines(cpu: Path) -> list[str]:
         heading="### Robustness",
         plain_only=False,
         docs="../",
-        variant=lambda r: r.path.relative_to(folder).parts[0],
+        variant=lambda r: variant_name(r.path, cpu) or "",
     )

@@ -21,6 +21,7 @@ import numpy as np
 
 from droneoffline.algos.registry import names as registry_names
 from droneoffline.algos.registry import run_preset
+from droneoffline.experiments.ablation_page import variant_name
 from droneoffline.experiments.plots import (
     ResultsError,
     Run,
@@ -114,8 +115,6 @@ PAIRED_BEGIN = re.compile(
 PAIRED_END = "<!-- end of paired -->"
 _AGGREGATING = "+aggregation"
 _VARIANT = "@"
-#: the folder of ``runs_dir`` whose subfolders hold one ablation variant each
-ABLATION = "ablation"
 
 
 def _column(token: str) -> Column:
@@ -155,8 +154,8 @@ def cpu_cells(runs_dir: Path, evaluation: int | None = None) -> dict[tuple[str, 
 
 def _variant_of(run: Run, runs_dir: Path) -> Column | None:
     """The ablation column of a run kept under ``runs_dir/ablation/NAME``, else None."""
-    parts = run.path.relative_to(runs_dir).parts
-    return Column(run.algo, variant=parts[1]) if len(parts) > 1 and parts[0] == ABLATION else None
+    variant = variant_name(run.path, runs_dir)
+    return Column(run.algo, variant=variant) if variant is not None else None
 
 
 def paired_block(
