@@ -61,10 +61,11 @@ def list_datasets(
             for did, state in states:
                 typer.echo(json.dumps({"id": did.full, "alias": did.alias, "state": state}))
             return
-        typer.echo(f"{'alias':<32}{'state':<26}get it with")
+        wide = max([len("alias"), *(len(did.alias) for did, _ in states)]) + 2
+        typer.echo(f"{'alias':<{wide}}{'state':<26}get it with")
         for did, state in states:
             hint = f"droneoffline datasets get {did.alias}" if state == "missing" else ""
-            typer.echo(f"{did.alias:<32}{state:<26}{hint}".rstrip())
+            typer.echo(f"{did.alias:<{wide}}{state:<26}{hint}".rstrip())
         counts = {s: sum(1 for _, x in states if x == s) for s in sorted({x for _, x in states})}
         typer.echo(", ".join(f"{n} {s}" for s, n in counts.items()) + f" of {len(states)} in the suite")
         return
@@ -86,11 +87,16 @@ def list_datasets(
             "`droneoffline datasets get ID` gets one"
         )
         return
-    typer.echo(f"{'id':<40}{'alias':<36}{'episodes':>9}{'steps':>9}")
+    # columns as wide as their longest entry, so a long id never runs into its alias
+    ids, aliases = (
+        max(len(h), *(len(x) for x in col)) + 2
+        for h, col in (("id", [d.full for d in local]), ("alias", [d.alias for d in local]))
+    )
+    typer.echo(f"{'id':<{ids}}{'alias':<{aliases}}{'episodes':>9}{'steps':>9}")
     for did in local:
         meta = metadata(did)
         episodes, steps = meta.get("total_episodes", "?"), meta.get("total_steps", "?")
-        typer.echo(f"{did.full:<40}{did.alias:<36}{episodes:>9}{steps:>9}")
+        typer.echo(f"{did.full:<{ids}}{did.alias:<{aliases}}{episodes:>9}{steps:>9}")
 
 
 def _why_unlisted(folder: Path) -> str:

@@ -33,6 +33,19 @@ from droneoffline.experiments.transfer_page import TRANSFER_TO_RUN, transfer_run
 from droneoffline.files import write_text
 from droneoffline.runs import RunConfig, run_versions
 
+#: The reference table's row every algorithm is flown in the scenarios on (``benchmarks/scenarios``):
+#: its ranking of the shifts picks the scenarios of the shifted-task data.
+HOVER_ROW = ("hover-medium-replay-v0", "hover-expert-v0")
+
+
+def shifted_scenarios() -> tuple[str, ...]:
+    """The scenarios the suite's shifted-task recipes fly (``scenario = ...``), each once."""
+    from droneoffline.data.storage import default_recipes_dir  # noqa: PLC0415  (the recipes, only here)
+    from droneoffline.data.suite.recipes import load_recipes  # noqa: PLC0415  (the same)
+
+    book = load_recipes(default_recipes_dir())
+    return tuple(sorted({r.scenario for r in book.values() if r.scenario is not None}))
+
 
 def run_versions_table(runs: list[Run]) -> list[tuple[str, str]]:
     """Each recorded version and the runs made with it: one value, or each value with its count."""
@@ -169,7 +182,15 @@ def _write_report(
     else:
         lines += ["## Results", "", *compact_section(runs, None, source)]
     lines += preset_cells(runs, source)
-    lines += ["", *robustness_section(flown_over(runs, flown), evaluation or FINAL_EPISODES)]
+    lines += [
+        "",
+        *robustness_section(
+            flown_over(runs, flown),
+            evaluation or FINAL_EPISODES,
+            row_datasets=HOVER_ROW if flown else (),
+            shifted_data=shifted_scenarios(),
+        ),
+    ]
     lines += paired_section(
         paired_table(runs, "bc"),
         "Paired with BC",

@@ -54,32 +54,20 @@ def robustness_section(
     plain_only: bool = True,
     docs: str = "",
     variant: Callable[[Run], str] | None = None,
+    row_datasets: tuple[str, ...] = (),
+    shifted_data: tuple[str, ...] = (),
 ) -> list[str]:
     """Per dataset and algorithm (default settings): the final model's nominal normalised score
     and its score in each named scenario it was flown in (``evaluate --scenario``, ``sweep
     --scenario``; each against the reference scores measured in that scenario), mean over the
     seeds that have it, on ``episodes`` episodes. Runs of one dataset and algorithm that differ in
     their settings are rows of their own, named by what differs (or by ``variant(run)``); under
-    the table, which scenarios cost the models most (:func:`scenario_cost_lines`)."""
+    the table, which scenarios cost the models most (:func:`scenario_cost_lines`), over all of
+    them and, with ``row_datasets``, over the models of those datasets alone, said beside the
+    scenarios the suite's shifted-task data fly (``shifted_data``)."""
     from droneoffline.envs.scenarios import SCENARIOS  # noqa: PLC0415  (the physics of the shifts)
 
-    plain = [r for r in runs if (is_plain(r) or not plain_only) and not trains_online(r.algo)]
-    found: dict[tuple[str, str, str], list[tuple[float, dict[str, float]]]] = {}
-    for (_, dataset, algo, label), group in group_runs(plain).items():
-        for r in group:
-            shifted = scenario_evaluations(r.path, r.done, episodes)
-            if not shifted:
-                continue
-            nominal = final_evaluation(r.path, r.done, episodes)  # the same episodes as the scenarios'
-            try:
-                scores = {name: float(e["normalized_score"]) for name, e in shifted.items()}
-                base = float(nominal["normalized_score"]) if nominal is not None else r.final_score
-            except (KeyError, TypeError, ValueError):
-                raise ResultsError(
-                    f"{r.path / 'evaluations.json'}: an evaluation in a scenario has no numeric "
-                    "normalized_score; evaluate the run again"
-                ) from None
-            found.setdefault((dataset, algo, variant(r) if variant else label), []).append((base, scores))
+    found = flown_cells(runs, episodes, plain_only=plain_only, variant=variant)
     lines = [heading, ""]
     if not found:
         return [
@@ -108,7 +96,78 @@ def robustness_section(
             row.append(text + (f" ({len(got)})" if got and len(got) < len(cell) else ""))
         shown = f"{algo} ({label})" if label else algo
         lines.append(f"| {dataset} | {shown} | {len(cell)} | " + " | ".join(row) + " |")
-    return [*lines, "", *scenario_cost_lines([m for cell in found.values() for m in cell], names), ""]
+    lines += ["", *scenario_cost_lines([m for cell in found.values() for m in cell], names)]
+    in_row = [m for (d, _, _), cell in found.items() if d in row_datasets for m in cell]
+    in_row = [m for m in in_row if set(names) <= m[1].keys()]
+    ranked = costliest(in_row, names)
+    if row_datasets and ranked:
+        top = sorted(n for n, _ in ranked[:2])
+        data = sorted(shifted_data)
+        said = (
+            f"the suite's shifted-task data and the transfer study fly these two ({' and '.join(top)})"
+            if data == top
+            else f"the suite's shifted-task data fly {' and '.join(data) or 'none'}, not these two"
+        )
+        lines += [
+            "",
+            f"Over the {len(in_row)} models of {' and '.join(row_datasets)} alone, largest first: "
+            + ", ".join(f"{n} {loss:+.1f}" for n, loss in ranked)
+            + f". Of the two costliest here, {said} "
+            f"([scenarios]({docs}scenarios.md#the-data-of-shifted-tasks)).",
+        ]
+    return [*lines, ""]
+
+
+Models = list[tuple[float, dict[str, float]]]
+
+
+def flown_cells(
+    runs: list[Run], episodes: int, *, plain_only: bool = True, variant: Callable[[Run], str] | None = None
+) -> dict[tuple[str, str, str], Models]:
+    """Per (dataset, algorithm, settings label): each model flown in the scenarios, as its
+    nominal normalised score and its score in each scenario, on ``episodes`` episodes."""
+    plain = [r for r in runs if (is_plain(r) or not plain_only) and not trains_online(r.algo)]
+    found: dict[tuple[str, str, str], list[tuple[float, dict[str, float]]]] = {}
+    for (_, dataset, algo, label), group in group_runs(plain).items():
+        for r in group:
+            shifted = scenario_evaluations(r.path, r.done, episodes)
+            if not shifted:
+                continue
+            nominal = final_evaluation(r.path, r.done, episodes)  # the same episodes as the scenarios'
+            try:
+                scores = {name: float(e["normalized_score"]) for name, e in shifted.items()}
+                base = float(nominal["normalized_score"]) if nominal is not None else r.final_score
+            except (KeyError, TypeError, ValueError):
+                raise ResultsError(
+                    f"{r.path / 'evaluations.json'}: an evaluation in a scenario has no numeric "
+                    "normalized_score; evaluate the run again"
+                ) from None
+            found.setdefault((dataset, algo, variant(r) if variant else label), []).append((base, scores))
+    return found
+
+
+def row_costs(
+    runs: list[Run], episodes: int, datasets: tuple[str, ...]
+) -> tuple[int, list[tuple[str, float]]]:
+    """How many models of ``datasets`` (default settings) were flown in every scenario, and each
+    scenario's mean loss over them, largest first: the ranking that picks the shifted-task data."""
+    from droneoffline.envs.scenarios import SCENARIOS  # noqa: PLC0415  (the physics of the shifts)
+
+    cells = flown_cells(runs, episodes)
+    models = [m for (dataset, _, _), cell in cells.items() if dataset in datasets for m in cell]
+    names = [n for n in SCENARIOS if any(n in sc for _, sc in models)]
+    full = [m for m in models if all(n in m[1] for n in names)]
+    return len(full), costliest(full, names)
+
+
+def costliest(models: list[tuple[float, dict[str, float]]], names: list[str]) -> list[tuple[str, float]]:
+    """Each scenario of ``names`` with its mean loss (nominal score minus the scenario's) over the
+    ``models`` flown in every one of them, largest first; empty when fewer than two are."""
+    full = [(base, sc) for base, sc in models if all(n in sc for n in names)]
+    if len(full) < 2 or not names:
+        return []
+    loss = {n: float(np.mean([base - sc[n] for base, sc in full])) for n in names}
+    return sorted(loss.items(), key=lambda kv: -kv[1])
 
 
 def scenario_cost_lines(models: list[tuple[float, dict[str, float]]], names: list[str]) -> list[str]:
@@ -116,19 +175,18 @@ def scenario_cost_lines(models: list[tuple[float, dict[str, float]]], names: lis
     scenario's mean loss (nominal score minus the scenario's), largest first, and how many
     models scored lowest in it."""
     full = [(base, sc) for base, sc in models if all(n in sc for n in names)]
-    if len(full) < 2 or not names:
+    ranked = costliest(full, names)
+    if not ranked:
         return []
-    loss = {n: float(np.mean([base - sc[n] for base, sc in full])) for n in names}
     lowest: dict[str, int] = {}
     for _, sc in full:
         worst = min(names, key=lambda n: sc[n])
         lowest[worst] = lowest.get(worst, 0) + 1
-    ranked = sorted(names, key=lambda n: -loss[n])
     counts = sorted(lowest.items(), key=lambda kv: (-kv[1], names.index(kv[0])))
     return [
         f"Over the {len(full)} models flown in every scenario, each scenario's mean loss (the "
         "nominal score minus the scenario's, normalised points), largest first: "
-        + ", ".join(f"{n} {loss[n]:+.1f}" for n in ranked)
+        + ", ".join(f"{n} {loss:+.1f}" for n, loss in ranked)
         + ". The scenario of each model's lowest score: "
         + ", ".join(f"{n} {k}" for n, k in counts)
         + "."

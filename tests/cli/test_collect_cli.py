@@ -27,8 +27,16 @@ def test_collect_then_list_and_show() -> None:
     assert result.exit_code == 0, result.output
     # a user's collection is the user's: local/, never the suite's zigzag-expert-v0
     assert "local/zigzag/expert-v0" in result.stdout and "steps 1536" in result.stdout
+    long_id = ["--dataset-id", "local/hover_downfall-offset-payload-expert-v0"]
+    long_id += ["--scenario", "offset-payload"]
+    made = runner.invoke(app, ["collect", "--task", "hover_downfall", "--episodes", "1", *long_id])
+    assert made.exit_code == 0, made.output
     listing = runner.invoke(app, ["datasets", "list"])
     assert "local/zigzag-expert-v0" in listing.stdout
+    # every row's alias starts where the header's does, after a space, however long the ids
+    head, *rows = listing.stdout.splitlines()
+    at = head.index("alias")
+    assert rows and all(r[at - 1] == " " and r[at] != " " for r in rows)
     shown = runner.invoke(app, ["datasets", "show", "local/zigzag-expert-v0", "--json"])
     summary = json.loads(shown.stdout)
     assert summary["episodes"] == 4 and summary["steps"] == 1536

@@ -17,6 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from droneoffline.experiments.plots import find_runs, split_finished, use_saved_evaluations
+from droneoffline.experiments.report import HOVER_ROW, shifted_scenarios
+from droneoffline.experiments.robustness import flown_over, flown_runs, row_costs
+
 ROOT = Path(__file__).resolve().parents[2]
 NOTES = ROOT / "docs" / "notes"
 
@@ -581,11 +585,16 @@ def test_getting_data_counts_the_release_and_what_was_added_since() -> None:
     ids = {"-".join(d["id"].split("/")[1:]) for d in released["dataset"]}
     recipes = {p.stem for p in (ROOT / "datasets").glob("*.toml")}
     added = sorted(recipes - ids)
-    assert added and all("offset-payload" in a for a in added)
+    payload = [a for a in added if "-offset-payload-" in a]
+    wear = [a for a in added if "-motor-wear-" in a]
+    assert payload and wear and sorted(payload + wear) == added
+    # the timings were measured before the motor-wear data existed: the suite was the rest
+    measured = len(ids) + len(payload)
     _says(
         "../getting-data.md",
-        f"the {len(ids)} datasets of release 1.0.0 and the {_words(len(added))} offset-payload datasets "
-        "added since",
+        f"Every one of the {measured} built datasets matched",
+        f"the {len(ids)} datasets of release 1.0.0 and the {_words(len(payload))} offset-payload datasets "
+        f"added since; the {_words(len(wear))} motor-wear datasets came after the measurement",
     )
 
 
@@ -1147,3 +1156,21 @@ def test_adv_cql_at_its_default_collapses_on_takeoffs_replay_data_too() -> None:
         ][-1]
         assert final["crash_rate"] == 1.0 and final["normalized_score"] < 0, run
     _says("reference-table.md", "At the default (the ADV-CQL row of the cells above) it collapses too")
+
+
+def test_the_shifted_task_data_fly_the_hover_rows_two_costliest_shifts(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The scenarios page says the suite's shifted-task data fly the two shifts that cost the
+    hover row most; computed again from the committed runs the results page shows (the table's
+    own runs, with the hover row's runs flown in the scenarios in place of the same seeds)."""
+    monkeypatch.chdir(ROOT)
+    runs = split_finished(find_runs(Path("benchmarks/cpu")))[0]
+    use_saved_evaluations(runs, 20)
+    models, ranked = row_costs(
+        flown_over(runs, flown_runs((Path("benchmarks/scenarios"),), 20)), 20, HOVER_ROW
+    )
+    assert models >= 18  # the page's "18 of the row's 30 models" when the second was picked
+    top = sorted(name for name, _ in ranked[:2])
+    assert top == list(shifted_scenarios()) == ["motor-wear", "offset-payload"]
+    _says("../scenarios.md", "`<task>-offset-payload-expert-v0`", "`<task>-motor-wear-expert-v0`")

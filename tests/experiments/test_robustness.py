@@ -18,6 +18,7 @@ from droneoffline.evaluate import (
     scenario_reference,
 )
 from droneoffline.experiments.existing import finished
+from droneoffline.experiments.robustness import flown_runs, robustness_section, row_costs
 from droneoffline.runs import RunConfig
 from droneoffline.train import train
 
@@ -182,7 +183,9 @@ def test_the_page_takes_the_robustness_rows_of_runs_kept_apart(tmp_path: Path) -
     args += ["--eval-every", "4", "--eval-episodes", "1", "--final-episodes", "2", "--num-cpus", "1"]
     main, flown = tmp_path / "main", tmp_path / "flown"
     assert runner.invoke(app, [*args, "--out", str(main)]).exit_code == 0
-    made = runner.invoke(app, [*args, "--out", str(flown), "--scenario", "sensor-delay,payload"])
+    made = runner.invoke(
+        app, [*args[:6], "0-1", *args[7:], "--out", str(flown), "--scenario", "sensor-delay,payload"]
+    )
     assert made.exit_code == 0, made.output
 
     def robustness(*extra: str) -> str:
@@ -195,9 +198,39 @@ def test_the_page_takes_the_robustness_rows_of_runs_kept_apart(tmp_path: Path) -
     assert "No committed run was flown" in robustness()
     table = robustness("--robustness", str(flown))
     assert "| dataset | algo | seeds | nominal | payload | sensor-delay |" in table
-    assert "| hover-noisy-expert-v0 | bc | 1 |" in table  # the id hover-medium-v0 is an alias of
+    assert "| hover-noisy-expert-v0 | bc | 2 |" in table  # the id hover-medium-v0 is an alias of
     missing = runner.invoke(
         app, ["report", str(main), "--out", str(tmp_path / "x.md"), "--robustness", "nowhere"]
     )
     assert missing.exit_code == 2 and "no folder nowhere" in missing.stderr
     assert len(missing.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.md").exists()
+
+
+def test_a_rows_ranking_of_the_shifts_says_whether_the_shifted_data_fly_its_two_costliest(
+    tmp_path: Path,
+) -> None:
+    """The results page ranks the shifts over the hover row alone, and says whether the suite's
+    shifted-task data fly the two costliest there: the sentence follows the models' scores."""
+    make_dataset("hover-medium-v0", episodes=2)
+    args = ["sweep", "--datasets", "hover-medium-v0", "--algos", "bc", "--seeds", "0-1", "--steps", "4"]
+    args += ["--eval-every", "4", "--eval-episodes", "1", "--final-episodes", "2", "--num-cpus", "1"]
+    made = runner.invoke(
+        app, [*args, "--out", str(tmp_path), "--scenario", "sensor-delay,payload,wind-gusts"]
+    )
+    assert made.exit_code == 0, made.output
+    runs = flown_runs((tmp_path,), 2)
+    models, ranked = row_costs(runs, 2, ("hover-noisy-expert-v0",))
+    assert models == 2 and [n for n, _ in ranked] and len(ranked) == 3
+    top = sorted(n for n, _ in ranked[:2])
+    said = " ".join(
+        robustness_section(runs, 2, row_datasets=("hover-noisy-expert-v0",), shifted_data=tuple(top))
+    )
+    assert "Over the 2 models of hover-noisy-expert-v0 alone, largest first: " + ranked[0][0] in said
+    assert f"the transfer study fly these two ({' and '.join(top)})" in said
+    last = ranked[-1][0]
+    other = " ".join(
+        robustness_section(runs, 2, row_datasets=("hover-noisy-expert-v0",), shifted_data=(last,))
+    )
+    assert f"the suite's shifted-task data fly {last}, not these two" in other
+    # a row no model belongs to ranks nothing, and says nothing
+    assert "alone" not in " ".join(robustness_section(runs, 2, row_datasets=("hover-expert-v0",)))
