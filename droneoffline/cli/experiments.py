@@ -305,9 +305,13 @@ def report(
         changed = (
             write_cards(cards_into, runs_dir, gaps, evaluation or 20) if cards_into is not None else None
         )
-        notes = (
-            write_note_cells(notes_into, runs_dir, evaluation, cards_into) if notes_into is not None else []
-        )
+        if notes_into is not None:
+            from droneoffline.experiments.table import load_plan  # noqa: PLC0415  (the same)
+
+            presets = {load_plan(plan).preset: folder for folder, plan in sections}
+            notes = write_note_cells(notes_into, runs_dir, evaluation, cards_into, presets)
+        else:
+            notes = []
         if notes_into is not None:
             from droneoffline.experiments.ablation_page import write_ablation_note  # noqa: PLC0415  (the same)
 

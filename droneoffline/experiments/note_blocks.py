@@ -6,7 +6,8 @@ default-settings cpu runs), a ``<!-- paired: DATASETS ALGOS minus BASELINE -->``
 algorithm's final score minus the baseline's on the same seeds: the mean difference, the
 seeds' range or from 5 seeds a 95% interval, the seeds won; ``cql+aggregation`` names CQL
 aggregating as ADV-CQL does, ``adv-cql@NAME`` the ADV-CQL runs of the ablation folder
-``ablation/NAME``, a baseline ``bc,bc-10`` the better of the two on each seed) or a
+``ablation/NAME``, a baseline ``bc,bc-10`` the better of the two on each seed; ending ``at long``,
+from the long preset's runs) or a
 ``<!-- card figures: DATASETS -->`` block (each dataset's own score beside BC's and 10%-BC's,
 from its card). Tests hold the committed notes to them.
 """
@@ -14,7 +15,7 @@ from its card). Tests hold the committed notes to them.
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -110,7 +111,7 @@ def fill_cells(text: str, runs: list[Run]) -> str:
 
 PAIRED_BEGIN = re.compile(
     r"<!-- paired: (?P<datasets>[a-z0-9_,-]+) (?P<algos>[a-z0-9+,@.-]+) "
-    r"minus (?P<baseline>[a-z0-9+,@.-]+) -->"
+    r"minus (?P<baseline>[a-z0-9+,@.-]+)(?: at (?P<preset>[a-z]+))? -->"
 )
 PAIRED_END = "<!-- end of paired -->"
 _AGGREGATING = "+aggregation"
@@ -127,22 +128,31 @@ def _column(token: str) -> Column:
     return Column(token)
 
 
-def cpu_cells(runs_dir: Path, evaluation: int | None = None) -> dict[tuple[str, Column], dict[int, float]]:
+Cells = dict[tuple[str, Column], dict[int, float]]
+
+
+def cpu_cells(runs_dir: Path, evaluation: int | None = None) -> Cells:
     """Each (dataset, column) of the finished cpu runs of the preset's length: its final score
     by seed (the saved ``evaluation``-episode evaluations, where given). A run kept under
     ``ablation/NAME`` counts in the column of its variant, and in its table column as well where
     its settings are one's (the default's own ablation runs are table cells)."""
-    runs, _ = split_finished(find_runs(runs_dir))
-    cpu = run_preset("cpu")
+    return preset_cells(runs_dir, "cpu", evaluation)
+
+
+def preset_cells(runs_dir: Path, preset: str, evaluation: int | None = None) -> Cells:
+    """:func:`cpu_cells` for the runs of another preset (``long``: those under ``benchmarks/long``),
+    of that preset's length; the runs of any other preset or length in the folder count in none."""
+    runs, _ = split_finished(find_runs(runs_dir)) if runs_dir.is_dir() else ([], [])
+    length = run_preset(preset)
     runs = [
         r
         for r in runs
-        if (r.settings.get("preset"), r.settings.get("steps")) == ("cpu", cpu.steps_for(r.task))
+        if (r.settings.get("preset"), r.settings.get("steps")) == (preset, length.steps_for(r.task))
     ]
     cells: dict[tuple[str, Column], dict[int, float]] = {}
     for r in runs:
         alias = dataset_alias(r.dataset)
-        columns = [c for c in (column_of(r, "cpu"), _variant_of(r, runs_dir)) if c is not None]
+        columns = [c for c in (column_of(r, preset), _variant_of(r, runs_dir)) if c is not None]
         if not columns or alias is None:
             continue
         if evaluation is not None:
@@ -213,15 +223,30 @@ def tally(token: str, baseline: str, wins: dict[str, tuple[int, int, int]], data
     return line + ("" if len(full) == datasets else f" {datasets - len(full)} not complete yet.")
 
 
-def fill_paired(text: str, cells: dict[tuple[str, Column], dict[int, float]]) -> str:
-    """``text`` with every block of paired differences made again from ``cells``."""
+def fill_paired(text: str, cells: Cells, others: Mapping[str, Cells] | None = None) -> str:
+    """``text`` with every block of paired differences made again from ``cells`` (the cpu
+    runs'), or, for a block ending ``at PRESET``, from ``others[PRESET]``."""
+
+    def of(preset: str | None) -> Cells:
+        if preset in (None, "cpu"):
+            return cells
+        if others is None or preset not in others:
+            raise ResultsError(
+                f"a note's paired block reads the {preset} preset's runs: give their folder "
+                f"(report --preset-section RUNS:PLAN with a plan of preset {preset!r})"
+            )
+        return others[preset]
+
     return _fill(
         text,
         "paired",
         PAIRED_BEGIN,
         PAIRED_END,
         lambda m: paired_block(
-            cells, m.group("datasets").split(","), m.group("algos").split(","), m.group("baseline")
+            of(m.group("preset")),
+            m.group("datasets").split(","),
+            m.group("algos").split(","),
+            m.group("baseline"),
         ),
     )
 
@@ -262,19 +287,25 @@ def fill_card_figures(text: str, recipes_dir: Path) -> str:
 
 
 def write_note_cells(
-    notes: Path, runs_dir: Path, evaluation: int | None = None, recipes_dir: Path | None = None
+    notes: Path,
+    runs_dir: Path,
+    evaluation: int | None = None,
+    recipes_dir: Path | None = None,
+    presets: Mapping[str, Path] | None = None,
 ) -> list[Path]:
     """Make every block of committed cells in the notes under ``notes`` again (and, with
-    ``recipes_dir``, every block of card figures); the notes changed."""
+    ``recipes_dir``, every block of card figures); a paired block ``at PRESET`` reads the runs
+    under ``presets[PRESET]``. The notes changed."""
     runs = plain_runs(runs_dir, tuple(registry_names()), evaluation)
-    cells: dict[tuple[str, Column], dict[int, float]] | None = None
+    cells: Cells | None = None
+    others = {name: preset_cells(folder, name, evaluation) for name, folder in (presets or {}).items()}
     changed = []
     for note in sorted(notes.glob("*.md")):
         text = note.read_text(encoding="utf-8")
         made = fill_cells(text, runs)
         if PAIRED_BEGIN.search(made):
             cells = cpu_cells(runs_dir, evaluation) if cells is None else cells
-            made = fill_paired(made, cells)
+            made = fill_paired(made, cells, others)
         if recipes_dir is not None:
             made = fill_card_figures(made, recipes_dir)
         if made != text:

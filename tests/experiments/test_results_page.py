@@ -186,12 +186,19 @@ def test_the_cells_the_notes_quote_are_the_committed_runs(monkeypatch: pytest.Mo
 def test_the_paired_differences_the_notes_quote_are_the_committed_runs(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    from droneoffline.experiments.note_blocks import PAIRED_BEGIN, cpu_cells, fill_paired  # noqa: PLC0415
+    from droneoffline.experiments.note_blocks import (  # noqa: PLC0415
+        PAIRED_BEGIN,
+        cpu_cells,
+        fill_paired,
+        preset_cells,
+    )
 
     monkeypatch.chdir(REPO)
     monkeypatch.setattr(plots, "suite_checksums", the_suites_checksums)
     cells = cpu_cells(Path("benchmarks/cpu"), 20)
-    assert _blocks_hold(PAIRED_BEGIN, lambda text: fill_paired(text, cells)) >= 5
+    # as `make results-page` passes them: the long preset's runs for the blocks `at long`
+    others = {"long": preset_cells(Path("benchmarks/long"), "long", 20)}
+    assert _blocks_hold(PAIRED_BEGIN, lambda text: fill_paired(text, cells, others)) >= 5
 
 
 def test_a_paired_block_pairs_by_seed_with_the_better_baseline_on_each() -> None:
@@ -286,3 +293,27 @@ def test_a_wide_page_opens_with_the_front_matter_and_report_may_write_it_again(t
     theirs.write_text(WIDE_FRONT + "# Notes of mine\n")
     with pytest.raises(ResultsError, match="is not a page `report` made"):
         check_page_target(theirs)
+
+
+def test_a_paired_block_at_a_preset_reads_that_presets_runs_alone(tmp_path: Path) -> None:
+    from droneoffline.experiments.note_blocks import fill_paired, preset_cells  # noqa: PLC0415
+    from droneoffline.experiments.plots import ResultsError  # noqa: PLC0415
+    from droneoffline.experiments.table import Column  # noqa: PLC0415
+
+    d = "hover-medium-replay-v0"
+    cpu = {(d, Column("cql")): {0: 20.0}, (d, Column("bc")): {0: 10.0}}
+    long = {(d, Column("cql")): {0: 35.0}, (d, Column("bc")): {0: 12.0}}
+
+    def block(suffix: str, others: dict | None) -> str:
+        text = f"<!-- paired: {d} cql minus bc{suffix} -->\nold\n<!-- end of paired -->"
+        return fill_paired(text, cpu, others)
+
+    assert f"| {d} | cql | 1 | +10.0 |" in block("", {"long": long})
+    assert f"| {d} | cql | 1 | +23.0 |" in block(" at long", {"long": long})
+    with pytest.raises(ResultsError, match="the long preset's runs"):
+        block(" at long", None)
+    # a folder of cpu runs holds no cell of the long preset, and the cpu cells it does
+    src = REPO / "benchmarks/cpu" / d / "bc/seed-0"
+    shutil.copytree(src, tmp_path / d / "bc/seed-0")
+    assert preset_cells(tmp_path, "long", 20) == {}
+    assert set(preset_cells(tmp_path, "cpu", 20)) == {(d, Column("bc"))}
