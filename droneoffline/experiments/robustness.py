@@ -114,8 +114,41 @@ def robustness_section(
             + ", ".join(f"{n} {loss:+.1f}" for n, loss in ranked)
             + f". Of the two costliest here, {said} "
             f"([scenarios]({docs}scenarios.md#the-data-of-shifted-tasks)).",
+            "",
+            *loss_by_algorithm(found, names, row_datasets),
         ]
     return [*lines, ""]
+
+
+def loss_by_algorithm(
+    found: dict[tuple[str, str, str], Models], names: list[str], datasets: tuple[str, ...]
+) -> list[str]:
+    """Which shifts cost which learner: per algorithm (default settings), over its models of
+    ``datasets`` flown in every scenario, each scenario's mean loss (nominal minus the
+    scenario's score), its largest in bold."""
+    by_algo: dict[str, Models] = {}
+    for (dataset, algo, label), cell in found.items():
+        if dataset in datasets and not label:
+            by_algo.setdefault(algo, []).extend(m for m in cell if set(names) <= m[1].keys())
+    rows = []
+    for algo, models in sorted(by_algo.items()):
+        if not models:
+            continue
+        loss = {n: float(np.mean([base - sc[n] for base, sc in models])) for n in names}
+        worst = max(names, key=lambda n: loss[n])
+        shown = [f"**{loss[n]:+.1f}**" if n == worst else f"{loss[n]:+.1f}" for n in names]
+        nominal = float(np.mean([base for base, _ in models]))
+        rows.append(f"| {algo} | {len(models)} | {nominal:.1f} | " + " | ".join(shown) + " |")
+    if not rows:
+        return []
+    return [
+        f"Each algorithm's mean loss in each scenario over its models of {' and '.join(datasets)} "
+        "(nominal score minus the scenario's, normalised points; its largest in bold):",
+        "",
+        "| algo | models | nominal | " + " | ".join(names) + " |",
+        "|---|---:|---:|" + "---:|" * len(names),
+        *rows,
+    ]
 
 
 Models = list[tuple[float, dict[str, float]]]

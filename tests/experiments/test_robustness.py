@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+import pytest
 from conftest import collect_shifted, make_dataset
 from typer.testing import CliRunner
 
@@ -18,7 +20,7 @@ from droneoffline.evaluate import (
     scenario_reference,
 )
 from droneoffline.experiments.existing import finished
-from droneoffline.experiments.robustness import flown_runs, robustness_section, row_costs
+from droneoffline.experiments.robustness import flown_cells, flown_runs, robustness_section, row_costs
 from droneoffline.runs import RunConfig
 from droneoffline.train import train
 
@@ -218,19 +220,28 @@ def test_a_rows_ranking_of_the_shifts_says_whether_the_shifted_data_fly_its_two_
         app, [*args, "--out", str(tmp_path), "--scenario", "sensor-delay,payload,wind-gusts"]
     )
     assert made.exit_code == 0, made.output
-    runs = flown_runs((tmp_path,), 2)
-    models, ranked = row_costs(runs, 2, ("hover-noisy-expert-v0",))
-    assert models == 2 and [n for n, _ in ranked] and len(ranked) == 3
+    runs, row = flown_runs((tmp_path,), 2), ("hover-noisy-expert-v0",)
+    models, ranked = row_costs(runs, 2, row)
+    assert models == 2 and len(ranked) == 3
     top = sorted(n for n, _ in ranked[:2])
-    said = " ".join(
-        robustness_section(runs, 2, row_datasets=("hover-noisy-expert-v0",), shifted_data=tuple(top))
-    )
+    said = " ".join(robustness_section(runs, 2, row_datasets=row, shifted_data=tuple(top)))
     assert "Over the 2 models of hover-noisy-expert-v0 alone, largest first: " + ranked[0][0] in said
     assert f"the transfer study fly these two ({' and '.join(top)})" in said
     last = ranked[-1][0]
-    other = " ".join(
-        robustness_section(runs, 2, row_datasets=("hover-noisy-expert-v0",), shifted_data=(last,))
-    )
+    other = " ".join(robustness_section(runs, 2, row_datasets=row, shifted_data=(last,)))
     assert f"the suite's shifted-task data fly {last}, not these two" in other
+    # and each algorithm's mean loss per scenario over the row, its largest in bold
+    lines = robustness_section(runs, 2, row_datasets=row)
+    assert "| algo | models | nominal | wind-gusts | payload | sensor-delay |" in lines
+    bc = next(line for line in lines if line.startswith("| bc | 2 |")).strip("| ").split(" | ")
+    (models_,) = flown_cells(runs, 2).values()
+    want = [
+        np.mean([base - sc[n] for base, sc in models_]) for n in ("wind-gusts", "payload", "sensor-delay")
+    ]
+    shown = [float(c.replace("*", "")) for c in bc[3:]]
+    assert np.allclose(shown, want, atol=0.051) and float(bc[2]) == pytest.approx(
+        np.mean([b for b, _ in models_]), abs=0.051
+    )
+    assert [("**" in c) for c in bc[3:]] == [w == max(want) for w in want]
     # a row no model belongs to ranks nothing, and says nothing
     assert "alone" not in " ".join(robustness_section(runs, 2, row_datasets=("hover-expert-v0",)))
