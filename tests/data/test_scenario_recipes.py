@@ -42,6 +42,13 @@ def test_a_scenario_recipe_flies_in_it_and_its_dataset_makes_the_env_again(tmp_p
     low, high = scenario_reference("hover", "offset-payload")
     assert (data.storage.metadata["ref_min_score"], data.storage.metadata["ref_max_score"]) == (low, high)
     assert "offset-payload" in what_it_tests(load_recipe(folder / "hover-offset-payload-expert-v0.toml"))
+    # the action gap branches from its states where they were flown: in the scenario (in the
+    # nominal env its episodes would not replay)
+    gap = runner.invoke(
+        app, ["datasets", "gap", "hover-offset-payload-expert-v0", "--states", "2", "--draws", "1"]
+    )
+    assert gap.exit_code == 0, gap.output
+    assert "teacher - data" in gap.stdout
 
 
 @pytest.mark.parametrize(

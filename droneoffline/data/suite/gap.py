@@ -105,7 +105,12 @@ def action_gap(
     on_state: Callable[[], None] | None = None,
 ) -> GapReport:
     """Measure the action gap on ``states`` dataset states, ``draws`` noise draws each."""
-    from droneoffline.data.storage import metadata, recorded_noise, recorded_teacher  # noqa: PLC0415  (a cycle: the suite's cards use the gap)
+    from droneoffline.data.storage import (  # noqa: PLC0415  (a cycle: the suite's cards use the gap)
+        metadata,
+        recorded_noise,
+        recorded_teacher,
+        scenario_spec,
+    )
     from droneoffline.data.suite import episodes_of  # noqa: PLC0415  (a cycle: the suite's cards use the gap)
 
     if not envs.replays_alone(did.task):
@@ -130,7 +135,9 @@ def action_gap(
     else:  # none recorded: the teacher's mean (see the module's note)
         noise, candidate = recorded or 0.0, teacher
     rng = np.random.default_rng(seed)
-    env = envs.make(did.task, disable_env_checker=True)
+    # the branches fly where the episodes were flown: in the dataset's scenario, if it has one
+    shift = scenario_spec(meta)
+    env = envs.make(did.task, disable_env_checker=True, **({"scenario": shift} if shift is not None else {}))
     values: dict[str, list[np.ndarray]] = {name: [] for name in CANDIDATES}
     try:
         for _ in range(states):
