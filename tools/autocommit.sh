@@ -10,14 +10,14 @@ paths=(benchmarks/scenarios benchmarks/budget benchmarks/long benchmarks/cpu ben
 while :; do
   sleep 120
   [[ -e runs/autocommit.pause ]] && continue
-  mapfile -t extra < <(ls -d benchmarks/transfer-* 2>/dev/null)
-  todo=$(git status --porcelain -- "${paths[@]}" "${extra[@]}" | wc -l)
+  mapfile -t extra < <(ls -d "${paths[@]}" benchmarks/transfer-* 2>/dev/null)  # those that exist
+  todo=$(git status --porcelain -- "${extra[@]}" | wc -l)
   [[ "$todo" -eq 0 ]] && continue
   sleep 20  # let a keep that is still copying finish
   [[ -e runs/autocommit.pause ]] && continue
-  runs=$(git status --porcelain -uall -- "${paths[@]}" "${extra[@]}" \
+  runs=$(git status --porcelain -uall -- "${extra[@]}" \
     | sed -E 's/^.. //; s#/[^/]*$##' | grep -oE '^.*/seed-[0-9]+' | sort -u | tr '\n' ' ')
-  git add -- "${paths[@]}" "${extra[@]}"
+  git add -- "${extra[@]}"
   git commit -q -m "runs: ${runs:-results}" || continue
   if make -s results-page > runs/results-page.log 2>&1; then
     git add docs README.md datasets

@@ -1174,3 +1174,76 @@ def test_the_shifted_task_data_fly_the_hover_rows_two_costliest_shifts(
     top = sorted(name for name, _ in ranked[:2])
     assert top == list(shifted_scenarios()) == ["motor-wear", "offset-payload"]
     _says("../scenarios.md", "`<task>-offset-payload-expert-v0`", "`<task>-motor-wear-expert-v0`")
+
+
+def test_the_reference_table_notes_shift_findings_are_the_hover_rows_committed_runs(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """'Under a shift of the dynamics': which shifts cost which learner over the hover row's 36
+    models, and what the gate task's ADV-CQL models lose, computed again from the committed runs
+    the results page's robustness section shows."""
+    from droneoffline.envs.scenarios import SCENARIOS  # noqa: PLC0415  (the named shifts)
+    from droneoffline.experiments.robustness import flown_cells  # noqa: PLC0415
+
+    monkeypatch.chdir(ROOT)
+    runs = split_finished(find_runs(Path("benchmarks/cpu")))[0]
+    use_saved_evaluations(runs, 20)
+    found = flown_cells(flown_over(runs, flown_runs((Path("benchmarks/scenarios"),), 20)), 20)
+    names = list(SCENARIOS)
+    by_algo: dict[str, list[tuple[float, dict[str, float]]]] = {}
+    for (dataset, algo, label), cell in found.items():
+        if dataset in HOVER_ROW and not label:
+            by_algo.setdefault(algo, []).extend(m for m in cell if set(names) <= m[1].keys())
+    assert {a: len(m) for a, m in by_algo.items()} == {
+        a: 6 for a in ("adv-cql", "bc", "bc-10", "cql", "iql", "td3+bc")
+    }
+    loss = {a: {n: float(np.mean([b - s[n] for b, s in m])) for n in names} for a, m in by_algo.items()}
+    imitators = ("bc", "bc-10", "iql", "td3+bc")
+    worst = max(max(loss[a].values()) for a in imitators)
+    assert worst <= 2.55, worst  # "no shift costs BC, 10%-BC, IQL or TD3+BC more than 2.5"
+    assert max(loss["iql"], key=loss["iql"].__getitem__) == "motor-wear"
+    for algo in ("cql", "adv-cql"):
+        top = sorted(names, key=lambda n: -loss[algo][n])[:2]
+        assert top == ["offset-payload", "motor-wear"], (algo, top)
+    quiet = ("wind-constant", "wind-gusts", "motor-lag", "sensor-delay", "sensor-noise")
+    assert all(loss[a][n] < 1.0 for a in loss for n in quiet)
+    cql_offset = [b - s["offset-payload"] for b, s in by_algo["cql"]]
+    assert min(cql_offset) > 0  # "on every one of its six models"
+    on_expert = {
+        (d, a): sorted(b - s["offset-payload"] for b, s in cell)
+        for (d, a, label), cell in found.items()
+        if d == "hover-expert-v0" and not label and a in ("cql", "bc", "iql")
+    }
+    imitated = on_expert[("hover-expert-v0", "bc")] + on_expert[("hover-expert-v0", "iql")]
+    assert max(imitated) < min(on_expert[("hover-expert-v0", "cql")])
+    gate = [
+        m
+        for (d, a, label), cell in found.items()
+        if (d, a, label) == ("flythrugate-medium-replay-v0", "adv-cql", "")
+        for m in cell
+        if set(names) <= m[1].keys()
+    ]
+    assert len(gate) == 2
+    span = {
+        key: (min(b - s[n] for b, s in gate for n in group), max(b - s[n] for b, s in gate for n in group))
+        for key, group in {
+            "mass": ("payload", "offset-payload"),
+            "motor": ("motor-wear",),
+            "wind": ("wind-constant", "wind-gusts"),
+        }.items()
+    }
+    _says(
+        "reference-table.md",
+        f"IQL's worst is the worn motor, {loss['iql']['motor-wear']:.1f}",
+        f"CQL loses {loss['cql']['offset-payload']:.1f} points on average under the offset payload and "
+        f"{loss['cql']['motor-wear']:.1f} under the worn motor, ADV-CQL "
+        f"{loss['adv-cql']['offset-payload']:.1f} and {loss['adv-cql']['motor-wear']:.1f}",
+        f"every one of its six models ({min(cql_offset):.1f} to {max(cql_offset):.1f} points)",
+        f"its three lose {on_expert[('hover-expert-v0', 'cql')][0]:.1f}-"
+        f"{on_expert[('hover-expert-v0', 'cql')][-1]:.1f} where BC's and IQL's lose "
+        f"{min(imitated):.1f}-{max(imitated):.1f}",
+        f"10%-BC's by {-loss['bc-10']['wind-constant']:.1f}, CQL's by {-loss['cql']['wind-constant']:.1f}",
+        f"lose {span['mass'][0]:.1f}-{span['mass'][1]:.1f} points under the payload and the offset payload, "
+        f"{span['motor'][0]:.1f}-{span['motor'][1]:.1f} under the worn motor and "
+        f"{span['wind'][0]:.1f}-{span['wind'][1]:.1f} in wind",
+    )
