@@ -25,7 +25,7 @@ from droneoffline.experiments.plots import (
     split_finished,
     use_saved_evaluations,
 )
-from droneoffline.experiments.robustness import flown_over, flown_runs, robustness_section
+from droneoffline.experiments.robustness import flown_cells, flown_over, flown_runs, robustness_section
 from droneoffline.experiments.score_tables import compact_section, paired_section
 from droneoffline.experiments.stats import MIN_SEEDS
 from droneoffline.experiments.table import TablePlan, coverage_section, load_plan
@@ -364,6 +364,9 @@ def _preset_part(
     )
     if runs:
         lines += [*cell_lines(results_table(runs), source, heading=f"### Every {plan.preset} cell"), ""]
+    episodes = evaluation or FINAL_EPISODES
+    if flown_cells(runs, episodes):  # its runs flown in the scenarios, as each finishes
+        lines += robustness_section(runs, episodes, heading=f"### Robustness at the {plan.preset} preset")
     return lines
 
 

@@ -245,3 +245,41 @@ def test_a_rows_ranking_of_the_shifts_says_whether_the_shifted_data_fly_its_two_
     assert [("**" in c) for c in bc[3:]] == [w == max(want) for w in want]
     # a row no model belongs to ranks nothing, and says nothing
     assert "alone" not in " ".join(robustness_section(runs, 2, row_datasets=("hover-expert-v0",)))
+
+
+def test_a_presets_section_carries_the_robustness_of_its_runs_flown_in_the_scenarios(
+    hover_expert: str, tmp_path: Path
+) -> None:
+    """The long preset's runs record the scenarios as each finishes: its section of the page
+    shows their robustness table, and a preset none of whose runs was flown shows none."""
+    main, long_runs = tmp_path / "main", tmp_path / "long"
+    short = dict(steps=4, eval_every=4, eval_episodes=1)
+    for folder, preset in ((main, "cpu"), (long_runs, "long")):
+        run = folder / hover_expert / "bc" / "seed-0"
+        train(RunConfig.resolve("bc", hover_expert, preset=preset, **short), run)  # type: ignore[arg-type]
+        assert runner.invoke(app, ["evaluate", str(run), "--episodes", "2"]).exit_code == 0
+    plan = tmp_path / "long.toml"
+    plan.write_text(
+        'seeds = [0]\nsteps = 4\npreset = "long"\nscenario = "wind-gusts"\n'
+        f'[[group]]\ndatasets = ["{hover_expert}"]\nalgos = ["bc"]\n'
+    )
+
+    def long_part() -> str:
+        page = tmp_path / "page" / "results.md"
+        report = ["report", str(main), "--out", str(page), "--evaluation", "2"]
+        shown = runner.invoke(app, [*report, "--preset-section", f"{long_runs}:{plan}"])
+        assert shown.exit_code == 0, shown.output
+        text = page.read_text()
+        part = text[text.index("## The long preset") :]
+        return part[: part.index("\n## ")]
+
+    assert "Robustness at the long preset" not in long_part()
+    flown = long_runs / hover_expert / "bc" / "seed-0"
+    shown = runner.invoke(app, ["evaluate", str(flown), "--episodes", "2", "--scenario", "wind-gusts"])
+    assert shown.exit_code == 0, shown.output
+    part = long_part()
+    table = part[part.index("### Robustness at the long preset") :]
+    assert "| dataset | algo | seeds | nominal | wind-gusts |" in table
+    score = scenario_evaluations(flown, 4, 2)["wind-gusts"]["normalized_score"]
+    nominal = final_evaluation(flown, 4, 2)["normalized_score"]
+    assert f"| {hover_expert} | bc | 1 | {nominal:.1f} | {score:.1f} |" in table
