@@ -226,6 +226,15 @@ def _refuse_another_schedule(
         )
 
 
+#: ``droneoffline transfer``'s defaults, by option name (the page's commands name the others).
+DEFAULTS: dict[str, str | int] = {
+    "source": "hover-expert-v0",
+    "pretrain-steps": 10_000,
+    "steps": 5_000,
+    "eval-every": 500,
+    "eval-episodes": 3,
+}
+
 #: Which runs ``transfer --arms`` makes: all, the pre-training and fine-tuning, or the
 #: from-scratch baseline alone.
 ARMS = ("all", "transfer", "scratch")

@@ -204,15 +204,47 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
         )
     lines.append("")
     lines += _paired_lines(by_algo, scratch)
+    longer = _steps(list(scratch.values())) - _steps(finetuned)
+    scratch_steps = f"--scratch-steps {min(longer)} " if len(longer) == 1 else ""
+    study = _study_options(folder, finetuned)
     if missing_scratch:
-        longer = _steps(list(scratch.values())) - _steps(finetuned)
-        arms = "--arms scratch " + (f"--scratch-steps {min(longer)} " if len(longer) == 1 else "")
-        lines += _to_run("From scratch still to run", missing_scratch, folder, arms, target=target)
+        lines += _to_run(
+            "From scratch still to run",
+            missing_scratch,
+            folder,
+            "--arms scratch ",
+            options=study + scratch_steps,
+            target=target,
+        )
     if missing:
         lines += _to_run(
-            "Still to run", missing, folder, note=" (finished runs in the folder are reused)", target=target
+            "Still to run",
+            missing,
+            folder,
+            options=study + scratch_steps,
+            note=" (finished runs in the folder are reused)",
+            target=target,
         )
     return lines
+
+
+def _study_options(folder: Path, finetuned: list[Path]) -> str:
+    """The options that make the study's committed runs again where they differ from
+    ``droneoffline transfer``'s defaults (its source data, updates and evaluations): a command
+    without them would be refused on the runs the folder holds."""
+    from droneoffline.experiments.transfer import DEFAULTS  # noqa: PLC0415  (loaded with the section)
+
+    first = read_json(finetuned[0] / "config.json", "the run's config")
+    pre = folder / "pretrain" / first["algo"] / f"seed-{first['seed']}" / "config.json"
+    source = read_json(pre, "the pre-trained run's config") if pre.is_file() else {}
+    have = {
+        "source": source.get("dataset", DEFAULTS["source"]),
+        "pretrain-steps": source.get("steps", DEFAULTS["pretrain-steps"]),
+        "steps": first["steps"],
+        "eval-every": first["eval_every"],
+        "eval-episodes": first["eval_episodes"],
+    }
+    return "".join(f"--{name} {value} " for name, value in have.items() if value != DEFAULTS[name])
 
 
 def _paired_lines(by_algo: dict[str, list[Path]], scratch: dict[tuple[str, int], Path]) -> list[str]:
@@ -266,6 +298,7 @@ def _to_run(
     folder: Path,
     arms: str = "",
     *,
+    options: str = "",
     note: str = "",
     target: str = DEFAULT_TARGET,
 ) -> list[str]:
@@ -279,7 +312,7 @@ def _to_run(
         f"{title}: {todo}{note}:",
         "",
         "```",
-        f"droneoffline transfer {arms}{aim}--algos {','.join(missing)} --seeds {needed} --out {out}",
+        f"droneoffline transfer {arms}{aim}{options}--algos {','.join(missing)} --seeds {needed} --out {out}",
         f"droneoffline keep {out} --into {folder}",
         "```",
         "",

@@ -129,7 +129,11 @@ def test_transfer_fine_tunes_from_the_pretrained_model_and_plots_the_policy_loss
     assert versus.split(" | ")[2] == f"{(values - cql).mean():+.1f}"
     assert "from scratch for as many updates as the fine-tuning" in text
     # the commands train into runs/<the kept folder's name>, and keep into it
-    assert "droneoffline transfer --algos cql,adv-cql --seeds 2 --out runs/kept" in text
+    # with the options that make its runs again (a command without them would be refused)
+    assert (
+        "droneoffline transfer --pretrain-steps 6 --steps 6 --eval-every 3 --algos cql,adv-cql --seeds 2 "
+        "--out runs/kept" in text
+    )
     assert (page.parent / "figures" / "transfer_policy_loss.png").stat().st_size > 5000
     missing = runner.invoke(
         app, ["report", str(runs), "--out", str(page), "--transfer", str(tmp_path / "no")]
@@ -151,7 +155,10 @@ def test_the_from_scratch_arm_runs_alone_and_a_folder_without_it_says_what_to_ru
     assert not (out / "scratch").exists() and (out / "finetune" / "cql" / "seed-0" / "model.d3").is_file()
     runs, page, text = _page_with(tmp_path, out)
     assert "From scratch still to run: cql seeds 0:" in text
-    assert "droneoffline transfer --arms scratch --algos cql --seeds 0 --out runs/transfer" in text
+    assert (
+        "droneoffline transfer --arms scratch --pretrain-steps 4 --steps 4 --eval-every 2 --algos cql "
+        "--seeds 0 --out runs/transfer" in text
+    )
     alone = runner.invoke(app, ["transfer", *common, "--arms", "scratch"])
     assert alone.exit_code == 0, alone.output
     assert "scratch/cql/seed-0 on hover_downfall-expert-v0: starts" in alone.output
@@ -196,7 +203,10 @@ def test_transfer_to_data_of_a_scenario_flies_the_pretrained_model_there_zero_sh
     assert f"## Transfer to {target}" in text and "| pre-trained, zero-shot |" in text
     figure = f"transfer_policy_loss_{target.replace('/', '-')}"
     assert f"![{figure}](figures/{figure}.png)" in text
-    command = f"droneoffline transfer --target {target} --algos cql,adv-cql --seeds 0,1,2"
+    command = (
+        f"droneoffline transfer --target {target} --pretrain-steps 4 --steps 4 --eval-every 2 "
+        "--algos cql,adv-cql --seeds 0,1,2"
+    )
     assert f"{command} --out runs/transfer-offset-payload" in text
 
     # the figure starts the fine-tuning's score at the zero-shot score: drawn from the saved
@@ -259,8 +269,19 @@ def test_a_longer_scratch_arm_and_its_schedule_are_kept_and_another_schedule_is_
     assert runner.invoke(app, [*args, "--scratch-steps", "6"]).exit_code == 0  # the same study goes on
     seed_1 = [*args[:4], "1", *args[5:], "--arms", "transfer"]
     assert runner.invoke(app, seed_1).exit_code == 0  # a seed whose scratch arm is still to run
-    _, _, text = _page_with(tmp_path, out)
+    runs, page, text = _page_with(tmp_path, out)
     assert "from scratch for 6 updates, as many as the pre-trained arm's pre-training and fine-tuning" in text
     # the seed still to run from scratch gets the same longer arm
     assert "From scratch still to run: cql seeds 1:" in text
-    assert "droneoffline transfer --arms scratch --scratch-steps 6 --algos cql --seeds 1" in text
+    command = next(line for line in text.splitlines() if line.startswith("droneoffline transfer --arms"))
+    assert command == (
+        "droneoffline transfer --arms scratch --pretrain-steps 4 --steps 2 --eval-every 2 --eval-episodes 2 "
+        "--scratch-steps 6 --algos cql --seeds 1 --out runs/transfer"
+    )
+    # run as the page gives it (into the study's folder), it is not refused and fills the seed
+    given = [*command.split()[1:-1], str(out), "--final-episodes", "1"]
+    ran = runner.invoke(app, given)
+    assert ran.exit_code == 0, ran.output
+    assert "scratch/cql/seed-1 on hover_downfall-expert-v0: starts" in ran.output
+    again = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(out)])
+    assert again.exit_code == 0 and "From scratch still to run" not in page.read_text()
