@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import d3rlpy
@@ -285,3 +286,27 @@ def test_a_longer_scratch_arm_and_its_schedule_are_kept_and_another_schedule_is_
     assert "scratch/cql/seed-1 on hover_downfall-expert-v0: starts" in ran.output
     again = runner.invoke(app, ["report", str(runs), "--out", str(page), "--transfer", str(out)])
     assert again.exit_code == 0 and "From scratch still to run" not in page.read_text()
+
+
+def test_a_second_target_reuses_the_pre_training_copied_into_its_folder(tmp_path: Path) -> None:
+    """The scenarios page's recipe for a second shift: the first study's pre-trained runs,
+    copied into the second study's folder, are reused as they are (no update trained again)
+    and flown zero-shot in the second target's scenario."""
+    make_dataset("hover-expert-v0", episodes=2)
+    make_dataset("hover_downfall-expert-v0", episodes=2)
+    shifted = collect_shifted("hover-offset-payload-expert-v0", episodes=2)
+    first, second = tmp_path / "first", tmp_path / "second"
+    common = ["--algos", "cql", "--seeds", "0", "--pretrain-steps", "4", "--steps", "2"]
+    common += ["--eval-every", "2", "--final-episodes", "1", "--arms", "transfer"]
+    assert runner.invoke(app, ["transfer", *common, "--out", str(first)]).exit_code == 0
+    pre = first / "pretrain" / "cql" / "seed-0"
+    before = (pre / "metrics.csv").read_text()
+    second.mkdir()
+    shutil.copytree(first / "pretrain", second / "pretrain")
+    again = runner.invoke(app, ["transfer", *common, "--target", shifted, "--out", str(second)])
+    assert again.exit_code == 0, again.output
+    assert "pretrain/cql/seed-0: finished earlier" in again.output
+    assert "pretrain/cql/seed-0: zero-shot in offset-payload, normalised score" in again.output
+    assert (second / "pretrain" / "cql" / "seed-0" / "metrics.csv").read_text() == before
+    fine = json.loads((second / "finetune" / "cql" / "seed-0" / "config.json").read_text())
+    assert Path(fine["init_from"]).resolve() == (second / "pretrain" / "cql" / "seed-0").resolve()
