@@ -10,11 +10,14 @@ import typer
 
 from droneoffline.cli import _common as opt
 from droneoffline.cli._common import quiet_d3rlpy, user_errors
-from droneoffline.cli.envs import ScenarioOption
 from droneoffline.errors import MAX_SEED, DroneOfflineError, refuse_new_file, refuse_non_folder
 
 if TYPE_CHECKING:
     from droneoffline.experiments.plots import Run
+
+
+#: ``render --scenario``'s name for the nominal env (a run of shifted data flies its own by default)
+NOMINAL = "nominal"
 
 
 def render(
@@ -25,7 +28,15 @@ def render(
     plot: Annotated[Path | None, typer.Option(help="3-D trajectory PNG to write.")] = None,
     seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="Episode seed.")] = 0,
     device: opt.Device = None,
-    scenario: ScenarioOption = None,
+    scenario: Annotated[
+        str | None,
+        typer.Option(
+            help="Fly in a dynamics-shift scenario: a name (`droneoffline envs scenarios` lists them), "
+            "names joined by '+', a JSON object of kinds to parameters, or nominal (default: a run's "
+            "own, the scenario its data were flown in, as its evaluations; a teacher: nominal).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """A GIF of one episode from the PyBullet camera, and/or a 3-D trajectory plot with the targets."""
     from droneoffline import envs  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
@@ -43,13 +54,16 @@ def render(
             refuse_new_file(out, "--out", (".gif",))
         if plot is not None:
             refuse_new_file(plot, "--plot", (".png", ".pdf", ".svg"))
-        shift = scenario_from_text(scenario) if scenario is not None else None
+        nominal = scenario is not None and scenario.strip() == NOMINAL
+        shift = scenario_from_text(scenario) if scenario is not None and not nominal else None
         if run is not None:
             from droneoffline.runs import load_run  # noqa: PLC0415  (loaded when the command runs: --help stays fast)
             from droneoffline.train import check_device, default_device  # noqa: PLC0415  (the same)
 
             cfg, algo = load_run(run, check_device(device or default_device()))
             name = envs.task_name(task or cfg.task)
+            if scenario is None and cfg.scenario is not None:  # where its evaluations fly
+                scenario, shift = cfg.scenario, cfg.scenario
 
             def policy(obs):  # type: ignore[no-untyped-def]
                 return algo.predict(obs[None])[0]
@@ -64,7 +78,7 @@ def render(
 
         flight = fly(name, policy, seed=seed, frames=out is not None, scenario=shift)
         outcome = "success" if flight["success"] else ("crash" if flight["crashed"] else "no success")
-        where = f" in {scenario}" if scenario is not None else ""
+        where = f" in {scenario}" if shift is not None else ""
         typer.echo(f"{name}{where}: return {flight['return']:.1f}, {outcome}")
         if out is not None:
             typer.echo(f"wrote {write_gif(flight['frames'], out)}")  # type: ignore[arg-type]

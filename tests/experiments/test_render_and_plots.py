@@ -65,6 +65,51 @@ def test_render_refuses_an_output_it_cannot_write_before_it_flies(tmp_path: Path
     assert mine.read_text() == "my own figure" and sorted(p.name for p in tmp_path.iterdir()) == ["mine.png"]
 
 
+def test_a_run_of_shifted_data_flies_its_own_scenario_unless_told_nominal(tmp_path: Path) -> None:
+    """``render RUN`` flies where the run's evaluations fly: in the scenario its data were
+    flown in; ``--scenario nominal`` flies the nominal env, and the two flights differ."""
+    from conftest import collect_shifted  # noqa: PLC0415  (a dataset flown in a scenario)
+
+    shifted = collect_shifted("hover-offset-payload-expert-v0", episodes=2)
+    run = tmp_path / "run"
+    train(RunConfig.resolve("bc", shifted, steps=20, eval_every=20, eval_episodes=1), run)
+    own = runner.invoke(app, ["render", str(run), "--plot", str(tmp_path / "own.png"), "--device", "cpu"])
+    assert own.exit_code == 0, own.output
+    assert own.stdout.startswith("hover in offset-payload: return")
+    plain = runner.invoke(
+        app,
+        [
+            "render",
+            str(run),
+            "--plot",
+            str(tmp_path / "plain.png"),
+            "--scenario",
+            "nominal",
+            "--device",
+            "cpu",
+        ],
+    )
+    assert plain.exit_code == 0, plain.output
+    assert plain.stdout.startswith("hover: return")
+    returns = [float(r.stdout.split("return ")[1].split(",")[0]) for r in (own, plain)]
+    assert returns[0] != returns[1]
+    teacher = runner.invoke(
+        app,
+        [
+            "render",
+            "--teacher",
+            "pid",
+            "--task",
+            "hover",
+            "--scenario",
+            "nominal",
+            "--plot",
+            str(tmp_path / "t.png"),
+        ],
+    )
+    assert teacher.exit_code == 0 and teacher.stdout.startswith("hover: return"), teacher.output
+
+
 def test_iqm_and_its_bootstrap_interval() -> None:
     values = np.array([0.0, 10.0, 20.0, 30.0, 1000.0, -1000.0, 15.0, 25.0])
     assert iqm(values) == pytest.approx(np.mean([10.0, 15.0, 20.0, 25.0]))
