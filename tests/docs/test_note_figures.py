@@ -1224,6 +1224,7 @@ def test_the_reference_table_notes_shift_findings_are_the_hover_rows_committed_r
         if set(names) <= m[1].keys()
     ]
     assert len(gate) == 2
+    nominal = sorted(b for b, _ in gate)
     span = {
         key: (min(b - s[n] for b, s in gate for n in group), max(b - s[n] for b, s in gate for n in group))
         for key, group in {
@@ -1235,6 +1236,7 @@ def test_the_reference_table_notes_shift_findings_are_the_hover_rows_committed_r
     _says(
         "reference-table.md",
         f"IQL's worst is the worn motor, {loss['iql']['motor-wear']:.1f}",
+        f"which score {nominal[0]:.0f} and {nominal[1]:.0f} there",
         f"CQL loses {loss['cql']['offset-payload']:.1f} points on average under the offset payload and "
         f"{loss['cql']['motor-wear']:.1f} under the worn motor, ADV-CQL "
         f"{loss['adv-cql']['offset-payload']:.1f} and {loss['adv-cql']['motor-wear']:.1f}",
@@ -1247,3 +1249,15 @@ def test_the_reference_table_notes_shift_findings_are_the_hover_rows_committed_r
         f"{span['motor'][0]:.1f}-{span['motor'][1]:.1f} under the worn motor and "
         f"{span['wind'][0]:.1f}-{span['wind'][1]:.1f} in wind",
     )
+
+
+def test_the_budget_notes_wall_time_in_all_is_the_committed_runs_clocks() -> None:
+    """'the 16 non-CQL runs took 6.7 core-hours in all': the sum of each kept run's last
+    ``seconds`` (its updates and periodic evaluations, one core)."""
+    runs = sorted((ROOT / "benchmarks" / "budget").glob("*/*/seed-*/metrics.csv"))
+    outside = [p for p in runs if p.parts[-3] not in ("cql", "adv-cql")]
+    with_clock = []
+    for path in outside:
+        with path.open(newline="") as f:
+            with_clock.append(float(list(csv.DictReader(f))[-1]["seconds"]))
+    _says("budget.md", f"the {len(outside)} non-CQL runs took {sum(with_clock) / 3600:.1f} core-hours in all")
