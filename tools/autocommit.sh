@@ -19,6 +19,11 @@ while :; do
     | sed -E 's/^.. //; s#/[^/]*$##' | grep -oE '^.*/seed-[0-9]+' | sort -u | tr '\n' ' ')
   git add -- "${extra[@]}"
   git commit -q -m "runs: ${runs:-results}" || continue
+  # hand edits under way in the pages or the code: leave the pages to the next pass, or to hand
+  if [[ -n "$(git status --porcelain -- docs README.md datasets droneoffline tests)" ]]; then
+    echo "$(date -u +%FT%TZ) pages not made again: uncommitted edits in the tree"
+    continue
+  fi
   if make -s results-page > runs/results-page.log 2>&1; then
     git add docs README.md datasets
     git commit -q -m "pages made again: ${runs:-results} landed" || true
