@@ -150,6 +150,11 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
         _, scores = metric_series(run, "normalized_score")
         return float(scores[0]) if len(scores) else None
 
+    def score_at(run: Path, step: int) -> float | None:
+        steps, scores = metric_series(run, "normalized_score")
+        hit = np.flatnonzero(steps == step)
+        return float(scores[hit[0]]) if len(hit) else None
+
     target = next(iter(_datasets_of(finetuned)), DEFAULT_TARGET)
     by_algo: dict[str, list[Path]] = {}
     for run in finetuned:
@@ -159,18 +164,35 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
         cfg = read_json(run / "config.json", "the run's config")
         scratch[(cfg["algo"], int(cfg["seed"]))] = run
     shift = _scenario_of(finetuned)
+    fine_steps = _steps(finetuned)
+    # a from-scratch arm longer than the fine-tuning: also read at the fine-tuning's updates
+    at = (
+        next(iter(fine_steps))
+        if len(fine_steps) == 1 and _steps(list(scratch.values())) - fine_steps
+        else None
+    )
     lines = [
         "Normalised scores, mean +- std over seeds: the pre-trained model on its own data"
         + (f" and flown zero-shot in the target's scenario, `{shift}`" if shift else "")
         + ", the fine-tuned one on the new task and the one trained there from scratch, each from "
         "its saved final evaluation; the first periodic evaluations show where the two on the new "
-        "task start.",
+        "task start"
+        + (
+            f", and the from-scratch arm's periodic evaluation at {at:,} updates compares the two "
+            "arms at as many updates on the new task's data (its episodes are the periodic "
+            "evaluation's, fewer than the final one's)"
+            if at
+            else ""
+        )
+        + ".",
         "",
         "| algorithm | seeds | pre-trained, on its data | "
         + ("pre-trained, zero-shot | " if shift else "")
         + "fine-tuning, first evaluation | fine-tuned | success | crash | from scratch, first "
-        "evaluation | from scratch, at the end |",
-        "|---|---|---|" + ("---|" if shift else "") + "---|---|---|---|---|---|",
+        "evaluation | "
+        + (f"from scratch, at {at:,} updates | " if at else "")
+        + "from scratch, at the end |",
+        "|---|---|---|" + ("---|" if shift else "") + ("---|" if at else "") + "---|---|---|---|---|---|",
     ]
     missing: dict[str, list[int]] = {}
     missing_scratch: dict[str, list[int]] = {}
@@ -193,6 +215,7 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
             missing_scratch[algo] = [s for s in seeds if (algo, s) not in scratch]
         base_first = [v for v in (first_score(r) for r in base) if v is not None]
         base_end = [e["normalized_score"] for e in (final_evaluation(r) for r in base) if e]
+        base_at = [v for v in (score_at(r, at) for r in base) if v is not None] if at else []
         lines.append(
             f"| {algo} | {', '.join(map(str, seeds))} "
             f"| {cell([e['normalized_score'] for e in pre if e])} | "
@@ -200,7 +223,7 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
             + f"{cell(first)} "
             f"| {cell([e['normalized_score'] for e in got])} "
             f"| {rate(got, 'success_rate')} | {rate(got, 'crash_rate')} "
-            f"| {cell(base_first)} | {cell(base_end)} |"
+            f"| {cell(base_first)} | " + (f"{cell(base_at)} | " if at else "") + f"{cell(base_end)} |"
         )
     lines.append("")
     lines += _paired_lines(by_algo, scratch)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 from pathlib import Path
@@ -272,6 +273,14 @@ def test_a_longer_scratch_arm_and_its_schedule_are_kept_and_another_schedule_is_
     assert runner.invoke(app, seed_1).exit_code == 0  # a seed whose scratch arm is still to run
     runs, page, text = _page_with(tmp_path, out)
     assert "from scratch for 6 updates, as many as the pre-trained arm's pre-training and fine-tuning" in text
+    # the longer arm is also read at the fine-tuning's length: as many updates on the new data
+    header = next(line for line in text.splitlines() if line.startswith("| algorithm | seeds |"))
+    columns = [c.strip() for c in header.strip("|").split("|")]
+    assert columns[-2:] == ["from scratch, at 2 updates", "from scratch, at the end"]
+    with (out / "scratch" / "cql" / "seed-0" / "metrics.csv").open() as f:
+        at_2 = next(float(r["normalized_score"]) for r in csv.DictReader(f) if r["step"] == "2")
+    (row,) = [line for line in text.splitlines() if line.startswith("| cql | 0, 1 |")]
+    assert [c.strip() for c in row.strip("|").split("|")][-2] == f"{at_2:.1f} +- 0.0"
     # the seed still to run from scratch gets the same longer arm
     assert "From scratch still to run: cql seeds 1:" in text
     command = next(line for line in text.splitlines() if line.startswith("droneoffline transfer --arms"))
