@@ -278,7 +278,7 @@ def plot_transfer(runs: list[Path], path: Path) -> Path:
         targets.add(cfg["dataset"])
         groups.setdefault((cfg["algo"], run.parent.parent.name == "scratch"), []).append(run)
     target = ", ".join(sorted(targets))
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.8))
     panels = (("actor_loss", "policy loss"), ("normalized_score", "normalised score"))
     for ax, (column, label) in zip(axes, panels, strict=True):
         for (algo, scratch), members in sorted(groups.items()):
@@ -309,12 +309,16 @@ def plot_transfer(runs: list[Path], path: Path) -> Path:
                 )
         ax.set(xlabel=f"updates on {target}", ylabel=label)
         ax.grid(alpha=0.3)
-        ax.legend()
+    # one legend for both panels, under them (the score panel has every line and marker)
+    handles, labels = axes[1].get_legend_handles_labels()
+    rows = -(-len(labels) // 3)
+    if labels:
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), frameon=False)
     fig.suptitle(
         f"Offline transfer: pre-trained agents fine-tuned on {target},\nand trained there from scratch "
         "(dashed); mean +- std"
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07 * rows, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
