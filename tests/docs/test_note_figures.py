@@ -1261,3 +1261,68 @@ def test_the_budget_notes_wall_time_in_all_is_the_committed_runs_clocks() -> Non
         with path.open(newline="") as f:
             with_clock.append(float(list(csv.DictReader(f))[-1]["seconds"]))
     _says("budget.md", f"the {len(outside)} non-CQL runs took {sum(with_clock) / 3600:.1f} core-hours in all")
+
+
+def test_the_reference_table_notes_transfer_under_a_shift_is_the_committed_study() -> None:
+    """'Transfer under a shift': the gate task's offset-payload study, seeds 0 and 1, read from
+    its kept runs (saved final evaluations on 20 episodes; the from-scratch arm's periodic
+    evaluation at the fine-tuning's 5,000 updates)."""
+    study = ROOT / "benchmarks" / "transfer-flythrugate-offset-payload"
+
+    def final(arm: str, algo: str, seed: int, scenario: str | None = None) -> dict:
+        saved = json.loads((study / arm / algo / f"seed-{seed}" / "evaluations.json").read_text())
+        return next(e for e in saved if e.get("scenario") == scenario and e["episodes"] == 20)
+
+    def at_5000(algo: str, seed: int) -> float:
+        with (study / "scratch" / algo / f"seed-{seed}" / "metrics.csv").open(newline="") as f:
+            return next(float(r["normalized_score"]) for r in csv.DictReader(f) if r["step"] == "5000")
+
+    seeds = (0, 1)
+    got = {
+        (algo, s): {
+            "nominal": final("pretrain", algo, s)["normalized_score"],
+            "zero": final("pretrain", algo, s, "offset-payload")["normalized_score"],
+            "fine": final("finetune", algo, s),
+            "scratch": final("scratch", algo, s),
+            "at": at_5000(algo, s),
+        }
+        for algo in ("cql", "adv-cql")
+        for s in seeds
+    }
+    adv, cql = (got[("adv-cql", s)] for s in seeds), (got[("cql", s)] for s in seeds)
+    adv0, adv1 = adv
+    cql0, cql1 = cql
+    assert adv1["nominal"] - adv1["zero"] > 40  # the gap: ADV-CQL's seed 1
+    assert all(abs(c["nominal"] - c["zero"]) < 3 or c["zero"] > c["nominal"] for c in (cql0, cql1))
+    lead = [
+        got[("adv-cql", s)]["fine"]["normalized_score"] - got[("cql", s)]["fine"]["normalized_score"]
+        for s in seeds
+    ]
+    assert min(lead) > 0
+    fine = {k: v["fine"]["normalized_score"] for k, v in got.items()}
+    scratch = {k: v["scratch"]["normalized_score"] for k, v in got.items()}
+    crashed = adv0["fine"]["crash_rate"]
+    _says(
+        "reference-table.md",
+        f"ADV-CQL's seed 1 flies the gate at {adv1['nominal']:.1f} and at {adv1['zero']:.1f} "
+        "with the offset payload",
+        f"its seed 0 at {adv0['nominal']:.1f} and {adv0['zero']:.1f}",
+        f"CQL's, at {cql0['nominal']:.1f} and {cql1['nominal']:.1f}, "
+        f"fly at {cql0['zero']:.1f} and {cql1['zero']:.1f}",
+        f"seed 1 ends at {fine[('adv-cql', 1)]:.1f}",
+        f"seed 0 at {fine[('adv-cql', 0)]:.1f}, crashing in {crashed:.0%} of its episodes",
+        f"CQL's fine-tuning ends at {fine[('cql', 0)]:.1f} and {fine[('cql', 1)]:.1f}",
+        f"ahead by {lead[0]:.1f} and {lead[1]:.1f}",
+        f"CQL {cql0['at']:.1f} and {cql1['at']:.1f}, ADV-CQL {adv0['at']:.1f} and {adv1['at']:.1f}",
+        f"CQL {scratch[('cql', 0)]:.1f} and {scratch[('cql', 1)]:.1f}, "
+        f"ADV-CQL {scratch[('adv-cql', 0)]:.1f} and {scratch[('adv-cql', 1)]:.1f}",
+        f"nominal policy lost {adv1['nominal'] - adv1['zero']:.0f} points",
+    )
+    # "all below the fine-tuned models" at 5,000 updates; "the best arm of the study"
+    assert all(got[k]["at"] < fine[k] for k in got)
+    means = {
+        (arm, algo): np.mean([scores[(algo, s)] for s in seeds])
+        for arm, scores in (("fine", fine), ("scratch", scratch))
+        for algo in ("cql", "adv-cql")
+    }
+    assert max(means, key=means.__getitem__) == ("scratch", "adv-cql"), means
