@@ -165,12 +165,9 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
         scratch[(cfg["algo"], int(cfg["seed"]))] = run
     shift = _scenario_of(finetuned)
     fine_steps = _steps(finetuned)
+    longer = _steps(list(scratch.values())) - fine_steps
     # a from-scratch arm longer than the fine-tuning: also read at the fine-tuning's updates
-    at = (
-        next(iter(fine_steps))
-        if len(fine_steps) == 1 and _steps(list(scratch.values())) - fine_steps
-        else None
-    )
+    at = next(iter(fine_steps)) if len(fine_steps) == 1 and longer else None
     lines = [
         "Normalised scores, mean +- std over seeds: the pre-trained model on its own data"
         + (f" and flown zero-shot in the target's scenario, `{shift}`" if shift else "")
@@ -227,7 +224,6 @@ def _transfer_table(folder: Path, finetuned: list[Path]) -> list[str]:
         )
     lines.append("")
     lines += _paired_lines(by_algo, scratch)
-    longer = _steps(list(scratch.values())) - _steps(finetuned)
     scratch_steps = f"--scratch-steps {min(longer)} " if len(longer) == 1 else ""
     study = _study_options(folder, finetuned)
     if missing_scratch:
